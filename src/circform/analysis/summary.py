@@ -1,0 +1,115 @@
+"""The per-run summary (``summary.json``) computed from a Trajectory and its embedded config."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from circform.analysis.metrics import (
+    ConvergenceCriteria,
+    convergence,
+    min_pairwise_distance,
+    potential_energy,
+    ring_polygon,
+)
+from circform.graphs import Graph, make_graph
+from circform.laws import balanced_d0
+
+SUMMARY_KEYS = (
+    "n",
+    "graph",
+    "converged",
+    "convergence_time_s",
+    "final_order_parameter",
+    "final_center_spread_m",
+    "min_pairwise_distance_m",
+    "final_polygon_d",
+    "potential_energy_monotone",
+    "steps",
+    "wall_time_s",
+)
+
+ENERGY_TRANSIENT_FRACTION = 0.1
+"""The first tenth of a run is the transient the monotone-energy check ignores."""
+
+ENERGY_INCREASE_TOL = 1e-6
+"""Largest rise of the potential energy between samples, relative to its range, still 'monotone'."""
+
+
+def graph_of(traj: Any) -> Graph:
+    g = traj.config["graph"]
+    return make_graph(
+        "edges" if g["kind"] == "custom" else g["kind"],
+        g["n"],
+        g.get("edges"),
+        directed=g.get("directed", False),
+    )
+
+
+def criteria_of(traj: Any) -> ConvergenceCriteria:
+    return ConvergenceCriteria(**traj.config.get("convergence", {}))
+
+
+def energy_d0(traj: Any, graph: Graph) -> float:
+    """The ``d0`` for energy plots: the law's, else the config's ``analysis.d0``, else balanced."""
+    law = traj.config["law"]
+    if "d0" in law:
+        return float(law["d0"])
+    if "d0" in traj.config.get("analysis", {}):
+        return float(traj.config["analysis"]["d0"])
+    return balanced_d0(graph, traj.config["sim"]["v"] / abs(law["omega0"]))
+
+
+def energy_monotone(energy: np.ndarray, t: np.ndarray) -> bool:
+    """Whether ``energy`` ``(T,)`` never rises (beyond round-off) after the transient."""
+    start = np.searchsorted(t, t[0] + ENERGY_TRANSIENT_FRACTION * (t[-1] - t[0]))
+    tail = energy[start:]
+    if len(tail) < 2:
+        return True
+    scale = max(float(np.ptp(energy)), 1e-12)
+    return bool(np.max(np.diff(tail)) <= ENERGY_INCREASE_TOL * scale)
+
+
+def summarize(
+    traj: Any, *, trial: int = 0, criteria: ConvergenceCriteria | None = None
+) -> dict[str, Any]:
+    """The summary of one trial: exactly the keys of :data:`SUMMARY_KEYS`."""
+    return summarize_all(traj, criteria=criteria)[trial]
+
+
+def summarize_all(traj: Any, *, criteria: ConvergenceCriteria | None = None) -> list[dict]:
+    """One summary dict per trial of a (batched) trajectory."""
+    graph = graph_of(traj)
+    law = traj.config["law"]
+    v = traj.config["sim"]["v"]
+    criteria = criteria or criteria_of(traj)
+    conv = convergence(traj.t, traj.x, v=v, omega0=law["omega0"], criteria=criteria)
+    final = traj.x[:, -1]
+    d0 = energy_d0(traj, graph)
+    out = []
+    for b in range(traj.batch):
+        polygon_d = None
+        if graph.kind in ("ring", "directed_ring") and conv["converged"][b]:
+            polygon_d, _ = ring_polygon(final[b, :, 2])
+        monotone = None
+        if law["kind"] == "bearing_avoidance":
+            energy = potential_energy(traj.x[b], graph, d0)
+            monotone = energy_monotone(energy, traj.t)
+        t_conv = conv["convergence_time_s"][b]
+        out.append(
+            {
+                "n": traj.n,
+                "graph": graph.kind,
+                "converged": bool(conv["converged"][b]),
+                "convergence_time_s": None if np.isnan(t_conv) else float(t_conv),
+                "final_order_parameter": float(conv["order_parameter"][b, -1]),
+                "final_center_spread_m": float(conv["center_spread_m"][b, -1]),
+                "min_pairwise_distance_m": float(min_pairwise_distance(traj.x[b]).min()),
+                "final_polygon_d": polygon_d,
+                "potential_energy_monotone": monotone,
+                "steps": int(round(traj.t[-1] / traj.config["sim"]["dt"])),
+                "wall_time_s": float(traj.wall_time_s),
+            }
+        )
+    return out

@@ -1,0 +1,164 @@
+"""The record of a run: what the simulator returns and what `circform run` saves.
+
+File schema ``circform.trajectory/1`` (NumPy ``.npz``, no pickles):
+
+| key | shape | meaning |
+|---|---|---|
+| ``schema`` | () str | ``"circform.trajectory/1"`` |
+| ``t`` | (T,) | sample times, seconds |
+| ``x`` | (B, T, N, 3) | states ``[px, py, theta]``, metres and radians |
+| ``omega`` | (B, T, N) | turn rate applied from each sample on, rad/s |
+| ``n_visible`` | (B, T, N) | neighbours each robot saw at each sample |
+| ``coincident_events`` | (B,) | measurements skipped because two robots were at one point |
+| ``config`` | () str | the run's config as JSON |
+| ``status`` | () str | ``"ok"`` or why the run stopped early |
+| ``wall_time_s`` | () | seconds the run took |
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from circform.errors import StateError
+
+SCHEMA = "circform.trajectory/1"
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """A batched run: ``B`` trials of ``N`` robots sampled at ``T`` times."""
+
+    t: np.ndarray
+    x: np.ndarray
+    omega: np.ndarray
+    n_visible: np.ndarray
+    coincident_events: np.ndarray
+    config: dict[str, Any] = field(default_factory=dict)
+    status: str = "ok"
+    wall_time_s: float = 0.0
+
+    @property
+    def batch(self) -> int:
+        return int(self.x.shape[0])
+
+    @property
+    def n(self) -> int:
+        return int(self.x.shape[2])
+
+    @property
+    def final_state(self) -> np.ndarray:
+        """``(B, N, 3)`` states at the last sample."""
+        return self.x[:, -1]
+
+    def trial(self, b: int) -> Trajectory:
+        """Trial ``b`` alone, as a ``B = 1`` trajectory."""
+        sl = slice(b, b + 1)
+        return Trajectory(
+            self.t,
+            self.x[sl],
+            self.omega[sl],
+            self.n_visible[sl],
+            self.coincident_events[sl],
+            dict(self.config),
+            self.status,
+            self.wall_time_s,
+        )
+
+    # -- persistence ------------------------------------------------------------------------
+
+    def save(self, path: str | Path) -> Path:
+        """Write the trajectory to ``path`` (``.npz``, schema ``circform.trajectory/1``)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "wb") as fh:
+            np.savez_compressed(
+                fh,
+                schema=np.array(SCHEMA),
+                t=self.t,
+                x=self.x,
+                omega=self.omega,
+                n_visible=self.n_visible,
+                coincident_events=self.coincident_events,
+                config=np.array(json.dumps(self.config)),
+                status=np.array(self.status),
+                wall_time_s=np.array(self.wall_time_s),
+            )
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> Trajectory:
+        """Read a trajectory written by :meth:`save`."""
+        with np.load(Path(path), allow_pickle=False) as data:
+            schema = str(data["schema"]) if "schema" in data else None
+            if schema != SCHEMA:
+                raise StateError(f"{path}: schema is {schema!r}; expected {SCHEMA!r}")
+            return cls(
+                t=data["t"],
+                x=data["x"],
+                omega=data["omega"],
+                n_visible=data["n_visible"],
+                coincident_events=data["coincident_events"],
+                config=json.loads(str(data["config"])),
+                status=str(data["status"]),
+                wall_time_s=float(data["wall_time_s"]),
+            )
+
+    def equals(self, other: Trajectory) -> bool:
+        """Bit-for-bit equality of every array and of the config."""
+        return (
+            np.array_equal(self.t, other.t)
+            and np.array_equal(self.x, other.x)
+            and np.array_equal(self.omega, other.omega)
+            and np.array_equal(self.n_visible, other.n_visible)
+            and np.array_equal(self.coincident_events, other.coincident_events)
+            and self.config == other.config
+            and self.status == other.status
+        )
+
+    # -- views ------------------------------------------------------------------------------
+
+    def summary(self, **convergence_options: float) -> dict[str, Any]:
+        """The ``summary.json`` of trial 0 (see :func:`circform.analysis.summary.summarize`)."""
+        from circform.analysis.summary import summarize
+
+        return summarize(self, **convergence_options)
+
+    def to_pandas(self, trial: int = 0):
+        """Long table of trial ``trial``: one row per sample and robot."""
+        import pandas as pd
+
+        t_count, n = self.x.shape[1], self.x.shape[2]
+        return pd.DataFrame(
+            {
+                "t": np.repeat(self.t, n),
+                "robot": np.tile(np.arange(n), t_count),
+                "px": self.x[trial, :, :, 0].ravel(),
+                "py": self.x[trial, :, :, 1].ravel(),
+                "theta": self.x[trial, :, :, 2].ravel(),
+                "omega": self.omega[trial].ravel(),
+                "n_visible": self.n_visible[trial].ravel(),
+            }
+        )
+
+    def plot_paths(self, *, trial: int = 0, snapshots: Any = None, ax: Any = None):
+        """Robot paths with the graph drawn at snapshot times (paper's Figs. 6, 8, 9)."""
+        from circform import viz
+
+        return viz.plot_paths(self, trial=trial, snapshots=snapshots, ax=ax)
+
+    def plot_metrics(self, *, trial: int = 0):
+        """``|p|`` and centre spread against time."""
+        from circform import viz
+
+        return viz.plot_metrics(self, trial=trial)
+
+    def plot_energy(self, *, trial: int = 0, ax: Any = None, label: str | None = None):
+        """Total potential energy against time (paper's Fig. 7)."""
+        from circform import viz
+
+        return viz.plot_energy(self, trial=trial, ax=ax, label=label)
