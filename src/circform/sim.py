@@ -187,7 +187,7 @@ def simulate(
     sensor: Sensor | None = None,
     record_every: int = 1,
     rng: np.random.Generator | None = None,
-    backend: str = "numpy",
+    backend: str = "auto",
     progress: bool = False,
     config: dict[str, Any] | None = None,
 ) -> Trajectory:
@@ -206,7 +206,8 @@ def simulate(
         sensor: sensing model (default :class:`~circform.sensing.IdealSensor`).
         record_every: keep every ``record_every``-th step (and the last).
         rng: generator for stochastic sensors (default ``default_rng(0)``).
-        backend: ``"numpy"`` (reference) or a registered compiled backend, or ``"auto"``.
+        backend: ``"auto"`` (the compiled path when it handles the problem, else the
+            reference), ``"numpy"`` (reference) or a registered compiled backend (``"numba"``).
         progress: print progress to stderr.
         config: JSON-able description stored in the trajectory.
 
@@ -231,6 +232,7 @@ def simulate(
     )
     if backend == "numpy":
         return run_numpy(problem)
+    _load_compiled_backends()
     if backend == "auto":
         for run in BACKENDS.values():
             result = run(problem)
@@ -244,6 +246,11 @@ def simulate(
     if result is None:
         raise ConfigError("backend", backend, "this backend cannot run this configuration")
     return result
+
+
+def _load_compiled_backends() -> None:
+    """Import :mod:`circform.fast` (registers ``"numba"`` in :data:`BACKENDS`) on first need."""
+    import circform.fast  # noqa: F401
 
 
 def make_problem(x0: Any, **kw: Any) -> Problem:

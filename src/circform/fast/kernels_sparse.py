@@ -1,0 +1,71 @@
+"""Bearing sums over a neighbour table: rings, directed rings, edge lists. O(N K) time and memory.
+
+Slot ``k`` of robot ``i`` holds neighbour ``j = table[i, k]`` (``-1``: empty). Each robot sums its
+own slots (a pair of an undirected graph is evaluated from both ends: ``K`` is small, and every
+robot owns its sums, so the result does not depend on the thread count). The loop runs slot by
+slot over a block of robots so that it vectorises with gathers.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit, prange
+
+from circform.fast.trig import FASTMATH
+from circform.sensing import COINCIDENT_DISTANCE
+
+BLOCK = 4096
+"""Robots per parallel work item."""
+
+_EPS = COINCIDENT_DISTANCE
+_OPTS = {"cache": True, "fastmath": FASTMATH, "error_model": "numpy"}
+
+
+@njit(**_OPTS)
+def _table_block(px, py, s, c, table, avoid, d0, lo, hi, out_c, out_s, out_co) -> None:
+    for i in range(lo, hi):
+        out_c[i] = 0.0
+        out_s[i] = 0.0
+        out_co[i] = 0
+    for k in range(table.shape[1]):
+        for i in range(lo, hi):
+            j = table[i, k]
+            used = j >= 0
+            jj = j if used else i
+            dx = px[jj] - px[i]
+            dy = py[jj] - py[i]
+            r = math.sqrt(dx * dx + dy * dy)
+            close = used and r < _EPS
+            inv = 1.0 / r
+            inv = inv if (used and not close) else 0.0
+            qx = dx * inv
+            qy = dy * inv
+            out_c[i] += c[i] * qx + s[i] * qy
+            if avoid:
+                mu = inv - d0 * inv * inv
+                out_s[i] += mu * (c[i] * qy - s[i] * qx)
+            out_co[i] += close
+
+
+@njit(parallel=True, **_OPTS)
+def _table_parallel(px, py, s, c, table, avoid, d0, out_c, out_s, out_co) -> None:
+    n = px.shape[0]
+    blocks = -(-n // BLOCK)
+    for b in prange(blocks):
+        lo = b * BLOCK
+        _table_block(px, py, s, c, table, avoid, d0, lo, min(n, lo + BLOCK), out_c, out_s, out_co)
+
+
+@njit(**_OPTS)
+def table_terms(px, py, s, c, table, avoid, d0, parallel, out_c, out_s, out_co) -> int:
+    """Like :func:`circform.fast.kernels_complete.complete_terms` for a neighbour table."""
+    n = px.shape[0]
+    if parallel:
+        _table_parallel(px, py, s, c, table, avoid, d0, out_c, out_s, out_co)
+    else:
+        _table_block(px, py, s, c, table, avoid, d0, 0, n, out_c, out_s, out_co)
+    total = 0
+    for i in range(n):
+        total += out_co[i]
+    return total

@@ -1,0 +1,90 @@
+"""Vectorisable sine and cosine, and the angle wrap of :func:`circform.angles.wrap`, for kernels.
+
+A call to libm's ``sin``/``cos`` stops LLVM from vectorising the loop around it. The kernels
+instead use a Cody-Waite reduction by ``pi/2`` (three-part constant, exact for ``|x| < 1e5``) and
+Taylor polynomials on ``[-pi/4, pi/4]`` (degree 17 for sine, 18 for cosine: truncation below
+``1e-19``), accurate to about one ulp of float64; ``|x| >= 1e5`` falls back to libm in a second,
+scalar pass. Tested against NumPy in ``tests/test_fast_trig.py``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+FASTMATH = {"contract", "reassoc", "nsz", "arcp"}
+"""LLVM flags of every kernel: reassociation and FMA contraction, but NaN and inf keep meaning."""
+
+_TWO_OVER_PI = 0.6366197723675814
+_PIO2_1 = 1.570796325802803
+_PIO2_2 = 9.920935791635221e-10
+_PIO2_3 = 5.170182981794105e-19
+REDUCTION_LIMIT = 1e5
+_TWO_PI = 2.0 * math.pi
+
+
+@njit(cache=True, fastmath=FASTMATH, inline="always")
+def sincos(x: float) -> tuple[float, float]:
+    """``(sin(x), cos(x))`` for ``|x| < REDUCTION_LIMIT``, about 1 ulp, branch-free."""
+    k = math.floor(x * _TWO_OVER_PI + 0.5)
+    r = ((x - k * _PIO2_1) - k * _PIO2_2) - k * _PIO2_3
+    z = r * r
+    sp = 1.0 / 355687428096000.0 - z / 121645100408832000.0
+    sp = 1.0 / 1307674368000.0 - z * sp
+    sp = 1.0 / 6227020800.0 - z * sp
+    sp = 1.0 / 39916800.0 - z * sp
+    sp = 1.0 / 362880.0 - z * sp
+    sp = 1.0 / 5040.0 - z * sp
+    sp = 1.0 / 120.0 - z * sp
+    sp = 1.0 / 6.0 - z * sp
+    sin_r = r - r * z * sp
+    cp = 1.0 / 6402373705728000.0 - z / 6402373705728000.0 / 306.0
+    cp = 1.0 / 20922789888000.0 - z * cp
+    cp = 1.0 / 87178291200.0 - z * cp
+    cp = 1.0 / 479001600.0 - z * cp
+    cp = 1.0 / 3628800.0 - z * cp
+    cp = 1.0 / 40320.0 - z * cp
+    cp = 1.0 / 720.0 - z * cp
+    cp = 1.0 / 24.0 - z * cp
+    cos_r = 1.0 - 0.5 * z + z * z * cp
+    q = int(k) & 3
+    swap = (q & 1) == 1
+    s = cos_r if swap else sin_r
+    c = sin_r if swap else cos_r
+    s = -s if q >= 2 else s
+    c = -c if (q == 1 or q == 2) else c
+    return s, c
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def sincos_array(theta: np.ndarray, s: np.ndarray, c: np.ndarray) -> None:
+    """``s[:] = sin(theta)``, ``c[:] = cos(theta)`` over flat arrays (vectorised, then fix-up)."""
+    n = theta.shape[0]
+    far = False
+    for i in range(n):
+        si, ci = sincos(theta[i])
+        s[i] = si
+        c[i] = ci
+        far |= abs(theta[i]) >= REDUCTION_LIMIT
+    if far:
+        for i in range(n):
+            if not abs(theta[i]) < REDUCTION_LIMIT:
+                s[i] = math.sin(theta[i])
+                c[i] = math.cos(theta[i])
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def sincos_scalar(x: float) -> tuple[float, float]:
+    """:func:`sincos` with the libm fall-back for large or non-finite ``x``."""
+    if abs(x) < REDUCTION_LIMIT:
+        return sincos(x)
+    return math.sin(x), math.cos(x)
+
+
+@njit(cache=True, inline="always")
+def wrap_angle(a: float) -> float:
+    """Exactly :func:`circform.angles.wrap`: ``mod(a + pi, 2 pi) - pi`` with ``-pi -> pi``."""
+    w = (a + math.pi) % _TWO_PI - math.pi
+    return math.pi if w == -math.pi else w
