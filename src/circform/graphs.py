@@ -269,7 +269,7 @@ def _undirected(a: np.ndarray, pairs: np.ndarray) -> Graph:
 
 
 def from_networkx(nx_graph: Any) -> Graph:
-    """A graph from a networkx ``Graph`` or ``DiGraph``; nodes are relabelled ``0..n-1`` in order."""
+    """A graph from a networkx ``Graph`` or ``DiGraph``; nodes renumbered ``0..n-1``."""
     nodes = list(nx_graph.nodes())
     index = {node: k for k, node in enumerate(nodes)}
     pairs = [(index[u], index[v]) for u, v in nx_graph.edges()]

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from circform.angles import wrap
-from circform.dynamics import arc_step, rk4_step, saturate, unicycle_rhs
+from circform.dynamics import OmegaLimit, arc_step, rk4_step, unicycle_rhs
 from circform.errors import ConfigError, StateError, require_positive
 from circform.graphs import Graph
 from circform.laws import Law
@@ -144,6 +144,7 @@ class Problem:
         integrator: str,
         control_every: int,
         omega_max: float,
+        actuator: Any,
         sensor: Sensor,
         record_every: int,
         rng: np.random.Generator,
@@ -159,6 +160,7 @@ class Problem:
         self.integrator = integrator
         self.control_every = control_every
         self.omega_max = omega_max
+        self.actuator = actuator
         self.sensor = sensor
         self.record_every = record_every
         self.rng = rng
@@ -184,6 +186,7 @@ def simulate(
     integrator: str = "rk4",
     control_dt: float | None = None,
     omega_max: float = math.inf,
+    actuator: Any = None,
     sensor: Sensor | None = None,
     record_every: int = 1,
     rng: np.random.Generator | None = None,
@@ -202,7 +205,10 @@ def simulate(
         t_final: duration, s (rounded up to a whole number of steps).
         integrator: ``"rk4"`` (continuous loop) or ``"sampled"`` (ZOH + exact arc).
         control_dt: control period for ``"sampled"`` (a multiple of ``dt``; default ``dt``).
-        omega_max: actuator limit ``|omega| <= omega_max``, rad/s.
+        omega_max: actuator limit ``|omega| <= omega_max``, rad/s (for the default actuator).
+        actuator: maps commanded ``(v, omega)`` to executed ones (default
+            :class:`~circform.dynamics.OmegaLimit` of ``omega_max``; a differential drive may
+            lower ``v`` per robot).
         sensor: sensing model (default :class:`~circform.sensing.IdealSensor`).
         record_every: keep every ``record_every``-th step (and the last).
         rng: generator for stochastic sensors (default ``default_rng(0)``).
@@ -223,6 +229,7 @@ def simulate(
         integrator=integrator,
         control_dt=control_dt,
         omega_max=omega_max,
+        actuator=actuator,
         sensor=sensor,
         record_every=record_every,
         rng=rng,
@@ -274,6 +281,7 @@ def make_problem(x0: Any, **kw: Any) -> Problem:
             raise ConfigError(
                 "control_dt", control_dt, "the rk4 integrator is continuous; use 'sampled'"
             )
+    actuator = kw["actuator"] if kw["actuator"] is not None else OmegaLimit(omega_max)
     sensor = kw["sensor"] if kw["sensor"] is not None else IdealSensor()
     if integrator == "rk4" and not getattr(sensor, "stateless", False):
         raise ConfigError(
@@ -281,23 +289,16 @@ def make_problem(x0: Any, **kw: Any) -> Problem:
         )
     rng = kw["rng"] if kw["rng"] is not None else np.random.default_rng(0)
     law = kw["law"]
-    config = dict(kw["config"] or {})
-    config.setdefault("graph", graph.describe())
-    config.setdefault("law", law.describe())
-    describe = getattr(sensor, "describe", None)
-    config.setdefault("sensor", describe() if describe else {"kind": type(sensor).__name__})
-    config.setdefault(
-        "sim",
-        {
-            "v": v,
-            "dt": dt,
-            "t_final": n_steps * dt,
-            "integrator": integrator,
-            "control_dt": control_every * dt,
-            "omega_max": omega_max if math.isfinite(omega_max) else None,
-            "record_every": record_every,
-        },
-    )
+    config = run_description(graph, law, sensor, actuator, kw["config"])
+    config["sim"] = {
+        "v": v,
+        "dt": dt,
+        "t_final": n_steps * dt,
+        "integrator": integrator,
+        "control_dt": control_every * dt,
+        "omega_max": omega_max if math.isfinite(omega_max) else None,
+        "record_every": record_every,
+    }
     return Problem(
         x,
         graph,
@@ -308,12 +309,39 @@ def make_problem(x0: Any, **kw: Any) -> Problem:
         integrator,
         control_every,
         omega_max,
+        actuator,
         sensor,
         record_every,
         rng,
         bool(kw["progress"]),
         config,
     )
+
+
+def run_description(
+    graph: Graph, law: Law, sensor: Any, actuator: Any, user_config: dict[str, Any] | None
+) -> dict[str, Any]:
+    """The JSON-able record of what was run, embedded in every Trajectory.
+
+    ``graph``, ``law``, ``sensor``, ``actuation`` and ``sim`` are the resolved parameters; the
+    user's config (e.g. a :class:`~circform.config.RunConfig` as a dict) is kept whole under
+    ``user_config`` and its ``convergence``, ``analysis``, ``output`` and ``name`` entries are
+    copied to the top level, where the analysis reads them.
+    """
+    describe = getattr(sensor, "describe", None)
+    config: dict[str, Any] = {
+        "schema": "circform.run/1",
+        "graph": graph.describe(),
+        "law": law.describe(),
+        "sensor": describe() if describe else {"kind": type(sensor).__name__},
+        "actuation": actuator.describe(),
+    }
+    if user_config:
+        config["user_config"] = user_config
+        for key in ("convergence", "analysis", "output", "name"):
+            if key in user_config:
+                config[key] = user_config[key]
+    return config
 
 
 def run_numpy(p: Problem) -> Trajectory:
@@ -331,6 +359,7 @@ def run_numpy(p: Problem) -> Trajectory:
     status = "ok"
     slot = 0
     omega = np.zeros((batch, n))
+    speed = np.full((batch, n), p.v)
     u_applied: np.ndarray | None = None
     progress = Progress(p.n_steps, enabled=p.progress, label="simulate")
 
@@ -338,18 +367,19 @@ def run_numpy(p: Problem) -> Trajectory:
         meas = p.sensor.measure(t, state, u_prev)
         if meas.coincident is not None:
             np.add(coincident, meas.coincident, out=coincident)
-        return saturate(p.law(meas), p.omega_max), meas.n_visible
+        v_act, om = p.actuator.apply(p.v, p.law(meas))
+        return v_act, om, meas.n_visible
 
     def rhs(t: float, state: np.ndarray) -> np.ndarray:
-        om, _ = command(t, state, None)
-        return unicycle_rhs(state, om, p.v)
+        v_act, om, _ = command(t, state, None)
+        return unicycle_rhs(state, om, v_act)
 
     for k in range(p.n_steps + 1):
         t = k * p.dt
         if p.integrator == "sampled" and k % p.control_every == 0:
-            omega, n_vis = command(t, x, u_applied)
+            speed, omega, n_vis = command(t, x, u_applied)
         elif p.integrator == "rk4" and k == record[slot]:
-            omega, n_vis = command(t, x, None)
+            speed, omega, n_vis = command(t, x, None)
         if k == record[slot]:
             xs[:, slot] = x
             omegas[:, slot] = omega
@@ -361,8 +391,8 @@ def run_numpy(p: Problem) -> Trajectory:
             x = rk4_step(rhs, t, x, p.dt)
             x[..., 2] = wrap(x[..., 2])
         else:
-            x = arc_step(x, omega, p.v, p.dt)
-            u_applied = np.stack([np.full_like(omega, p.v), omega], axis=-1)
+            x = arc_step(x, omega, speed, p.dt)
+            u_applied = np.stack([speed, omega], axis=-1)
         if not np.all(np.isfinite(x)):
             status = f"stopped: non-finite state at t = {t + p.dt:.6g} s"
             break

@@ -39,7 +39,7 @@ def ring_s(theta: np.ndarray, graph: Graph) -> np.ndarray:
 
 
 def circle_centers(x: np.ndarray, v: float, omega0: float) -> np.ndarray:
-    """``c_i = r_i + (v/omega0) v_i_perp`` (Fig. 1): the centre each robot is circling; ``(..., N, 2)``."""
+    """``c_i = r_i + (v/omega0) v_i_perp`` (Fig. 1): circle centres, ``(..., N, 2)``."""
     x = np.asarray(x, dtype=float)
     radius = v / omega0
     theta = x[..., 2]
@@ -55,7 +55,10 @@ def center_spread(x: np.ndarray, v: float, omega0: float) -> np.ndarray:
 
 
 def potential_energy(x: np.ndarray, graph: Graph, d0: float) -> np.ndarray:
-    """Eq. (18) summed over robots: ``f = sum_i sum_{j in N_i} f_ij(|r_ij|)``, ``f_ij = d0/r + log r``."""
+    """Eq. (18) summed over robots: ``f = sum_i sum_{j in N_i} f_ij(|r_ij|)``.
+
+    ``f_ij = d0/r + log r``; each undirected pair counts twice, as in the paper's ``sum_i f_i``.
+    """
     x = np.asarray(x, dtype=float)
     table = graph.neighbor_table()
     slot = table >= 0

@@ -1,0 +1,395 @@
+"""Run configs: TOML files, validated on load; an unknown section or key is an error naming it.
+
+The schema is documented in docs/DESIGN.md ("Config files"). A config may name a ``profile``
+(``[robots] profile = "../robots/scarab.toml"``, relative to the config file): a partial config
+whose sections lie underneath this one's (keys given here win).
+
+Sensing and actuation models are looked up in the registries :data:`SENSORS` and
+:data:`ACTUATORS` by their ``kind``; each factory gets the section's other keys and the whole
+config and must reject unknown keys.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from circform.analysis.metrics import ConvergenceCriteria
+from circform.dynamics import OmegaLimit
+from circform.errors import ConfigError
+from circform.graphs import Graph, make_graph
+from circform.laws import BearingAvoidanceLaw, BearingOnlyLaw, balanced_d0
+from circform.sensing import IdealSensor
+from circform.sim import INTEGRATORS, check_states, random_initial_states
+
+_REQUIRED = object()
+
+
+def _number(minimum: float | None = None, *, strict: bool = True, integer: bool = False):
+    def check(field: str, value: Any) -> Any:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(field, value, "expected a number")
+        if integer and not isinstance(value, int):
+            raise ConfigError(field, value, "expected an integer")
+        if not math.isfinite(value):
+            raise ConfigError(field, value, "must be finite")
+        if minimum is not None and (value <= minimum if strict else value < minimum):
+            raise ConfigError(field, value, f"must be {'>' if strict else '>='} {minimum}")
+        return value
+
+    return check
+
+
+def _choice(*allowed: str):
+    def check(field: str, value: Any) -> Any:
+        if value not in allowed:
+            raise ConfigError(field, value, f"allowed: {', '.join(allowed)}")
+        return value
+
+    return check
+
+
+def _string(field: str, value: Any) -> str:
+    if not isinstance(value, str):
+        raise ConfigError(field, value, "expected a string")
+    return value
+
+
+def _boolean(field: str, value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise ConfigError(field, value, "expected true or false")
+    return value
+
+
+def _list(field: str, value: Any) -> list:
+    if not isinstance(value, list):
+        raise ConfigError(field, value, "expected a list")
+    return value
+
+
+def _d0(field: str, value: Any) -> Any:
+    if value == "balanced":
+        return value
+    return _number(0.0)(field, value)
+
+
+def _nonzero(field: str, value: Any) -> float:
+    value = _number()(field, value)
+    if value == 0:
+        raise ConfigError(field, value, "must be non-zero (circle radius is v/|omega0|)")
+    return value
+
+
+def _optional_positive(field: str, value: Any) -> Any:
+    return _number(0.0)(field, value)
+
+
+SCHEMA: dict[str, dict[str, tuple[Callable[[str, Any], Any], Any]]] = {
+    "robots": {
+        "n": (_number(1, integer=True), _REQUIRED),
+        "v": (_number(0.0), _REQUIRED),
+        "omega_max": (_optional_positive, None),
+        "profile": (_string, None),
+    },
+    "graph": {
+        "kind": (_choice("complete", "ring", "directed_ring", "edges"), "complete"),
+        "edges": (_list, None),
+        "directed": (_boolean, False),
+    },
+    "law": {
+        "kind": (_choice("bearing_only", "bearing_avoidance"), _REQUIRED),
+        "omega0": (_nonzero, _REQUIRED),
+        "kappa": (_number(0.0), _REQUIRED),
+        "kappa_s": (_number(0.0), None),
+        "d0": (_d0, None),
+        "polygon_d": (_number(0, integer=True), 1),
+    },
+    "sim": {
+        "integrator": (_choice(*INTEGRATORS), "sampled"),
+        "dt": (_number(0.0), 0.1),
+        "control_dt": (_number(0.0), None),
+        "t_final": (_number(0.0), _REQUIRED),
+        "record_every": (_number(0, integer=True), 1),
+        "backend": (_string, "auto"),
+    },
+    "init": {
+        "seed": (_number(-1, integer=True), 0),
+        "batch": (_number(0, integer=True), 1),
+        "arena": (_number(0.0), 3.0),
+        "min_separation": (_number(0.0, strict=False), 0.0),
+        "states": (_list, None),
+    },
+    "convergence": {
+        "order_parameter_tol": (_number(0.0), 0.02),
+        "center_spread_tol_m": (_number(0.0), 0.02),
+        "dwell_s": (_number(0.0, strict=False), 5.0),
+    },
+    "output": {
+        "snapshots": (_list, None),
+    },
+    "analysis": {
+        "d0": (_number(0.0), None),
+    },
+}
+"""section -> key -> (validator(field, value) -> value, default)."""
+
+OPEN_SECTIONS = ("sensing", "actuation")
+"""Sections whose keys belong to the model named by their ``kind`` (see the registries)."""
+
+TOP_LEVEL_KEYS = ("name", "description")
+
+SENSORS: dict[str, Callable[[dict, RunConfig], Any]] = {}
+"""Sensing models: ``kind -> factory(params, cfg) -> Sensor``."""
+
+ACTUATORS: dict[str, Callable[[dict, RunConfig], Any]] = {}
+"""Actuators: ``kind -> factory(params, cfg) -> Actuator``."""
+
+
+def _no_params(kind: str, section: str, params: dict) -> None:
+    if params:
+        key = next(iter(params))
+        raise ConfigError(f"{section}.{key}", params[key], f"unknown key for kind '{kind}'")
+
+
+def _ideal_sensor(params: dict, cfg: RunConfig) -> IdealSensor:
+    _no_params("ideal", "sensing", params)
+    return IdealSensor()
+
+
+def _unicycle_actuator(params: dict, cfg: RunConfig) -> OmegaLimit:
+    _no_params("unicycle", "actuation", params)
+    omega_max = cfg.data["robots"]["omega_max"]
+    return OmegaLimit(math.inf if omega_max is None else omega_max)
+
+
+SENSORS["ideal"] = _ideal_sensor
+ACTUATORS["unicycle"] = _unicycle_actuator
+
+
+def _deep_merge(base: dict, top: dict) -> dict:
+    out = copy.deepcopy(base)
+    for key, value in top.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _deep_merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def _validate(raw: dict) -> dict:
+    if not isinstance(raw, dict):
+        raise ConfigError("config", type(raw).__name__, "expected a table of sections")
+    data: dict[str, Any] = {}
+    for key in raw:
+        if key not in SCHEMA and key not in OPEN_SECTIONS and key not in TOP_LEVEL_KEYS:
+            allowed = ", ".join([*SCHEMA, *OPEN_SECTIONS, *TOP_LEVEL_KEYS])
+            raise ConfigError(
+                key,
+                raw[key] if not isinstance(raw[key], dict) else "{...}",
+                f"unknown section; allowed: {allowed}",
+            )
+    for key in TOP_LEVEL_KEYS:
+        if key in raw:
+            data[key] = _string(key, raw[key])
+    for section, keys in SCHEMA.items():
+        given = raw.get(section, {})
+        if not isinstance(given, dict):
+            raise ConfigError(section, given, "expected a table")
+        for key in given:
+            if key not in keys:
+                raise ConfigError(
+                    f"{section}.{key}", given[key], f"unknown key; allowed: {', '.join(keys)}"
+                )
+        out = {}
+        for key, (check, default) in keys.items():
+            field = f"{section}.{key}"
+            if key in given and given[key] is not None:
+                out[key] = check(field, given[key])
+            elif default is _REQUIRED:
+                raise ConfigError(field, None, "required")
+            else:
+                out[key] = default
+        data[section] = out
+    for section, registry_default in (("sensing", "ideal"), ("actuation", "unicycle")):
+        given = dict(raw.get(section, {}))
+        if not isinstance(raw.get(section, {}), dict):
+            raise ConfigError(section, raw[section], "expected a table")
+        given.setdefault("kind", registry_default)
+        data[section] = given
+    _cross_check(data)
+    return data
+
+
+def _cross_check(data: dict) -> None:
+    law, graph, robots = data["law"], data["graph"], data["robots"]
+    if robots["n"] < 2:
+        raise ConfigError("robots.n", robots["n"], "need at least 2 robots")
+    if law["kind"] == "bearing_avoidance":
+        for key in ("kappa_s", "d0"):
+            if law[key] is None:
+                raise ConfigError(f"law.{key}", None, "required by kind 'bearing_avoidance'")
+    elif law["kappa_s"] is not None or law["d0"] is not None:
+        key = "kappa_s" if law["kappa_s"] is not None else "d0"
+        raise ConfigError(f"law.{key}", law[key], "only kind 'bearing_avoidance' takes it")
+    if graph["kind"] == "edges" and graph["edges"] is None:
+        raise ConfigError("graph.edges", None, "required by kind 'edges'")
+    sim = data["sim"]
+    if sim["integrator"] == "rk4" and sim["control_dt"] not in (None, sim["dt"]):
+        raise ConfigError("sim.control_dt", sim["control_dt"], "rk4 is continuous; use sampled")
+    for kind, registry, section in (
+        (data["sensing"]["kind"], SENSORS, "sensing"),
+        (data["actuation"]["kind"], ACTUATORS, "actuation"),
+    ):
+        if kind not in registry:
+            raise ConfigError(f"{section}.kind", kind, f"allowed: {', '.join(sorted(registry))}")
+
+
+@dataclass(frozen=True, eq=False)
+class RunConfig:
+    """A validated run config. ``data`` holds every section with defaults filled in."""
+
+    data: dict[str, Any]
+    source: str | None = None
+
+    # -- construction -----------------------------------------------------------------------
+
+    @classmethod
+    def from_dict(cls, raw: dict, *, base_dir: Path | None = None, source: str | None = None):
+        """Validate a config given as nested dicts (as TOML parses it)."""
+        raw = copy.deepcopy(raw)
+        profile = (
+            raw.get("robots", {}).get("profile") if isinstance(raw.get("robots"), dict) else None
+        )
+        if profile is not None:
+            path = Path(_string("robots.profile", profile))
+            if not path.is_absolute() and base_dir is not None:
+                path = base_dir / path
+            if not path.is_file():
+                raise ConfigError("robots.profile", profile, f"no such file: {path}")
+            raw = _deep_merge(_read_toml(path), raw)
+            raw["robots"]["profile"] = str(path)
+        return cls(_validate(raw), source)
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> RunConfig:
+        """Load and validate a TOML run config."""
+        path = Path(path)
+        return cls.from_dict(_read_toml(path), base_dir=path.parent, source=str(path))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The full config (defaults filled in); ``from_dict(to_dict())`` gives the same config."""
+        return copy.deepcopy(self.data)
+
+    def with_overrides(self, overrides: dict[str, Any]) -> RunConfig:
+        """A new config with dotted fields replaced, e.g. ``{"law.kappa": 0.1}``; validated."""
+        raw = self.to_dict()
+        for dotted, value in overrides.items():
+            parts = dotted.split(".")
+            if len(parts) != 2:
+                raise ConfigError(dotted, value, "expected a 'section.key' field name")
+            section, key = parts
+            if section not in SCHEMA and section not in OPEN_SECTIONS:
+                raise ConfigError(dotted, value, "unknown section")
+            raw.setdefault(section, {})[key] = value
+        raw["robots"].pop("profile", None)
+        return RunConfig(_validate(raw), self.source)
+
+    # -- the objects the simulator needs ---------------------------------------------------
+
+    def section(self, name: str) -> dict[str, Any]:
+        return self.data[name]
+
+    @property
+    def radius(self) -> float:
+        """Nominal circle radius ``v/|omega0|`` in metres."""
+        return self.data["robots"]["v"] / abs(self.data["law"]["omega0"])
+
+    def make_graph(self) -> Graph:
+        g, n = self.data["graph"], self.data["robots"]["n"]
+        return make_graph(g["kind"], n, g["edges"], directed=g["directed"])
+
+    def resolved_d0(self) -> float | None:
+        """``law.d0`` in metres (``"balanced"`` resolved by :func:`circform.laws.balanced_d0`)."""
+        d0 = self.data["law"]["d0"]
+        if d0 == "balanced":
+            return balanced_d0(self.make_graph(), self.radius, self.data["law"]["polygon_d"])
+        return d0
+
+    def make_law(self) -> BearingOnlyLaw | BearingAvoidanceLaw:
+        law = self.data["law"]
+        if law["kind"] == "bearing_only":
+            return BearingOnlyLaw(law["omega0"], law["kappa"])
+        return BearingAvoidanceLaw(law["omega0"], law["kappa"], law["kappa_s"], self.resolved_d0())
+
+    def make_sensor(self) -> Any:
+        params = dict(self.data["sensing"])
+        return SENSORS[params.pop("kind")](params, self)
+
+    def make_actuator(self) -> Any:
+        params = dict(self.data["actuation"])
+        return ACTUATORS[params.pop("kind")](params, self)
+
+    def criteria(self) -> ConvergenceCriteria:
+        return ConvergenceCriteria(**self.data["convergence"])
+
+    def initial_states(self) -> np.ndarray:
+        """``(B, N, 3)`` initial states: explicit ``init.states`` or seeded random poses."""
+        init, n = self.data["init"], self.data["robots"]["n"]
+        if init["states"] is not None:
+            states = check_states(init["states"], field="init.states")
+            if states.shape[1] != n:
+                raise ConfigError("init.states", f"{states.shape[1]} robots", f"robots.n is {n}")
+            return np.repeat(states, init["batch"], axis=0) if states.shape[0] == 1 else states
+        rng = np.random.default_rng(init["seed"])
+        return random_initial_states(
+            rng, init["batch"], n, arena=init["arena"], min_separation=init["min_separation"]
+        )
+
+    def simulate_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of :func:`circform.sim.simulate` (everything but ``x0``)."""
+        sim, robots = self.data["sim"], self.data["robots"]
+        return {
+            "graph": self.make_graph(),
+            "law": self.make_law(),
+            "v": robots["v"],
+            "dt": sim["dt"],
+            "t_final": sim["t_final"],
+            "integrator": sim["integrator"],
+            "control_dt": sim["control_dt"],
+            "omega_max": math.inf if robots["omega_max"] is None else robots["omega_max"],
+            "actuator": self.make_actuator(),
+            "sensor": self.make_sensor(),
+            "record_every": sim["record_every"],
+            "rng": np.random.default_rng([self.data["init"]["seed"], 1]),
+            "backend": sim["backend"],
+            "config": self.to_dict(),
+        }
+
+
+def _read_toml(path: Path) -> dict:
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError("config", str(path), "no such file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError("config", str(path), f"is not valid TOML ({exc})") from None
+
+
+def load_config(path: str | Path) -> RunConfig:
+    """Load and validate a TOML run config (see docs/DESIGN.md)."""
+    return RunConfig.from_toml(path)
+
+
+def run_config(cfg: RunConfig, *, progress: bool = False):
+    """Simulate a config; returns the :class:`~circform.trajectory.Trajectory`."""
+    from circform.sim import simulate
+
+    return simulate(cfg.initial_states(), progress=progress, **cfg.simulate_kwargs())
