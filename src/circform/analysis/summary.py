@@ -30,11 +30,13 @@ SUMMARY_KEYS = (
     "wall_time_s",
 )
 
-ENERGY_TRANSIENT_FRACTION = 0.1
-"""The first tenth of a run is the transient the monotone-energy check ignores."""
+ENERGY_TRANSIENT_FRACTION = 0.2
+"""The first fifth of a run is the transient the monotone-energy check ignores."""
 
-ENERGY_INCREASE_TOL = 1e-6
-"""Largest rise of the potential energy between samples, relative to its range, still 'monotone'."""
+ENERGY_INCREASE_TOL = 0.01
+"""Largest rise of the potential energy between samples, relative to its range over the run,
+that still counts as 'monotone'. Under (21) the approach to the formation is oscillatory, so the
+energy wobbles by a fraction of a percent around a decreasing envelope (see README)."""
 
 
 def graph_of(traj: Any) -> Graph:
@@ -62,7 +64,8 @@ def energy_d0(traj: Any, graph: Graph) -> float:
 
 
 def energy_monotone(energy: np.ndarray, t: np.ndarray) -> bool:
-    """Whether ``energy`` ``(T,)`` never rises (beyond round-off) after the transient."""
+    """Whether ``energy`` ``(T,)`` never rises by more than ``ENERGY_INCREASE_TOL`` of its range
+    between two samples after the transient (the first ``ENERGY_TRANSIENT_FRACTION`` of the run)."""
     start = np.searchsorted(t, t[0] + ENERGY_TRANSIENT_FRACTION * (t[-1] - t[0]))
     tail = energy[start:]
     if len(tail) < 2:

@@ -1,0 +1,1 @@
+"""The `circform` command line. Subcommands live in modules listed in main.SUBCOMMANDS."""

@@ -1,0 +1,58 @@
+"""`circform` entry point: parse, dispatch to a subcommand, turn user errors into exit status 2.
+
+Each module named in :data:`SUBCOMMANDS` (under ``circform.cli``) defines
+``register(subparsers)``, which adds its parser and sets ``func`` to a handler
+``handler(args) -> int``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from circform import __version__
+from circform.errors import CircformError
+
+SUBCOMMANDS = ["run", "paper"]
+
+
+class CLIError(CircformError):
+    """A command-line argument that is not allowed (printed as one line, exit 2)."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="circform",
+        description=(
+            "Balanced circular formations of ground robots from bearing-only measurements "
+            "(Moshtagh et al.). Simulate the paper's laws, reproduce its experiments, and more."
+        ),
+    )
+    parser.add_argument("--version", action="version", version=f"circform {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in SUBCOMMANDS:
+        importlib.import_module(f"circform.cli.{name}").register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; returns the exit status (0 ok, 1 run failed, 2 user error)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "func", None) is None:
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except (CircformError, ValueError) as exc:
+        print(f"circform: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("circform: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,130 @@
+"""`circform paper --out DIR`: the paper's experiments (Figs. 6-9) and one table.
+
+Runs ``fig6.toml``, ``fig8.toml`` and ``fig9.toml`` from the configs folder (default
+``examples/paper``) into ``DIR/fig6`` etc., then the Fig. 7 comparison: the potential energy of
+the bearing-only law (17) and of law (21) from the same initial poses, in ``DIR/fig7_energy.png``.
+Prints one row per experiment; ``DIR/table.json`` holds the same rows.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from circform.cli.main import CLIError
+from circform.config import RunConfig, run_config
+from circform.io import write_json, write_run_outputs
+
+PAPER_TIMES_S = {"fig6": 25.0, "fig8": 36.0, "fig9": 80.0}
+"""Time to balance the paper reports on hardware (Figs. 6, 8, 9)."""
+
+EXPERIMENTS = ("fig6", "fig8", "fig9")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "paper",
+        help="reproduce the paper's experiments (Figs. 6-9) and print a table",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--out", type=Path, default=Path("out/paper"), metavar="DIR")
+    p.add_argument(
+        "--configs",
+        type=Path,
+        default=Path("examples/paper"),
+        metavar="DIR",
+        help="folder holding fig6.toml, fig8.toml, fig9.toml (default: examples/paper)",
+    )
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.set_defaults(func=handle)
+
+
+def _row(name: str, cfg: RunConfig, summary: dict) -> dict:
+    return {
+        "experiment": name,
+        "graph": summary["graph"],
+        "law": cfg.section("law")["kind"],
+        "converged": summary["converged"],
+        "convergence_time_s": summary["convergence_time_s"],
+        "paper_time_s": PAPER_TIMES_S.get(name),
+        "final_polygon_d": summary["final_polygon_d"],
+        "min_pairwise_distance_m": summary["min_pairwise_distance_m"],
+        "potential_energy_monotone": summary["potential_energy_monotone"],
+    }
+
+
+def _fmt(value: object, spec: str = "") -> str:
+    if value is None:
+        return "-"
+    return format(value, spec) if spec else str(value)
+
+
+def print_table(rows: list[dict]) -> None:
+    head = (
+        f"{'experiment':<12}{'graph':<10}{'law':<19}{'converged':<11}{'t_conv (s)':>11}"
+        f"{'paper (s)':>11}{'polygon':>9}{'min dist (m)':>14}{'energy mono':>13}"
+    )
+    print(head)
+    print("-" * len(head))
+    for r in rows:
+        polygon = f"{{5/{r['final_polygon_d']}}}" if r["final_polygon_d"] else "-"
+        print(
+            f"{r['experiment']:<12}{r['graph']:<10}{r['law']:<19}{_fmt(r['converged']):<11}"
+            f"{_fmt(r['convergence_time_s'], '.1f'):>11}{_fmt(r['paper_time_s'], '.0f'):>11}"
+            f"{polygon:>9}{_fmt(r['min_pairwise_distance_m'], '.3f'):>14}"
+            f"{_fmt(r['potential_energy_monotone']):>13}"
+        )
+
+
+def handle(args: argparse.Namespace) -> int:
+    configs = {}
+    for name in EXPERIMENTS:
+        path = args.configs / f"{name}.toml"
+        if not path.is_file():
+            raise CLIError(f"--configs: {args.configs} has no {name}.toml (run from the repo root)")
+        configs[name] = RunConfig.from_toml(path)
+    rows, trajs = [], {}
+    for name, cfg in configs.items():
+        print(f"running {name} ...", file=sys.stderr, flush=True)
+        traj = run_config(cfg, progress=sys.stderr.isatty())
+        trajs[name] = traj
+        summary = write_run_outputs(traj, args.out / name, plots=not args.no_plots)
+        rows.append(_row(name, cfg, summary))
+    rows.append(fig7_row(trajs["fig6"], trajs["fig8"], args.out, plots=not args.no_plots))
+    write_json(args.out / "table.json", rows)
+    print_table(rows)
+    print(f"results in {args.out}/")
+    return 0
+
+
+def fig7_row(no_avoid, avoid, out: Path, *, plots: bool) -> dict:
+    """Fig. 7: energies of (17) and (21) from the same initial poses, with (21)'s d0."""
+    import numpy as np
+
+    from circform import viz
+    from circform.analysis.summary import energy_monotone
+
+    d0 = float(avoid.config["law"]["d0"])
+    e_plain = viz.energy_series(no_avoid, d0=d0)
+    e_avoid = viz.energy_series(avoid, d0=d0)
+    if plots:
+        fig = viz.plot_energy(no_avoid, d0=d0, label="law (17), no avoidance")
+        viz.plot_energy(avoid, d0=d0, ax=fig.axes[0], label="law (21), with avoidance")
+        viz.save(fig, out / "fig7_energy.png")
+    same_start = bool(np.array_equal(no_avoid.x[:, 0], avoid.x[:, 0]))
+    return {
+        "experiment": "fig7",
+        "graph": "complete",
+        "law": "(17) vs (21)",
+        "converged": None,
+        "convergence_time_s": None,
+        "paper_time_s": None,
+        "final_polygon_d": None,
+        "min_pairwise_distance_m": None,
+        "potential_energy_monotone": energy_monotone(e_avoid, avoid.t),
+        "peak_energy_no_avoidance": float(e_plain.max()),
+        "peak_energy_avoidance": float(e_avoid.max()),
+        "same_initial_poses": same_start,
+    }

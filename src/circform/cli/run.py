@@ -1,0 +1,66 @@
+"""`circform run CONFIG --out DIR`: simulate one config and write its results."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tomllib
+from pathlib import Path
+
+from circform.cli.main import CLIError
+from circform.config import RunConfig, run_config
+from circform.io import write_run_outputs
+
+
+def parse_override(text: str) -> tuple[str, object]:
+    """``section.key=value`` with a TOML value (``law.kappa=0.1``, ``graph.kind="ring"``)."""
+    if "=" not in text:
+        raise CLIError(f"--set: got {text!r}; expected section.key=value")
+    key, raw = text.split("=", 1)
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return key.strip(), value
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "run",
+        help="simulate a TOML run config and write summary.json, trajectory.npz and figures",
+        description=(
+            "Simulate the run described by CONFIG (TOML; schema in docs/DESIGN.md) and write "
+            "DIR/summary.json, DIR/trajectory.npz and PNG figures (paths.png, metrics.png, "
+            "energy.png)."
+        ),
+    )
+    p.add_argument("config", type=Path, help="run config (TOML)")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override a config field, e.g. --set law.kappa=0.1 (repeatable; TOML values)",
+    )
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.set_defaults(func=handle)
+
+
+def handle(args: argparse.Namespace) -> int:
+    cfg = RunConfig.from_toml(args.config)
+    if args.set:
+        cfg = cfg.with_overrides(dict(parse_override(s) for s in args.set))
+    traj = run_config(cfg, progress=not args.quiet and sys.stderr.isatty())
+    summary = write_run_outputs(traj, args.out, plots=not args.no_plots)
+    t_conv = summary["convergence_time_s"]
+    print(
+        f"{args.config}: converged={summary['converged']} "
+        f"t_conv={'-' if t_conv is None else f'{t_conv:.1f} s'} "
+        f"|p|={summary['final_order_parameter']:.2e} "
+        f"spread={summary['final_center_spread_m']:.3f} m "
+        f"min_dist={summary['min_pairwise_distance_m']:.3f} m "
+        f"polygon={summary['final_polygon_d']} -> {args.out}"
+    )
+    return 0 if traj.status == "ok" else 1
