@@ -1,0 +1,57 @@
+"""The paper's experiments: configs load, converge, and avoidance does what Section IV says."""
+
+import numpy as np
+import pytest
+
+from circform import viz
+from circform.analysis.metrics import min_pairwise_distance
+from circform.analysis.summary import SUMMARY_KEYS, energy_monotone
+from circform.config import RunConfig, run_config
+from circform.sim import random_initial_states, simulate
+
+from .conftest import PAPER
+
+
+@pytest.fixture(scope="module")
+def runs():
+    return {
+        name: run_config(RunConfig.from_toml(PAPER / f"{name}.toml"))
+        for name in ("fig6", "fig8", "fig9")
+    }
+
+
+def test_paper_runs_converge(runs):
+    for name, traj in runs.items():
+        s = traj.summary()
+        assert tuple(s) == SUMMARY_KEYS
+        assert s["converged"], name
+    assert runs["fig9"].summary()["final_polygon_d"] in (2, 3)
+
+
+def test_avoidance_on_the_same_poses(runs):
+    """Fig. 7/8: from the same poses, law (21) keeps robots further apart than (17), and its
+    potential energy does not rise after the transient (the monotone check's tolerance is
+    documented in circform.analysis.summary)."""
+    plain, avoid = runs["fig6"], runs["fig8"]
+    np.testing.assert_array_equal(plain.x[:, 0], avoid.x[:, 0])
+    assert avoid.summary()["min_pairwise_distance_m"] > plain.summary()["min_pairwise_distance_m"]
+    d0 = avoid.config["law"]["d0"]
+    e_avoid = viz.energy_series(avoid, d0=d0)
+    e_plain = viz.energy_series(plain, d0=d0)
+    assert energy_monotone(e_avoid, avoid.t)
+    assert e_avoid.max() < e_plain.max()
+
+
+def test_avoidance_keeps_distance_over_many_poses():
+    cfg6 = RunConfig.from_toml(PAPER / "fig6.toml")
+    cfg8 = RunConfig.from_toml(PAPER / "fig8.toml")
+    x0 = random_initial_states(np.random.default_rng(77), 20, 5, arena=3.0, min_separation=0.4)
+    kw6, kw8 = cfg6.simulate_kwargs(), cfg8.simulate_kwargs()
+    kw6["record_every"] = kw8["record_every"] = 1
+    plain = simulate(x0, **{**kw6, "t_final": 60.0})
+    avoid = simulate(x0, **{**kw8, "t_final": 60.0})
+    d_plain = min_pairwise_distance(plain.x).min(axis=1)
+    d_avoid = min_pairwise_distance(avoid.x).min(axis=1)
+    assert np.mean(d_avoid > d_plain) >= 0.8
+    assert d_avoid.min() > 2 * d_plain.min()
+    assert np.median(d_avoid) > 2 * np.median(d_plain)
