@@ -95,6 +95,12 @@ def handle(args: argparse.Namespace) -> int:
     rows.append(fig7_row(trajs["fig6"], trajs["fig8"], args.out, plots=not args.no_plots))
     write_json(args.out / "table.json", rows)
     print_table(rows)
+    fig7 = rows[-1]
+    print(
+        f"fig7: peak potential energy {fig7['peak_energy_no_avoidance']:.1f} with law (17), "
+        f"{fig7['peak_energy_avoidance']:.1f} with law (21), same initial poses: "
+        f"{fig7['same_initial_poses']}"
+    )
     print(f"results in {args.out}/")
     return 0
 
