@@ -1,4 +1,4 @@
-"""The compiled backend ``"numba"``: what it handles, how it picks threads, the Trajectory it builds.
+"""The compiled backend ``"numba"``: what it handles, how it picks threads, what it returns.
 
 It handles the ideal sensor with the laws (17) and (21) on every graph kind, both integrators and
 the ``|omega| <= omega_max`` limit, and returns ``None`` for anything else (stateful or noisy
@@ -22,6 +22,7 @@ import time
 
 import numpy as np
 
+from circform.dynamics import OmegaLimit
 from circform.fast.kernels_complete import TilePlan
 from circform.fast.loops import COMPLETE, TABLE, run_trial, run_trials
 from circform.laws import BearingAvoidanceLaw, BearingOnlyLaw
@@ -42,7 +43,7 @@ def unsupported(problem) -> str | None:
     if type(problem.law) not in (BearingOnlyLaw, BearingAvoidanceLaw):
         return f"law {type(problem.law).__name__} (only eq. 17 and 21 are compiled)"
     actuator = getattr(problem, "actuator", None)
-    if actuator is not None and type(actuator).__name__ != "OmegaLimit":
+    if actuator is not None and type(actuator) is not OmegaLimit:
         return f"actuator {type(actuator).__name__} (only the omega limit is compiled)"
     if problem.x0.dtype != np.float64:
         return f"dtype {problem.x0.dtype}"
@@ -52,7 +53,7 @@ def unsupported(problem) -> str | None:
 def _omega_max(problem) -> float:
     actuator = getattr(problem, "actuator", None)
     if actuator is not None:
-        return float(getattr(actuator, "omega_max", problem.omega_max))
+        return float(actuator.omega_max)
     return float(problem.omega_max)
 
 

@@ -46,7 +46,7 @@ def _evaluate(px, py, th, s, c, om, co, sum_c, sum_s, graph, prm, flags, paralle
     kind, table, size, ti, tj, index, sums, counts = graph
     avoid = flags[0]
     limit = flags[1]
-    if parallel:
+    if parallel and kind != COMPLETE:  # O(N) next to O(N^2): not worth a second launch
         _sincos_parallel(th, s, c)
     else:
         sincos_array(th, s, c)
@@ -112,7 +112,9 @@ def run_trial(x0, graph, deg, prm, flags, rk4, control_every, n_steps, rec, para
         is_rec = slot < rec.shape[0] and k == rec[slot]
         if rk4:
             if is_rec or k < n_steps:
-                hits = _evaluate(px, py, th, s, c, om, co, sum_c, sum_s, graph, prm, flags, parallel)
+                hits = _evaluate(
+                    px, py, th, s, c, om, co, sum_c, sum_s, graph, prm, flags, parallel
+                )
                 coincident += 2 * hits if (is_rec and k < n_steps) else hits
         elif k % control_every == 0:
             coincident += _evaluate(

@@ -1,0 +1,92 @@
+"""Compiled twin of :func:`circform.rotating.simulate_rotating_frame` (eq. 3 on phases).
+
+Eq. (3) is the bearing sum of (17) in disguise: with "positions" ``z_i = (cos psi_i, sin psi_i)``
+and "headings" ``v_i = J z_i = (cos, sin)(psi_i + pi/2)``, ``<v_i, q_ij>`` is ``cos(beta_ij)``,
+so the same pair kernels give ``u_i = -kappa sum_j <v_i, q_ij>``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from circform.fast.backend import graph_arrays
+from circform.fast.kernels_complete import complete_terms
+from circform.fast.kernels_sparse import table_terms
+from circform.fast.loops import COMPLETE
+from circform.fast.trig import FASTMATH, sincos_array, wrap_angle
+from circform.graphs import Graph
+
+_OPTS = {"cache": True, "fastmath": FASTMATH, "error_model": "numpy"}
+
+
+@njit(**_OPTS)
+def _u(psi, kappa, graph, zx, zy, vx, vy, sum_c, sum_s, co, u) -> None:
+    kind, table, size, ti, tj, index, sums, counts = graph
+    sincos_array(psi, zy, zx)
+    for i in range(psi.shape[0]):
+        vx[i] = -zy[i]
+        vy[i] = zx[i]
+    # kernels take (px, py, s, c): the heading's cosine is vx, its sine vy
+    if kind == COMPLETE:
+        complete_terms(
+            zx, zy, vy, vx, False, 0.0, False, size, ti, tj, index, sums, counts, sum_c, sum_s, co
+        )
+    else:
+        table_terms(zx, zy, vy, vx, table, False, 0.0, False, sum_c, sum_s, co)
+    for i in range(psi.shape[0]):
+        u[i] = -kappa * sum_c[i]
+
+
+@njit(**_OPTS)
+def _run_one(psi0, graph, kappa, dt, n_steps, rec, psis, us) -> None:
+    n = psi0.shape[0]
+    psi = psi0.copy()
+    scratch = [np.empty(n) for _ in range(6)]
+    co = np.zeros(n, dtype=np.int64)
+    u = np.empty(n)
+    stage = np.empty(n)
+    acc = np.empty(n)
+    slot = 0
+    for k in range(n_steps + 1):
+        _u(psi, kappa, graph, *scratch, co, u)
+        if slot < rec.shape[0] and k == rec[slot]:
+            psis[slot] = psi
+            us[slot] = u
+            slot += 1
+        if k == n_steps:
+            break
+        for i in range(n):
+            acc[i] = u[i]
+            stage[i] = psi[i] + 0.5 * dt * u[i]
+        for s in range(3):
+            _u(stage, kappa, graph, *scratch, co, u)
+            step = 0.5 * dt if s == 0 else dt
+            weight = 2.0 if s < 2 else 1.0
+            for i in range(n):
+                acc[i] += weight * u[i]
+                stage[i] = psi[i] + step * u[i]
+        for i in range(n):
+            psi[i] = wrap_angle(psi[i] + dt / 6.0 * acc[i])
+
+
+@njit(parallel=True, **_OPTS)
+def _run_many(psi0, graph, kappa, dt, n_steps, rec, psis, us) -> None:
+    kind, table, size, ti, tj, index, sums, counts = graph
+    for b in prange(psi0.shape[0]):
+        own = (kind, table, size, ti, tj, index, np.zeros_like(sums), np.zeros_like(counts))
+        _run_one(psi0[b], own, kappa, dt, n_steps, rec, psis[b], us[b])
+
+
+def run_rotating(psi: np.ndarray, graph: Graph, kappa: float, dt: float, n_steps: int, rec):
+    """Run ``(B, N)`` phases; returns a :class:`circform.rotating.PhaseRun`."""
+    from circform.rotating import PhaseRun
+
+    packed, _ = graph_arrays(graph)
+    rec = np.asarray(rec, dtype=np.int64)
+    psis = np.empty((psi.shape[0], len(rec), graph.n))
+    us = np.empty_like(psis)
+    _run_many(
+        np.ascontiguousarray(psi), packed, float(kappa), float(dt), int(n_steps), rec, psis, us
+    )
+    return PhaseRun(rec * dt, psis, us)

@@ -1,0 +1,99 @@
+"""The rotating-frame system (2) under the balancing law (3): the model of the theorems.
+
+In the frame rotating at ``omega0`` each robot is a unit vector ``z_i = (cos psi_i, sin psi_i)``
+with velocity direction ``v_i = J z_i``; (2) reads ``z_i' = v_i u_i``, i.e. ``psi_i' = u_i``, and
+(3) is ``u_i = -kappa sum_j <v_i, q_ij>``, ``q_ij = (z_j - z_i)/|z_j - z_i|``
+(:func:`circform.laws.rotating_frame_law`). This module integrates ``psi`` by RK4 (phase wrapped
+to ``(-pi, pi]`` after each step). ``backend="numpy"`` is the reference; ``"auto"`` (default) and
+``"numba"`` use :mod:`circform.fast.rotating`, which agrees with it to 1e-12.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from circform.angles import wrap
+from circform.dynamics import rk4_step
+from circform.errors import ConfigError, StateError, require_positive
+from circform.graphs import Graph
+from circform.laws import rotating_frame_law
+
+
+@dataclass(frozen=True, eq=False)
+class PhaseRun:
+    """Phases ``psi (B, T, N)`` and inputs ``u (B, T, N)`` of (2)-(3) at times ``t (T,)``."""
+
+    t: np.ndarray
+    psi: np.ndarray
+    u: np.ndarray
+
+    @property
+    def z(self) -> np.ndarray:
+        """``(B, T, N, 2)`` unit vectors ``z_i``."""
+        return np.stack([np.cos(self.psi), np.sin(self.psi)], axis=-1)
+
+
+def _phases_to_u(psi: np.ndarray, kappa: float, graph: Graph) -> np.ndarray:
+    z = np.stack([np.cos(psi), np.sin(psi)], axis=-1)
+    return rotating_frame_law(z, kappa, graph)
+
+
+def simulate_rotating_frame(
+    psi0: Any,
+    *,
+    graph: Graph,
+    kappa: float,
+    dt: float,
+    t_final: float,
+    record_every: int = 1,
+    backend: str = "auto",
+) -> PhaseRun:
+    """Integrate ``psi' = u(psi)`` of (2)-(3) by RK4.
+
+    Args:
+        psi0: ``(B, N)`` or ``(N,)`` initial phases (radians); equal phases are allowed
+            (coincident ``z`` contribute nothing).
+        graph: connectivity graph.
+        kappa: gain ``> 0`` of (3).
+        dt: RK4 step; t_final: duration (rounded up to whole steps), seconds.
+        record_every: keep every ``record_every``-th step (and the last).
+        backend: ``"auto"``, ``"numba"`` or ``"numpy"`` (reference).
+    """
+    psi = np.array(psi0, dtype=np.float64)
+    if psi.ndim == 1:
+        psi = psi[None]
+    if psi.ndim != 2 or psi.shape[1] != graph.n:
+        raise StateError(f"psi0: got shape {psi.shape}; expected (B, {graph.n})")
+    if not np.all(np.isfinite(psi)):
+        raise StateError("psi0: every phase must be finite")
+    kappa = require_positive("kappa", kappa)
+    dt = require_positive("dt", dt)
+    n_steps = max(1, math.ceil(require_positive("t_final", t_final) / dt - 1e-9))
+    if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
+        raise ConfigError("record_every", record_every, "must be an integer >= 1")
+    rec = np.arange(0, n_steps + 1, record_every)
+    if rec[-1] != n_steps:
+        rec = np.append(rec, n_steps)
+    psi = wrap(psi)
+    if backend in ("auto", "numba"):
+        from circform.fast.rotating import run_rotating
+
+        return run_rotating(psi, graph, kappa, dt, n_steps, rec)
+    if backend != "numpy":
+        raise ConfigError("backend", backend, "allowed: auto, numba, numpy")
+    psis = np.empty((psi.shape[0], len(rec), graph.n))
+    us = np.empty_like(psis)
+    slot = 0
+    for k in range(n_steps + 1):
+        if k == rec[slot]:
+            psis[:, slot] = psi
+            us[:, slot] = _phases_to_u(psi, kappa, graph)
+            slot += 1
+        if k == n_steps:
+            break
+        psi = wrap(rk4_step(lambda _t, p: _phases_to_u(p, kappa, graph), k * dt, psi, dt))
+    return PhaseRun(rec * dt, psis, us)
