@@ -7,7 +7,8 @@ sensors, custom actuators, other laws), so that :func:`circform.sim.simulate` wi
 
 Threads by size: a parallel launch costs microseconds, more than a whole step of five robots.
 
-- many small trials: one call, trials spread over threads, each trial's loop serial;
+- small trials (``N <= LANES_MAX_ROBOTS``): ``LANES`` trials side by side in SIMD lanes, chunks
+  of them spread over threads, each chunk's loop serial (even for one trial: one launch per run);
 - one large swarm: the pair sums of each evaluation are split over threads (tiles for the
   complete graph, robot blocks for a neighbour table);
 - otherwise: one serial call.
@@ -24,7 +25,8 @@ import numpy as np
 
 from circform.dynamics import OmegaLimit
 from circform.fast.kernels_complete import TilePlan
-from circform.fast.loops import COMPLETE, TABLE, run_trial, run_trials
+from circform.fast.kernels_lanes import LANES
+from circform.fast.loops import COMPLETE, TABLE, run_chunk, run_chunks
 from circform.laws import BearingAvoidanceLaw, BearingOnlyLaw
 from circform.progress import Progress
 from circform.sensing import IdealSensor
@@ -34,6 +36,8 @@ PARALLEL_MIN_ROBOTS_COMPLETE = 384
 """Complete graphs from this size split each evaluation over threads."""
 PARALLEL_MIN_ROBOTS_TABLE = 50_000
 """Neighbour-table graphs from this size split each evaluation over threads."""
+LANES_MAX_ROBOTS = 48
+"""Trials of at most this many robots run ``LANES`` side by side in SIMD lanes."""
 
 
 def unsupported(problem) -> str | None:
@@ -81,6 +85,20 @@ def choose_parallel(graph) -> bool:
     return graph.n >= limit
 
 
+def _lane_chunks(x0: np.ndarray, lanes: int) -> np.ndarray:
+    """``(B, N, 3)`` -> ``(C, N, L, 3)``, the last chunk padded with copies of the last trial."""
+    batch = x0.shape[0]
+    chunks = -(-batch // lanes)
+    padded = np.concatenate([x0, np.repeat(x0[-1:], chunks * lanes - batch, axis=0)])
+    return np.ascontiguousarray(padded.reshape(chunks, lanes, *x0.shape[1:]).transpose(0, 2, 1, 3))
+
+
+def _from_lanes(a: np.ndarray, batch: int) -> np.ndarray:
+    """``(C, T, N, L, ...)`` -> ``(B, T, N, ...)``."""
+    moved = np.moveaxis(a, 3, 1)
+    return np.ascontiguousarray(moved.reshape(-1, *moved.shape[2:])[:batch])
+
+
 def run(problem, *, parallel: bool | None = None) -> Trajectory | None:
     """Run ``problem`` (a :class:`circform.sim.Problem`) compiled; None when not handled.
 
@@ -110,25 +128,47 @@ def run(problem, *, parallel: bool | None = None) -> Trajectory | None:
     graph, deg = graph_arrays(p.graph)
     rec = p.record_steps().astype(np.int64)
     x0 = np.ascontiguousarray(p.x0, dtype=np.float64)
-    batch, n = x0.shape[0], x0.shape[1]
-    xs = np.empty((batch, len(rec), n, 3))
-    oms = np.empty((batch, len(rec), n))
-    vis = np.zeros((batch, len(rec), n), dtype=np.int32)
+    batch, n, t_count = x0.shape[0], x0.shape[1], len(rec)
     rk4 = p.integrator == "rk4"
     split = choose_parallel(p.graph) if parallel is None else parallel
     common = (deg, prm, flags, rk4, p.control_every, p.n_steps, rec)
     progress = Progress(batch, enabled=p.progress, label="simulate", unit="trials")
-    if batch > 1 and not split:
-        out = np.zeros((batch, 2), dtype=np.int64)
-        run_trials(x0, graph, *common, xs, oms, vis, out)
-        progress.update(batch)
+    if n <= LANES_MAX_ROBOTS and not split:
+        chunks = _lane_chunks(x0, LANES)
+        c_count = chunks.shape[0]
+        out = (
+            np.empty((c_count, t_count, n, LANES, 3)),
+            np.empty((c_count, t_count, n, LANES)),
+            np.empty((c_count, t_count, n, LANES), dtype=np.int32),
+        )
+        status = np.zeros((c_count, LANES + 1), dtype=np.int64)
+        run_chunks(chunks, graph, *common, out, status)
+        xs, oms, vis = (_from_lanes(a, batch) for a in out)
+        coincident = status[:, :LANES].reshape(-1)[:batch].copy()
+        failed = bool((status[:, LANES] >= 0).any())
     else:
-        out = np.zeros((batch, 2), dtype=np.int64)
-        for b in range(batch):
-            out[b] = run_trial(x0[b], graph, *common, split, xs[b], oms[b], vis[b])
-            progress.update(b + 1)
+        xs = np.empty((batch, t_count, n, 3))
+        oms = np.empty((batch, t_count, n))
+        vis = np.zeros((batch, t_count, n), dtype=np.int32)
+        one_lane = (xs[:, :, :, None, :], oms[:, :, :, None], vis[:, :, :, None])
+        if split:
+            coincident = np.zeros(batch, dtype=np.int64)
+            failed = False
+            for b in range(batch):
+                hits, step = run_chunk(
+                    x0[b][:, None, :], graph, *common, True, tuple(a[b] for a in one_lane)
+                )
+                coincident[b] = hits[0]
+                failed |= step >= 0
+                progress.update(b + 1)
+        else:
+            status = np.zeros((batch, 2), dtype=np.int64)
+            run_chunks(x0[:, :, None, :], graph, *common, one_lane, status)
+            coincident = status[:, 0].copy()
+            failed = bool((status[:, 1] >= 0).any())
+    progress.update(batch)
     progress.close()
-    if (out[:, 1] >= 0).any():
+    if failed:
         # a state went non-finite: the reference path defines where and how the run stops
         from circform.sim import run_numpy
 
@@ -138,7 +178,7 @@ def run(problem, *, parallel: bool | None = None) -> Trajectory | None:
         x=xs,
         omega=oms,
         n_visible=vis,
-        coincident_events=out[:, 0].copy(),
+        coincident_events=coincident,
         config=p.config,
         status="ok",
         wall_time_s=time.perf_counter() - started,

@@ -1,4 +1,4 @@
-"""Fused time loops: the whole run of one trial in one compiled call.
+"""Fused time loops: the whole run of a chunk of trials in one compiled call.
 
 Mirrors :func:`circform.sim.run_numpy` step for step (same evaluation points, same records, same
 coincidence counting) so that the two agree to round-off:
@@ -8,6 +8,11 @@ coincidence counting) so that the two agree to round-off:
   state is recorded (and its coincidences counted a second time, as the reference does).
 - ``sampled``: the law every ``control_every`` steps, held, and the exact arc of
   :func:`circform.dynamics.arc_step` including its series for ``|omega dt| < ARC_SMALL_TURN``.
+
+State is kept flat, index ``q = i * L + lane``, for ``L`` trials side by side: ``L = 1`` is one
+(possibly huge) swarm evaluated by the tiled or table kernels; ``L = LANES`` is a chunk of small
+trials evaluated by :mod:`~circform.fast.kernels_lanes`. Every pass over robots is elementwise
+on the flat arrays, so both layouts share this loop.
 
 ``prm`` packs ``[omega0, gain, kappa_s, d0, v, dt, omega_max]`` with ``gain = -sgn(omega0) kappa``
 so that ``omega_i = omega0 + gain sum cos(beta_ij) + kappa_s sum mu_ij sin(beta_ij)`` (17), (21).
@@ -22,6 +27,7 @@ from numba import njit, prange
 
 from circform.dynamics import ARC_SMALL_TURN
 from circform.fast.kernels_complete import complete_terms
+from circform.fast.kernels_lanes import lanes_terms
 from circform.fast.kernels_sparse import table_terms
 from circform.fast.trig import FASTMATH, sincos_array, wrap_angle
 
@@ -41,8 +47,9 @@ def _sincos_parallel(theta, s, c) -> None:
 
 
 @njit(**_OPTS)
-def _evaluate(px, py, th, s, c, om, co, sum_c, sum_s, graph, prm, flags, parallel) -> int:
-    """Saturated ``omega`` (into ``om``), ``sin``/``cos`` of ``th``; returns coincident slots."""
+def _evaluate(px, py, th, s, c, om, co, sum_c, sum_s, graph, lanes, prm, flags, parallel):
+    """Saturated ``omega`` into ``om``, ``sin``/``cos`` of ``th`` into ``s``/``c``, coincident
+    neighbours per robot and lane into ``co``; all flat ``(N * lanes,)``."""
     kind, table, size, ti, tj, index, sums, counts = graph
     avoid = flags[0]
     limit = flags[1]
@@ -50,151 +57,170 @@ def _evaluate(px, py, th, s, c, om, co, sum_c, sum_s, graph, prm, flags, paralle
         _sincos_parallel(th, s, c)
     else:
         sincos_array(th, s, c)
-    if kind == COMPLETE:
-        total = complete_terms(
+    if lanes > 1:
+        m = px.shape[0] // lanes
+        shape = (m, lanes)
+        lanes_terms(
+            px.reshape(shape), py.reshape(shape), s.reshape(shape), c.reshape(shape),
+            kind == COMPLETE, table, avoid, prm[3],
+            sum_c.reshape(shape), sum_s.reshape(shape), co.reshape(shape),
+        )  # fmt: skip
+    elif kind == COMPLETE:
+        complete_terms(
             px, py, s, c, avoid, prm[3], parallel, size, ti, tj, index, sums, counts,
             sum_c, sum_s, co,
         )  # fmt: skip
     else:
-        total = table_terms(px, py, s, c, table, avoid, prm[3], parallel, sum_c, sum_s, co)
+        table_terms(px, py, s, c, table, avoid, prm[3], parallel, sum_c, sum_s, co)
     omega0 = prm[0]
     gain = prm[1]
     kappa_s = prm[2]
     omega_max = prm[6]
-    for i in range(px.shape[0]):
-        w = omega0 + gain * sum_c[i]
+    for q in range(px.shape[0]):
+        w = omega0 + gain * sum_c[q]
         if avoid:
-            w += kappa_s * sum_s[i]
+            w += kappa_s * sum_s[q]
         if limit:
             w = min(max(w, -omega_max), omega_max)
-        om[i] = w
-    return total
+        om[q] = w
+
+
+@njit(**_OPTS)
+def _count(co, lanes, times, coincident) -> None:
+    for i in range(co.shape[0] // lanes):
+        for lane in range(lanes):
+            coincident[lane] += times * co[i * lanes + lane]
 
 
 @njit(**_OPTS)
 def _all_finite(px, py, th) -> bool:
-    for i in range(px.shape[0]):
-        if not (math.isfinite(px[i]) and math.isfinite(py[i]) and math.isfinite(th[i])):
+    for q in range(px.shape[0]):
+        if not (math.isfinite(px[q]) and math.isfinite(py[q]) and math.isfinite(th[q])):
             return False
     return True
 
 
 @njit(**_OPTS)
-def run_trial(x0, graph, deg, prm, flags, rk4, control_every, n_steps, rec, parallel, xs, oms, vis):
-    """Run one trial from ``x0`` ``(N, 3)``; fill ``xs (T, N, 3)``, ``oms``, ``vis`` ``(T, N)``.
+def run_chunk(x0, graph, deg, prm, flags, rk4, control_every, n_steps, rec, parallel, out):
+    """Run ``L`` trials side by side from ``x0`` ``(N, L, 3)``.
 
-    Returns ``(coincident_events, failed_step)``, ``failed_step = -1`` when every state stayed
+    Fills ``xs (T, N, L, 3)``, ``oms (T, N, L)``, ``vis (T, N, L)`` of ``out`` and returns
+    ``(coincident_events (L,), failed_step)``; ``failed_step = -1`` when every state stayed
     finite, else the first step whose state was not.
     """
+    xs, oms, vis = out
     n = x0.shape[0]
-    px = x0[:, 0].copy()
-    py = x0[:, 1].copy()
-    th = x0[:, 2].copy()
-    s = np.empty(n)
-    c = np.empty(n)
-    om = np.zeros(n)
-    co = np.zeros(n, dtype=np.int64)
-    sum_c = np.empty(n)
-    sum_s = np.empty(n)
+    lanes = x0.shape[1]
+    m = n * lanes
+    px = x0[:, :, 0].copy().reshape(m)
+    py = x0[:, :, 1].copy().reshape(m)
+    th = x0[:, :, 2].copy().reshape(m)
+    s = np.empty(m)
+    c = np.empty(m)
+    om = np.zeros(m)
+    co = np.zeros(m, dtype=np.int64)
+    sum_c = np.empty(m)
+    sum_s = np.empty(m)
     # stage state and RK4 accumulators (rk4), or arc scratch (sampled)
-    sx = np.empty(n)
-    sy = np.empty(n)
-    st = np.empty(n)
-    ax = np.empty(n)
-    ay = np.empty(n)
-    at = np.empty(n)
+    sx = np.empty(m)
+    sy = np.empty(m)
+    st = np.empty(m)
+    ax = np.empty(m)
+    ay = np.empty(m)
+    at = np.empty(m)
+    coincident = np.zeros(lanes, dtype=np.int64)
     v = prm[4]
     dt = prm[5]
     h = 0.5 * dt
-    coincident = 0
     slot = 0
     for k in range(n_steps + 1):
         is_rec = slot < rec.shape[0] and k == rec[slot]
-        if rk4:
-            if is_rec or k < n_steps:
-                hits = _evaluate(
-                    px, py, th, s, c, om, co, sum_c, sum_s, graph, prm, flags, parallel
-                )
-                coincident += 2 * hits if (is_rec and k < n_steps) else hits
-        elif k % control_every == 0:
-            coincident += _evaluate(
-                px, py, th, s, c, om, co, sum_c, sum_s, graph, prm, flags, parallel
-            )
+        if (rk4 and (is_rec or k < n_steps)) or (not rk4 and k % control_every == 0):
+            _evaluate(px, py, th, s, c, om, co, sum_c, sum_s, graph, lanes, prm, flags, parallel)
+            _count(co, lanes, 2 if (rk4 and is_rec and k < n_steps) else 1, coincident)
         if is_rec:
-            for i in range(n):
-                xs[slot, i, 0] = px[i]
-                xs[slot, i, 1] = py[i]
-                xs[slot, i, 2] = th[i]
-                oms[slot, i] = om[i]
-                vis[slot, i] = deg[i] - co[i]
+            xr = xs[slot].reshape((m, 3))
+            omr = oms[slot].reshape(m)
+            visr = vis[slot].reshape(m)
+            for q in range(m):
+                xr[q, 0] = px[q]
+                xr[q, 1] = py[q]
+                xr[q, 2] = th[q]
+                omr[q] = om[q]
+                visr[q] = deg[q // lanes] - co[q]
             slot += 1
         if k == n_steps:
             break
         if rk4:
-            for i in range(n):
-                kx = v * c[i]
-                ky = v * s[i]
-                ax[i] = kx
-                ay[i] = ky
-                at[i] = om[i]
-                sx[i] = px[i] + h * kx
-                sy[i] = py[i] + h * ky
-                st[i] = th[i] + h * om[i]
+            for q in range(m):
+                kx = v * c[q]
+                ky = v * s[q]
+                ax[q] = kx
+                ay[q] = ky
+                at[q] = om[q]
+                sx[q] = px[q] + h * kx
+                sy[q] = py[q] + h * ky
+                st[q] = th[q] + h * om[q]
             for stage in range(3):
-                coincident += _evaluate(
-                    sx, sy, st, s, c, om, co, sum_c, sum_s, graph, prm, flags, parallel
+                _evaluate(
+                    sx, sy, st, s, c, om, co, sum_c, sum_s, graph, lanes, prm, flags, parallel
                 )
+                _count(co, lanes, 1, coincident)
                 step = h if stage == 0 else dt
                 weight = 2.0 if stage < 2 else 1.0
-                for i in range(n):
-                    kx = v * c[i]
-                    ky = v * s[i]
-                    ax[i] += weight * kx
-                    ay[i] += weight * ky
-                    at[i] += weight * om[i]
-                    sx[i] = px[i] + step * kx
-                    sy[i] = py[i] + step * ky
-                    st[i] = th[i] + step * om[i]
+                for q in range(m):
+                    kx = v * c[q]
+                    ky = v * s[q]
+                    ax[q] += weight * kx
+                    ay[q] += weight * ky
+                    at[q] += weight * om[q]
+                    sx[q] = px[q] + step * kx
+                    sy[q] = py[q] + step * ky
+                    st[q] = th[q] + step * om[q]
             sixth = dt / 6.0
-            for i in range(n):
-                px[i] = px[i] + sixth * ax[i]
-                py[i] = py[i] + sixth * ay[i]
-                th[i] = wrap_angle(th[i] + sixth * at[i])
+            for q in range(m):
+                px[q] = px[q] + sixth * ax[q]
+                py[q] = py[q] + sixth * ay[q]
+                th[q] = wrap_angle(th[q] + sixth * at[q])
         else:
-            for i in range(n):
-                half = 0.5 * (om[i] * dt)
-                sx[i] = half
-                st[i] = th[i] + half
+            for q in range(m):
+                half = 0.5 * (om[q] * dt)
+                sx[q] = half
+                st[q] = th[q] + half
             sincos_array(sx, ax, ay)  # ax = sin(half)
             sincos_array(st, s, c)  # s, c of the chord heading
-            for i in range(n):
-                a = om[i] * dt
+            for q in range(m):
+                a = om[q] * dt
                 half = 0.5 * a
                 if abs(a) < ARC_SMALL_TURN:
                     factor = 1.0 - half * half / 6.0
                 else:
-                    factor = ax[i] / half
+                    factor = ax[q] / half
                 chord = v * dt * factor
-                px[i] = px[i] + chord * c[i]
-                py[i] = py[i] + chord * s[i]
-                th[i] = wrap_angle(th[i] + a)
+                px[q] = px[q] + chord * c[q]
+                py[q] = py[q] + chord * s[q]
+                th[q] = wrap_angle(th[q] + a)
         if not _all_finite(px, py, th):
             return coincident, k + 1
     return coincident, -1
 
 
 @njit(parallel=True, **_OPTS)
-def run_trials(x0s, graph, deg, prm, flags, rk4, control_every, n_steps, rec, xs, oms, vis, out):
-    """Trials in parallel, each by a serial :func:`run_trial`; ``out[b] = (coincident, failed)``.
+def run_chunks(x0s, graph, deg, prm, flags, rk4, control_every, n_steps, rec, out, status):
+    """Chunks ``x0s (C, N, L, 3)`` in parallel, each by a serial :func:`run_chunk`.
 
+    ``out`` holds ``(C, T, N, L, ...)`` records; ``status[c] = (coincident (L,), failed)``.
     A trial's numbers depend only on its own inputs, never on the thread that ran it.
     """
+    xs, oms, vis = out
     kind, table, size, ti, tj, index, sums, counts = graph
+    lanes = x0s.shape[2]
     for b in prange(x0s.shape[0]):
         own = (kind, table, size, ti, tj, index, np.zeros_like(sums), np.zeros_like(counts))
-        hits, failed = run_trial(
+        hits, failed = run_chunk(
             x0s[b], own, deg, prm, flags, rk4, control_every, n_steps, rec, False,
-            xs[b], oms[b], vis[b],
+            (xs[b], oms[b], vis[b]),
         )  # fmt: skip
-        out[b, 0] = hits
-        out[b, 1] = failed
+        for lane in range(lanes):
+            status[b, lane] = hits[lane]
+        status[b, lanes] = failed
