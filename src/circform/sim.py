@@ -68,21 +68,37 @@ def check_states(x0: Any, graph: Graph | None = None, *, field: str = "x0") -> n
 
 
 def _check_not_coincident(x: np.ndarray, field: str) -> None:
-    # sort-free O(B N log N) check would need a KD-tree; chunk the O(N^2) test to bound memory
-    n = x.shape[1]
-    chunk = max(1, 2_000_000 // max(n, 1))
-    for b in range(x.shape[0]):
+    # all pairs of many small trials at once; a KD-tree (O(N log N) time, O(N) memory) for a
+    # large swarm, so that a ring of a million robots can be validated at all
+    batch, n = x.shape[0], x.shape[1]
+    if n <= 64:
+        step = max(1, 2_000_000 // (n * n))
+        for start in range(0, batch, step):
+            xy = x[start : start + step, :, :2]
+            d = np.linalg.norm(xy[:, :, None, :] - xy[:, None, :, :], axis=-1)
+            d[:, np.arange(n), np.arange(n)] = np.inf
+            hits = np.argwhere(d < COINCIDENT_DISTANCE)
+            if len(hits):
+                _refuse_coincident(x, field, start + hits[0, 0], hits[0, 1], hits[0, 2])
+        return
+    from scipy.spatial import cKDTree
+
+    for b in range(batch):
         xy = x[b, :, :2]
-        for start in range(0, n, chunk):
-            d = np.linalg.norm(xy[start : start + chunk, None, :] - xy[None, :, :], axis=-1)
-            rows = np.arange(start, min(start + chunk, n))
-            d[rows - start, rows] = np.inf
-            if (d < COINCIDENT_DISTANCE).any():
-                i, j = np.argwhere(d < COINCIDENT_DISTANCE)[0]
-                raise StateError(
-                    f"{field}[{b}]: robots {rows[i]} and {j} start at the same point "
-                    f"{xy[rows[i]].tolist()}; bearings between them are undefined"
-                )
+        pairs = np.sort(cKDTree(xy).query_pairs(COINCIDENT_DISTANCE, output_type="ndarray"), 1)
+        pairs = pairs[
+            np.linalg.norm(xy[pairs[:, 0]] - xy[pairs[:, 1]], axis=-1) < COINCIDENT_DISTANCE
+        ]
+        if len(pairs):
+            i, j = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))][0]
+            _refuse_coincident(x, field, b, i, j)
+
+
+def _refuse_coincident(x: np.ndarray, field: str, b: int, i: int, j: int) -> None:
+    raise StateError(
+        f"{field}[{b}]: robots {i} and {j} start at the same point "
+        f"{x[b, i, :2].tolist()}; bearings between them are undefined"
+    )
 
 
 def random_initial_states(

@@ -29,7 +29,7 @@ from circform.dynamics import ARC_SMALL_TURN
 from circform.fast.kernels_complete import complete_terms
 from circform.fast.kernels_lanes import lanes_terms
 from circform.fast.kernels_sparse import table_terms
-from circform.fast.trig import FASTMATH, sincos_array, wrap_angle
+from circform.fast.trig import FASTMATH, sincos_array, wrap_array
 
 COMPLETE = 0
 TABLE = 1
@@ -94,10 +94,10 @@ def _count(co, lanes, times, coincident) -> None:
 
 @njit(**_OPTS)
 def _all_finite(px, py, th) -> bool:
-    for q in range(px.shape[0]):
-        if not (math.isfinite(px[q]) and math.isfinite(py[q]) and math.isfinite(th[q])):
-            return False
-    return True
+    ok = True
+    for q in range(px.shape[0]):  # NaN compares false: vectorisable, no early exit
+        ok &= (abs(px[q]) < math.inf) & (abs(py[q]) < math.inf) & (abs(th[q]) < math.inf)
+    return ok
 
 
 @njit(**_OPTS)
@@ -181,7 +181,8 @@ def run_chunk(x0, graph, deg, prm, flags, rk4, control_every, n_steps, rec, para
             for q in range(m):
                 px[q] = px[q] + sixth * ax[q]
                 py[q] = py[q] + sixth * ay[q]
-                th[q] = wrap_angle(th[q] + sixth * at[q])
+                th[q] = th[q] + sixth * at[q]
+            wrap_array(th)
         else:
             for q in range(m):
                 half = 0.5 * (om[q] * dt)
@@ -199,7 +200,8 @@ def run_chunk(x0, graph, deg, prm, flags, rk4, control_every, n_steps, rec, para
                 chord = v * dt * factor
                 px[q] = px[q] + chord * c[q]
                 py[q] = py[q] + chord * s[q]
-                th[q] = wrap_angle(th[q] + a)
+                th[q] = th[q] + a
+            wrap_array(th)
         if not _all_finite(px, py, th):
             return coincident, k + 1
     return coincident, -1

@@ -14,7 +14,7 @@ from circform.fast.backend import graph_arrays
 from circform.fast.kernels_complete import complete_terms
 from circform.fast.kernels_sparse import table_terms
 from circform.fast.loops import COMPLETE
-from circform.fast.trig import FASTMATH, sincos_array, wrap_angle
+from circform.fast.trig import FASTMATH, sincos_array, wrap_array
 from circform.graphs import Graph
 
 _OPTS = {"cache": True, "fastmath": FASTMATH, "error_model": "numpy"}
@@ -42,14 +42,19 @@ def _u(psi, kappa, graph, zx, zy, vx, vy, sum_c, sum_s, co, u) -> None:
 def _run_one(psi0, graph, kappa, dt, n_steps, rec, psis, us) -> None:
     n = psi0.shape[0]
     psi = psi0.copy()
-    scratch = [np.empty(n) for _ in range(6)]
+    zx = np.empty(n)
+    zy = np.empty(n)
+    vx = np.empty(n)
+    vy = np.empty(n)
+    sum_c = np.empty(n)
+    sum_s = np.empty(n)
     co = np.zeros(n, dtype=np.int64)
     u = np.empty(n)
     stage = np.empty(n)
     acc = np.empty(n)
     slot = 0
     for k in range(n_steps + 1):
-        _u(psi, kappa, graph, *scratch, co, u)
+        _u(psi, kappa, graph, zx, zy, vx, vy, sum_c, sum_s, co, u)
         if slot < rec.shape[0] and k == rec[slot]:
             psis[slot] = psi
             us[slot] = u
@@ -60,14 +65,15 @@ def _run_one(psi0, graph, kappa, dt, n_steps, rec, psis, us) -> None:
             acc[i] = u[i]
             stage[i] = psi[i] + 0.5 * dt * u[i]
         for s in range(3):
-            _u(stage, kappa, graph, *scratch, co, u)
+            _u(stage, kappa, graph, zx, zy, vx, vy, sum_c, sum_s, co, u)
             step = 0.5 * dt if s == 0 else dt
             weight = 2.0 if s < 2 else 1.0
             for i in range(n):
                 acc[i] += weight * u[i]
                 stage[i] = psi[i] + step * u[i]
         for i in range(n):
-            psi[i] = wrap_angle(psi[i] + dt / 6.0 * acc[i])
+            psi[i] = psi[i] + dt / 6.0 * acc[i]
+        wrap_array(psi)
 
 
 @njit(parallel=True, **_OPTS)

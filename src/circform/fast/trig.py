@@ -15,7 +15,13 @@ import numpy as np
 from numba import njit
 
 FASTMATH = {"contract", "reassoc", "nsz", "arcp"}
-"""LLVM flags of every kernel: reassociation and FMA contraction, but NaN and inf keep meaning."""
+"""LLVM flags of the kernels: reassociation (vectorised sums) and FMA contraction; NaN and inf
+keep their meaning."""
+EXACT_MATH = {"contract", "nsz", "arcp"}
+"""Flags of this module's array functions: no reassociation, which would fold the three-part
+``pi/2`` of the reduction back into one constant (and ``(a + pi) - pi`` into ``a``). The scalar
+helpers are inlined (so that loops vectorise) and take the flags of the function they are
+inlined into: call them only from functions with these flags, i.e. from this module."""
 
 _TWO_OVER_PI = 0.6366197723675814
 _PIO2_1 = 1.570796325802803
@@ -23,9 +29,10 @@ _PIO2_2 = 9.920935791635221e-10
 _PIO2_3 = 5.170182981794105e-19
 REDUCTION_LIMIT = 1e5
 _TWO_PI = 2.0 * math.pi
+_INV_TWO_PI = 1.0 / _TWO_PI
 
 
-@njit(cache=True, fastmath=FASTMATH, inline="always")
+@njit(cache=True, fastmath=EXACT_MATH, inline="always")
 def sincos(x: float) -> tuple[float, float]:
     """``(sin(x), cos(x))`` for ``|x| < REDUCTION_LIMIT``, about 1 ulp, branch-free."""
     k = math.floor(x * _TWO_OVER_PI + 0.5)
@@ -58,7 +65,7 @@ def sincos(x: float) -> tuple[float, float]:
     return s, c
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, fastmath=EXACT_MATH)
 def sincos_array(theta: np.ndarray, s: np.ndarray, c: np.ndarray) -> None:
     """``s[:] = sin(theta)``, ``c[:] = cos(theta)`` over flat arrays (vectorised, then fix-up)."""
     n = theta.shape[0]
@@ -75,7 +82,7 @@ def sincos_array(theta: np.ndarray, s: np.ndarray, c: np.ndarray) -> None:
                 c[i] = math.cos(theta[i])
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, fastmath=EXACT_MATH)
 def sincos_scalar(x: float) -> tuple[float, float]:
     """:func:`sincos` with the libm fall-back for large or non-finite ``x``."""
     if abs(x) < REDUCTION_LIMIT:
@@ -83,8 +90,27 @@ def sincos_scalar(x: float) -> tuple[float, float]:
     return math.sin(x), math.cos(x)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, fastmath=EXACT_MATH, inline="always")
 def wrap_angle(a: float) -> float:
-    """Exactly :func:`circform.angles.wrap`: ``mod(a + pi, 2 pi) - pi`` with ``-pi -> pi``."""
-    w = (a + math.pi) % _TWO_PI - math.pi
+    """:func:`circform.angles.wrap`, ``mod(a + pi, 2 pi) - pi`` with ``-pi -> pi``, without fmod.
+
+    For ``a + pi`` in ``[-2 pi, 4 pi)`` (every heading after one step) the subtraction of
+    ``k * 2 pi`` is exact (``k = 0, 1``, Sterbenz) or the same rounded addition NumPy does
+    (``k = -1``), so the result is NumPy's to the bit; farther out it is within an ulp of it.
+    """
+    y = a + math.pi
+    k = math.floor(y * _INV_TWO_PI)
+    w = y - k * _TWO_PI
+    if w < 0.0:
+        w += _TWO_PI
+    elif w >= _TWO_PI:
+        w -= _TWO_PI
+    w -= math.pi
     return math.pi if w == -math.pi else w
+
+
+@njit(cache=True, fastmath=EXACT_MATH)
+def wrap_array(a: np.ndarray) -> None:
+    """``a[:] = wrap(a)`` in place (see :func:`wrap_angle`)."""
+    for i in range(a.shape[0]):
+        a[i] = wrap_angle(a[i])
