@@ -40,10 +40,11 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
+from plain_python import run_plain  # noqa: E402
+
 import circform as cf  # noqa: E402
 from circform.fast import backend as fast  # noqa: E402
 from circform.sim import make_problem, run_numpy  # noqa: E402
-from plain_python import run_plain  # noqa: E402
 
 OMEGA0, KAPPA, V, DT = 1.0, 0.1, 1.0, 0.01
 LAW17 = cf.BearingOnlyLaw(OMEGA0, KAPPA)
@@ -51,7 +52,7 @@ LAW21 = cf.BearingAvoidanceLaw(OMEGA0, KAPPA, 0.05, 1.0)
 
 
 def load() -> str:
-    return "load %.2f" % os.getloadavg()[0]
+    return f"load {os.getloadavg()[0]:.2f}"
 
 
 def problem(x0, graph, law, steps, integrator="rk4"):

@@ -179,6 +179,7 @@ def test_same_run_whatever_the_thread_count_and_driver(kind):
         numba.set_num_threads(before)
     for other in runs[1:]:
         assert other.equals(runs[0])  # bit for bit
+    assert_same_run(runs[0], run_numpy(problem), tol=1e-11)
 
 
 def test_batched_trials_equal_single_trials_bit_for_bit():

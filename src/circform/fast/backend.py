@@ -27,6 +27,7 @@ from circform.dynamics import OmegaLimit
 from circform.fast.kernels_complete import TilePlan
 from circform.fast.kernels_lanes import LANES
 from circform.fast.loops import COMPLETE, TABLE, run_chunk, run_chunks
+from circform.fast.loops_sparse import run_table_parallel
 from circform.laws import BearingAvoidanceLaw, BearingOnlyLaw
 from circform.progress import Progress
 from circform.sensing import IdealSensor
@@ -155,10 +156,16 @@ def run(problem, *, parallel: bool | None = None) -> Trajectory | None:
             coincident = np.zeros(batch, dtype=np.int64)
             failed = False
             for b in range(batch):
-                hits, step = run_chunk(
-                    x0[b][:, None, :], graph, *common, True, tuple(a[b] for a in one_lane)
-                )
-                coincident[b] = hits[0]
+                if graph[0] == TABLE:
+                    hits, step = run_table_parallel(
+                        x0[b], graph[1], *common, (xs[b], oms[b], vis[b])
+                    )
+                else:
+                    hits, step = run_chunk(
+                        x0[b][:, None, :], graph, *common, True, tuple(a[b] for a in one_lane)
+                    )
+                    hits = hits[0]
+                coincident[b] = hits
                 failed |= step >= 0
                 progress.update(b + 1)
         else:

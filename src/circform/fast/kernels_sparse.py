@@ -23,29 +23,33 @@ _OPTS = {"cache": True, "fastmath": FASTMATH, "error_model": "numpy"}
 
 
 @njit(**_OPTS)
-def _table_block(px, py, s, c, table, avoid, d0, lo, hi, out_c, out_s, out_co) -> None:
-    for i in range(lo, hi):
-        out_c[i] = 0.0
-        out_s[i] = 0.0
-        out_co[i] = 0
+def table_block(px, py, s, c, table, avoid, d0, lo, hi, out_c, out_s, out_co) -> None:
+    """Slot sums of robots ``lo:hi``; ``s, c, out_*`` are indexed from ``lo`` (block-local
+    buffers or slices), ``px, py`` by robot."""
+    m = hi - lo
+    for r in range(m):
+        out_c[r] = 0.0
+        out_s[r] = 0.0
+        out_co[r] = 0
     for k in range(table.shape[1]):
-        for i in range(lo, hi):
+        for r in range(m):
+            i = lo + r
             j = table[i, k]
             used = j >= 0
             jj = j if used else i
             dx = px[jj] - px[i]
             dy = py[jj] - py[i]
-            r = math.sqrt(dx * dx + dy * dy)
-            close = used and r < _EPS
-            inv = 1.0 / r
+            dist = math.sqrt(dx * dx + dy * dy)
+            close = used and dist < _EPS
+            inv = 1.0 / dist
             inv = inv if (used and not close) else 0.0
             qx = dx * inv
             qy = dy * inv
-            out_c[i] += c[i] * qx + s[i] * qy
+            out_c[r] += c[r] * qx + s[r] * qy
             if avoid:
                 mu = inv - d0 * inv * inv
-                out_s[i] += mu * (c[i] * qy - s[i] * qx)
-            out_co[i] += close
+                out_s[r] += mu * (c[r] * qy - s[r] * qx)
+            out_co[r] += close
 
 
 @njit(parallel=True, **_OPTS)
@@ -54,7 +58,11 @@ def _table_parallel(px, py, s, c, table, avoid, d0, out_c, out_s, out_co) -> Non
     blocks = -(-n // BLOCK)
     for b in prange(blocks):
         lo = b * BLOCK
-        _table_block(px, py, s, c, table, avoid, d0, lo, min(n, lo + BLOCK), out_c, out_s, out_co)
+        hi = min(n, lo + BLOCK)
+        table_block(
+            px, py, s[lo:hi], c[lo:hi], table, avoid, d0, lo, hi,
+            out_c[lo:hi], out_s[lo:hi], out_co[lo:hi],
+        )  # fmt: skip
 
 
 @njit(**_OPTS)
@@ -64,7 +72,7 @@ def table_terms(px, py, s, c, table, avoid, d0, parallel, out_c, out_s, out_co) 
     if parallel:
         _table_parallel(px, py, s, c, table, avoid, d0, out_c, out_s, out_co)
     else:
-        _table_block(px, py, s, c, table, avoid, d0, 0, n, out_c, out_s, out_co)
+        table_block(px, py, s, c, table, avoid, d0, 0, n, out_c, out_s, out_co)
     total = 0
     for i in range(n):
         total += out_co[i]
