@@ -19,9 +19,11 @@ from numba import njit
 from circform.fast.trig import FASTMATH
 from circform.sensing import COINCIDENT_DISTANCE
 
-LANES = 16
-"""Trials per chunk: two AVX-512 registers of float64; the lane loop's trip count is read from
-the array shape so that LLVM vectorises it instead of unrolling it into scalar code."""
+LANES = 32
+"""Trials per chunk. The lane loop's trip count is read from the array shape, so that LLVM
+vectorises it (a constant 8 got unrolled into scalar code); per-row alias checks are amortised
+over the chunk: on W2 (N = 5) 16 lanes gave 5,600 trials/s per core, 32 gave 8,400, 64 gave
+9,600 (sampled), and 32 keeps a lone trial cheap."""
 
 _EPS = COINCIDENT_DISTANCE
 _OPTS = {"cache": True, "fastmath": FASTMATH, "error_model": "numpy"}
