@@ -115,10 +115,12 @@ def w1(table, n, law, repeat, ref_steps, py_steps, steps=None, label="W1"):
     steps = steps or max(2, min(200, int(4e8 // (n * n))))
     graph = cf.complete(n)
     terms = 4 * n * (n - 1)
-    t_fast = median_time(lambda: fast.run(problem(x0, graph, law, steps)), repeat) / steps
+    p_fast = problem(x0, graph, law, steps)
+    t_fast = median_time(lambda: fast.run(p_fast), repeat) / steps
     t_ref = None
     if ref_steps:
-        t_ref = median_time(lambda: run_numpy(problem(x0, graph, law, ref_steps)), 1) / ref_steps
+        p_ref = problem(x0, graph, law, ref_steps)
+        t_ref = median_time(lambda: run_numpy(p_ref), 1) / ref_steps
     t_py = None
     if py_steps:
         pose = x0[0].tolist()
@@ -140,12 +142,12 @@ def w2(table, batch, law, integrator, repeat, ref_steps, py_trials, steps=2000):
     rng = np.random.default_rng(batch)
     x0 = swarm(5, rng, batch)
     graph = cf.complete(5)
-    t_fast = median_time(lambda: fast.run(problem(x0, graph, law, steps, integrator)), repeat)
+    p_fast = problem(x0, graph, law, steps, integrator)
+    t_fast = median_time(lambda: fast.run(p_fast), repeat)
     t_ref = None
     if ref_steps:
-        t_ref = median_time(
-            lambda: run_numpy(problem(x0, graph, law, ref_steps, integrator)), 1
-        ) * (steps / ref_steps)
+        p_ref = problem(x0, graph, law, ref_steps, integrator)
+        t_ref = median_time(lambda: run_numpy(p_ref), 1) * (steps / ref_steps)
     t_py = None
     if py_trials:
         t_py = median_time(

@@ -7,8 +7,8 @@ sensors, custom actuators, other laws), so that :func:`circform.sim.simulate` wi
 
 Threads by size: a parallel launch costs microseconds, more than a whole step of five robots.
 
-- small trials (``N <= LANES_MAX_ROBOTS``): ``LANES`` trials side by side in SIMD lanes, chunks
-  of them spread over threads, each chunk's loop serial (even for one trial: one launch per run);
+- small trials (``N <= LANES_MAX_ROBOTS``): up to ``LANES`` trials side by side in SIMD lanes,
+  chunks of them spread over threads, each chunk's loop serial (one launch per run);
 - one large swarm: the pair sums of each evaluation are split over threads (tiles for the
   complete graph, robot blocks for a neighbour table);
 - otherwise: one serial call.
@@ -135,18 +135,19 @@ def run(problem, *, parallel: bool | None = None) -> Trajectory | None:
     common = (deg, prm, flags, rk4, p.control_every, p.n_steps, rec)
     progress = Progress(batch, enabled=p.progress, label="simulate", unit="trials")
     if n <= LANES_MAX_ROBOTS and not split:
-        chunks = _lane_chunks(x0, LANES)
+        lanes = LANES  # fixed, even for one trial: a trial's bits must not depend on B
+        chunks = _lane_chunks(x0, lanes)
         c_count = chunks.shape[0]
         out = (
-            np.empty((c_count, t_count, n, LANES, 3)),
-            np.empty((c_count, t_count, n, LANES)),
-            np.empty((c_count, t_count, n, LANES), dtype=np.int32),
+            np.empty((c_count, t_count, n, lanes, 3)),
+            np.empty((c_count, t_count, n, lanes)),
+            np.empty((c_count, t_count, n, lanes), dtype=np.int32),
         )
-        status = np.zeros((c_count, LANES + 1), dtype=np.int64)
+        status = np.zeros((c_count, lanes + 1), dtype=np.int64)
         run_chunks(chunks, graph, *common, out, status)
         xs, oms, vis = (_from_lanes(a, batch) for a in out)
-        coincident = status[:, :LANES].reshape(-1)[:batch].copy()
-        failed = bool((status[:, LANES] >= 0).any())
+        coincident = status[:, :lanes].reshape(-1)[:batch].copy()
+        failed = bool((status[:, lanes] >= 0).any())
     else:
         xs = np.empty((batch, t_count, n, 3))
         oms = np.empty((batch, t_count, n))
