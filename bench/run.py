@@ -184,21 +184,29 @@ def ring_case(table, n, integrator, repeat, steps, ref_steps):
 
 
 def peak_memory_mb(kind: str, n: int, steps: int) -> tuple[float, float]:
-    """Peak RSS (MB) of a fresh process stepping ``n`` robots, and its rise over the baseline
-    after imports and compilation (a warm-up run on a small swarm)."""
+    """Peak RSS (MB) of a fresh process while it steps ``n`` robots, and the peak's rise over
+    the RSS just before (after imports and a warm-up run that loads or compiles the kernels).
+
+    The kernel's own peak is isolated by resetting the kernel's high-water mark
+    (``/proc/self/clear_refs``) after the warm-up and reading ``VmHWM`` after the run.
+    """
     code = f"""
-import resource, sys, json
+import json, re, sys
 sys.path.insert(0, {str(HERE)!r})
 from run import *
-def rss():
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+def status(key):
+    text = open("/proc/self/status").read()
+    return int(re.search(key + r":\\s+(\\d+) kB", text).group(1)) / 1024
 graph = cf.complete if {kind!r} == "complete" else cf.ring
 make = (lambda n: swarm(n, np.random.default_rng(0))) if {kind!r} == "complete" else (
     lambda n: ring_states(n, np.random.default_rng(0)))
 fast.run(problem(make(600), graph(600), LAW17, 2))
-base = rss()
-fast.run(problem(make({n}), graph({n}), LAW17, {steps}))
-print(json.dumps([rss(), rss() - base]))
+p = problem(make({n}), graph({n}), LAW17, {steps})
+with open("/proc/self/clear_refs", "w") as fh:
+    fh.write("5")
+before = status("VmRSS")
+fast.run(p)
+print(json.dumps([status("VmHWM"), status("VmHWM") - before]))
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     return tuple(json.loads(out.stdout.strip().splitlines()[-1]))
@@ -250,8 +258,8 @@ def main(argv=None) -> int:
             scaling["ring"].append((n, ring_case(table, n, "rk4", repeat, steps, 0)))
         for kind, n in (("complete", 10_000), ("ring", 1_000_000)):
             peak, rise = peak_memory_mb(kind, n, 3)
-            print(f"peak memory, {kind} N={n}, 3 rk4 steps: {peak:.0f} MB process peak RSS, "
-                  f"{rise:.0f} MB above the warmed-up process ({load()})")  # fmt: skip
+            print(f"peak memory, {kind} N={n}, 3 rk4 steps: {peak:.0f} MB peak RSS of the process "
+                  f"while stepping, {rise:.1f} MB above its RSS before the run ({load()})")  # fmt: skip
         if args.plot:
             from scaling_plot import plot_scaling
 

@@ -91,15 +91,16 @@ def _run_child(code: str) -> dict:
 
 def test_ring_of_100k_robots_never_allocates_n_by_n():
     """Peak RSS of stepping a 10^5 ring stays O(N): an N x N float64 array would be 80 GB, an
-    N x N bool 10 GB; the run's rise over the warmed-up process must stay below 60 bytes per
-    robot per sample kept plus O(N) work arrays (here: < 100 MB)."""
+    N x N bool 10 GB. The process's high-water mark is reset after the warm-up (Linux
+    ``clear_refs``), so the rise measured is this run's own: records (2 samples) plus O(N) work
+    arrays, well below 100 MB (~1 kB per robot)."""
     result = _run_child(
-        """
-        import json, resource
+        r"""
+        import json, re
         import numpy as np
         import circform as cf
-        def rss():
-            return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+        def status(key):  # bytes
+            return int(re.search(key + r":\s+(\d+) kB", open("/proc/self/status").read())[1]) * 1024
         def ring_run(n, integrator):
             phase = np.linspace(0, 2 * np.pi, n, endpoint=False)
             r = n / (2 * np.pi)
@@ -108,9 +109,11 @@ def test_ring_of_100k_robots_never_allocates_n_by_n():
                                v=1.0, dt=0.01, t_final=0.03, integrator=integrator, record_every=3)
         for integrator in ("rk4", "sampled"):
             ring_run(1000, integrator)  # compile / load the cache, warm the allocator
-        base = rss()
+        with open("/proc/self/clear_refs", "w") as fh:
+            fh.write("5")  # reset the high-water mark: measure this run's peak only
+        base = status("VmRSS")
         runs = [ring_run(100_000, integrator) for integrator in ("rk4", "sampled")]
-        print(json.dumps({"rise": rss() - base, "n_visible": int(runs[0].n_visible.min()),
+        print(json.dumps({"rise": status("VmHWM") - base, "n_visible": int(runs[0].n_visible.min()),
                           "finite": bool(all(np.isfinite(t.x).all() for t in runs))}))
         """
     )

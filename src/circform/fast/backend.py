@@ -24,10 +24,10 @@ import time
 import numpy as np
 
 from circform.dynamics import OmegaLimit
+from circform.fast.drive_parallel import run_parallel
 from circform.fast.kernels_complete import TilePlan
 from circform.fast.kernels_lanes import LANES
-from circform.fast.loops import COMPLETE, TABLE, run_chunk, run_chunks
-from circform.fast.loops_sparse import run_table_parallel
+from circform.fast.loops import COMPLETE, TABLE, run_chunks
 from circform.laws import BearingAvoidanceLaw, BearingOnlyLaw
 from circform.progress import Progress
 from circform.sensing import IdealSensor
@@ -152,25 +152,17 @@ def run(problem, *, parallel: bool | None = None) -> Trajectory | None:
         xs = np.empty((batch, t_count, n, 3))
         oms = np.empty((batch, t_count, n))
         vis = np.zeros((batch, t_count, n), dtype=np.int32)
-        one_lane = (xs[:, :, :, None, :], oms[:, :, :, None], vis[:, :, :, None])
         if split:
             coincident = np.zeros(batch, dtype=np.int64)
             failed = False
             for b in range(batch):
-                if graph[0] == TABLE:
-                    hits, step = run_table_parallel(
-                        x0[b], graph[1], *common, (xs[b], oms[b], vis[b])
-                    )
-                else:
-                    hits, step = run_chunk(
-                        x0[b][:, None, :], graph, *common, True, tuple(a[b] for a in one_lane)
-                    )
-                    hits = hits[0]
+                hits, step = run_parallel(x0[b], graph, *common, (xs[b], oms[b], vis[b]))
                 coincident[b] = hits
                 failed |= step >= 0
                 progress.update(b + 1)
         else:
             status = np.zeros((batch, 2), dtype=np.int64)
+            one_lane = (xs[:, :, :, None, :], oms[:, :, :, None], vis[:, :, :, None])
             run_chunks(x0[:, :, None, :], graph, *common, one_lane, status)
             coincident = status[:, 0].copy()
             failed = bool((status[:, 1] >= 0).any())

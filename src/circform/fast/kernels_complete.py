@@ -117,7 +117,7 @@ def _tile(px, py, s, c, i0, i1, j0, j1, diag, avoid, d0, sums, counts) -> None:
 
 
 @njit(**_OPTS)
-def _tiles_serial(px, py, s, c, avoid, d0, size, ti, tj, sums, counts) -> None:
+def tiles_serial(px, py, s, c, avoid, d0, size, ti, tj, sums, counts) -> None:
     n = px.shape[0]
     for t in range(ti.shape[0]):
         i0 = ti[t] * size
@@ -129,7 +129,7 @@ def _tiles_serial(px, py, s, c, avoid, d0, size, ti, tj, sums, counts) -> None:
 
 
 @njit(parallel=True, **_OPTS)
-def _tiles_parallel(px, py, s, c, avoid, d0, size, ti, tj, sums, counts) -> None:
+def tiles_parallel(px, py, s, c, avoid, d0, size, ti, tj, sums, counts) -> None:
     n = px.shape[0]
     for t in prange(ti.shape[0]):
         i0 = ti[t] * size
@@ -141,17 +141,10 @@ def _tiles_parallel(px, py, s, c, avoid, d0, size, ti, tj, sums, counts) -> None
 
 
 @njit(**_OPTS)
-def complete_terms(
-    px, py, s, c, avoid, d0, parallel, size, ti, tj, index, sums, counts, out_c, out_s, out_co
-) -> int:
-    """``out_c[i] = sum_j cos(beta_ij)``, ``out_s[i] = sum_j mu_ij sin(beta_ij)`` over valid
-    ``j != i``; ``out_co[i]`` coincident neighbours of ``i``. Returns the coincident slot count.
-    """
-    n = px.shape[0]
-    if parallel:
-        _tiles_parallel(px, py, s, c, avoid, d0, size, ti, tj, sums, counts)
-    else:
-        _tiles_serial(px, py, s, c, avoid, d0, size, ti, tj, sums, counts)
+def complete_reduce(n, size, index, sums, counts, out_c, out_s, out_co) -> int:
+    """Sum the tiles' partial sums robot by robot in a fixed tile order; returns the coincident
+    slot count. ``out_c[i] = sum_j cos(beta_ij)``, ``out_s[i] = sum_j mu_ij sin(beta_ij)``,
+    ``out_co[i]`` coincident neighbours of ``i``."""
     blocks = index.shape[0]
     total = 0
     for b in range(blocks):
@@ -179,3 +172,14 @@ def complete_terms(
         for r in range(m):
             total += oo[r]
     return total
+
+
+@njit(**_OPTS)
+def complete_terms(
+    px, py, s, c, avoid, d0, size, ti, tj, index, sums, counts, out_c, out_s, out_co
+) -> int:
+    """Serial :func:`tiles_serial` then :func:`complete_reduce`. The parallel driver calls
+    :func:`tiles_parallel` instead, from Python (a parallel kernel called from another cached
+    kernel can crash Numba when loaded from its cache), and the same reduction."""
+    tiles_serial(px, py, s, c, avoid, d0, size, ti, tj, sums, counts)
+    return complete_reduce(px.shape[0], size, index, sums, counts, out_c, out_s, out_co)

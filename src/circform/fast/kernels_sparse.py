@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from numba import njit, prange
+from numba import njit
 
 from circform.fast.trig import FASTMATH
 from circform.sensing import COINCIDENT_DISTANCE
@@ -52,27 +52,11 @@ def table_block(px, py, s, c, table, avoid, d0, lo, hi, out_c, out_s, out_co) ->
             out_co[r] += close
 
 
-@njit(parallel=True, **_OPTS)
-def _table_parallel(px, py, s, c, table, avoid, d0, out_c, out_s, out_co) -> None:
-    n = px.shape[0]
-    blocks = -(-n // BLOCK)
-    for b in prange(blocks):
-        lo = b * BLOCK
-        hi = min(n, lo + BLOCK)
-        table_block(
-            px, py, s[lo:hi], c[lo:hi], table, avoid, d0, lo, hi,
-            out_c[lo:hi], out_s[lo:hi], out_co[lo:hi],
-        )  # fmt: skip
-
-
 @njit(**_OPTS)
-def table_terms(px, py, s, c, table, avoid, d0, parallel, out_c, out_s, out_co) -> int:
+def table_terms(px, py, s, c, table, avoid, d0, out_c, out_s, out_co) -> int:
     """Like :func:`circform.fast.kernels_complete.complete_terms` for a neighbour table."""
     n = px.shape[0]
-    if parallel:
-        _table_parallel(px, py, s, c, table, avoid, d0, out_c, out_s, out_co)
-    else:
-        table_block(px, py, s, c, table, avoid, d0, 0, n, out_c, out_s, out_co)
+    table_block(px, py, s, c, table, avoid, d0, 0, n, out_c, out_s, out_co)
     total = 0
     for i in range(n):
         total += out_co[i]

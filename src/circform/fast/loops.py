@@ -37,26 +37,14 @@ _OPTS = {"cache": True, "fastmath": FASTMATH, "error_model": "numpy"}
 _BLOCK = 8192
 
 
-@njit(parallel=True, **_OPTS)
-def _sincos_parallel(theta, s, c) -> None:
-    n = theta.shape[0]
-    for b in prange(-(-n // _BLOCK)):
-        lo = b * _BLOCK
-        hi = min(n, lo + _BLOCK)
-        sincos_array(theta[lo:hi], s[lo:hi], c[lo:hi])
-
-
 @njit(**_OPTS)
-def _evaluate(px, py, th, s, c, om, co, sum_c, sum_s, graph, lanes, prm, flags, parallel):
+def _evaluate(px, py, th, s, c, om, co, sum_c, sum_s, graph, lanes, prm, flags):
     """Saturated ``omega`` into ``om``, ``sin``/``cos`` of ``th`` into ``s``/``c``, coincident
     neighbours per robot and lane into ``co``; all flat ``(N * lanes,)``."""
     kind, table, size, ti, tj, index, sums, counts = graph
     avoid = flags[0]
     limit = flags[1]
-    if parallel and kind != COMPLETE:  # O(N) next to O(N^2): not worth a second launch
-        _sincos_parallel(th, s, c)
-    else:
-        sincos_array(th, s, c)
+    sincos_array(th, s, c)
     if lanes > 1:
         m = px.shape[0] // lanes
         shape = (m, lanes)
@@ -67,11 +55,10 @@ def _evaluate(px, py, th, s, c, om, co, sum_c, sum_s, graph, lanes, prm, flags, 
         )  # fmt: skip
     elif kind == COMPLETE:
         complete_terms(
-            px, py, s, c, avoid, prm[3], parallel, size, ti, tj, index, sums, counts,
-            sum_c, sum_s, co,
-        )  # fmt: skip
+            px, py, s, c, avoid, prm[3], size, ti, tj, index, sums, counts, sum_c, sum_s, co
+        )
     else:
-        table_terms(px, py, s, c, table, avoid, prm[3], parallel, sum_c, sum_s, co)
+        table_terms(px, py, s, c, table, avoid, prm[3], sum_c, sum_s, co)
     omega0 = prm[0]
     gain = prm[1]
     kappa_s = prm[2]
@@ -101,7 +88,7 @@ def _all_finite(px, py, th) -> bool:
 
 
 @njit(**_OPTS)
-def run_chunk(x0, graph, deg, prm, flags, rk4, control_every, n_steps, rec, parallel, out):
+def run_chunk(x0, graph, deg, prm, flags, rk4, control_every, n_steps, rec, out):
     """Run ``L`` trials side by side from ``x0`` ``(N, L, 3)``.
 
     Fills ``xs (T, N, L, 3)``, ``oms (T, N, L)``, ``vis (T, N, L)`` of ``out`` and returns
@@ -136,7 +123,7 @@ def run_chunk(x0, graph, deg, prm, flags, rk4, control_every, n_steps, rec, para
     for k in range(n_steps + 1):
         is_rec = slot < rec.shape[0] and k == rec[slot]
         if (rk4 and (is_rec or k < n_steps)) or (not rk4 and k % control_every == 0):
-            _evaluate(px, py, th, s, c, om, co, sum_c, sum_s, graph, lanes, prm, flags, parallel)
+            _evaluate(px, py, th, s, c, om, co, sum_c, sum_s, graph, lanes, prm, flags)
             _count(co, lanes, 2 if (rk4 and is_rec and k < n_steps) else 1, coincident)
         if is_rec:
             xr = xs[slot].reshape((m, 3))
@@ -162,9 +149,7 @@ def run_chunk(x0, graph, deg, prm, flags, rk4, control_every, n_steps, rec, para
                 sy[q] = py[q] + h * ky
                 st[q] = th[q] + h * om[q]
             for stage in range(3):
-                _evaluate(
-                    sx, sy, st, s, c, om, co, sum_c, sum_s, graph, lanes, prm, flags, parallel
-                )
+                _evaluate(sx, sy, st, s, c, om, co, sum_c, sum_s, graph, lanes, prm, flags)
                 _count(co, lanes, 1, coincident)
                 step = h if stage == 0 else dt
                 weight = 2.0 if stage < 2 else 1.0
@@ -220,8 +205,7 @@ def run_chunks(x0s, graph, deg, prm, flags, rk4, control_every, n_steps, rec, ou
     for b in prange(x0s.shape[0]):
         own = (kind, table, size, ti, tj, index, np.zeros_like(sums), np.zeros_like(counts))
         hits, failed = run_chunk(
-            x0s[b], own, deg, prm, flags, rk4, control_every, n_steps, rec, False,
-            (xs[b], oms[b], vis[b]),
+            x0s[b], own, deg, prm, flags, rk4, control_every, n_steps, rec, (xs[b], oms[b], vis[b])
         )  # fmt: skip
         for lane in range(lanes):
             status[b, lane] = hits[lane]

@@ -30,10 +30,10 @@ def _u(psi, kappa, graph, zx, zy, vx, vy, sum_c, sum_s, co, u) -> None:
     # kernels take (px, py, s, c): the heading's cosine is vx, its sine vy
     if kind == COMPLETE:
         complete_terms(
-            zx, zy, vy, vx, False, 0.0, False, size, ti, tj, index, sums, counts, sum_c, sum_s, co
+            zx, zy, vy, vx, False, 0.0, size, ti, tj, index, sums, counts, sum_c, sum_s, co
         )
     else:
-        table_terms(zx, zy, vy, vx, table, False, 0.0, False, sum_c, sum_s, co)
+        table_terms(zx, zy, vy, vx, table, False, 0.0, sum_c, sum_s, co)
     for i in range(psi.shape[0]):
         u[i] = -kappa * sum_c[i]
 
