@@ -54,20 +54,25 @@ class Measurements:
         return self.valid.sum(axis=-1)
 
 
-def relative_geometry(x: np.ndarray, table: np.ndarray) -> tuple[np.ndarray, ...]:
+def relative_geometry(
+    x: np.ndarray, table: np.ndarray, targets: np.ndarray | None = None
+) -> tuple[np.ndarray, ...]:
     """Bearing, range and validity of every neighbour slot from true states.
 
     Args:
-        x: ``(B, N, 3)`` states.
+        x: ``(B, N, 3)`` states (the observers' poses).
         table: ``(N, K)`` neighbour table.
+        targets: ``(B, N, 2)`` positions at which the neighbours are seen (default: the true
+            positions ``x[..., :2]``; the tracking pipeline passes tracked positions here).
 
     Returns:
         ``(bearing, rng, valid, coincident)``: ``(B, N, K)`` arrays and ``(B,)`` counts.
     """
+    targets = x if targets is None else targets
     slot = table >= 0
     safe = np.where(slot, table, np.arange(table.shape[0])[:, None])
-    dx = x[:, safe, 0] - x[:, :, None, 0]
-    dy = x[:, safe, 1] - x[:, :, None, 1]
+    dx = targets[:, safe, 0] - x[:, :, None, 0]
+    dy = targets[:, safe, 1] - x[:, :, None, 1]
     dist = np.hypot(dx, dy)
     close = slot[None] & (dist < COINCIDENT_DISTANCE)
     valid = slot[None] & ~close
