@@ -38,7 +38,7 @@ def wheel_speeds(
 def body_speeds(
     w_left: np.ndarray, w_right: np.ndarray, wheel_base: float, wheel_radius: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``(v, omega)`` body speeds from wheel angular speeds (the inverse of :func:`wheel_speeds`)."""
+    """``(v, omega)`` from wheel angular speeds (the inverse of :func:`wheel_speeds`)."""
     v = 0.5 * wheel_radius * (w_right + w_left)
     omega = wheel_radius * (w_right - w_left) / wheel_base
     return v, omega
@@ -71,9 +71,7 @@ class DifferentialDrive:
         """Largest wheel rim speed ``r w_max``, m/s."""
         return self.wheel_radius * self.wheel_speed_max
 
-    def apply(
-        self, v: float | np.ndarray, omega: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
+    def apply(self, v: float | np.ndarray, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Executed ``(v, omega)``, each ``(B, N)``, for commanded ``v`` (m/s) and ``omega``."""
         omega = np.asarray(omega, dtype=float)
         v = np.broadcast_to(np.asarray(v, dtype=float), omega.shape)

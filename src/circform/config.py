@@ -27,6 +27,7 @@ from circform.errors import ConfigError
 from circform.graphs import Graph, make_graph
 from circform.laws import BearingAvoidanceLaw, BearingOnlyLaw, balanced_d0
 from circform.sensing import IdealSensor
+from circform.sensors.factories import register as _register_robot_models
 from circform.sim import INTEGRATORS, check_states, random_initial_states
 
 _REQUIRED = object()
@@ -171,6 +172,7 @@ def _unicycle_actuator(params: dict, cfg: RunConfig) -> OmegaLimit:
 
 SENSORS["ideal"] = _ideal_sensor
 ACTUATORS["unicycle"] = _unicycle_actuator
+_register_robot_models(SENSORS, ACTUATORS)  # bearing, tracking, delay_s; differential drive
 
 
 def _deep_merge(base: dict, top: dict) -> dict:
@@ -273,7 +275,13 @@ class RunConfig:
                 path = base_dir / path
             if not path.is_file():
                 raise ConfigError("robots.profile", profile, f"no such file: {path}")
-            raw = _deep_merge(_read_toml(path), raw)
+            base = _read_toml(path)
+            for section in OPEN_SECTIONS:  # a model of another kind replaces the profile's
+                mine, theirs = raw.get(section), base.get(section)
+                if isinstance(mine, dict) and isinstance(theirs, dict):
+                    if mine.get("kind", theirs.get("kind")) != theirs.get("kind"):
+                        del base[section]
+            raw = _deep_merge(base, raw)
             raw["robots"]["profile"] = str(path)
         return cls(_validate(raw), source)
 

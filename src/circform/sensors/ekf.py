@@ -54,7 +54,7 @@ def predict(
     v, omega = u[..., 0], u[..., 1]
     new = arc_step(mean, omega, v, dt)
     heading = mean[..., 2] + 0.5 * omega * dt
-    # chord length and its direction: the arc moves the robot by (dx, dy) = chord (cos, sin)(heading)
+    # the arc moves the robot along its chord (dx, dy) = chord * (cos, sin)(heading)
     dx = new[..., 0] - mean[..., 0]
     dy = new[..., 1] - mean[..., 1]
     shape = mean.shape[:-1]
@@ -93,7 +93,7 @@ def update(
 
 
 def nees(error: np.ndarray, cov: np.ndarray) -> np.ndarray:
-    """Normalised estimation error squared ``e^T P^-1 e`` of ``(..., 3)`` errors (heading wrapped)."""
+    """Normalised estimation error squared ``e^T P^-1 e``; ``(..., 3)`` errors, heading wrapped."""
     e = np.array(error, dtype=float, copy=True)
     e[..., 2] = wrap(e[..., 2])
     return np.einsum("...i,...i->...", e, np.linalg.solve(cov, e[..., None])[..., 0])
