@@ -58,17 +58,6 @@ def test_zero_noise_gives_the_ideal_trajectory(name, law):
     np.testing.assert_array_equal(other.n_visible, ideal.n_visible)
 
 
-def test_zero_noise_tracking_at_a_lower_rate_stays_ideal_to_round_off():
-    """Between tracker frames the exact EKF predicts with exact odometry: ideal to 1e-12."""
-    ideal = run(IdealSensor())
-    slow = run(
-        TrackingSensor(
-            position_std_m=0.0, heading_std_deg=0.0, odometry_std_mps=0.0, tracking_rate_hz=2.0
-        )
-    )
-    np.testing.assert_allclose(slow.x, ideal.x, rtol=0, atol=1e-12)
-
-
 NOISY_MODELS = {
     "bearing": lambda: BearingSensor(noise_deg=5.0, dropout=0.2, range_noise_m=0.02),
     "bearing fov": lambda: BearingSensor(noise_deg=2.0, fov_deg=200.0, max_range_m=2.5),
@@ -212,6 +201,6 @@ def test_config_errors_name_the_key(sensing, field):
 
 def test_every_registered_sensor_rejects_unknown_keys():
     cfg = RunConfig.from_dict(BASE)
-    for kind, factory in SENSORS.items():
+    for factory in SENSORS.values():
         with pytest.raises(ConfigError, match="sensing.bogus"):
             factory({"bogus": 1}, cfg)

@@ -298,6 +298,11 @@ class RunConfig:
     def with_overrides(self, overrides: dict[str, Any]) -> RunConfig:
         """A new config with dotted fields replaced, e.g. ``{"law.kappa": 0.1}``; validated."""
         raw = self.to_dict()
+        # a new model kind starts its section afresh (its old keys belong to the old kind)
+        for dotted, value in overrides.items():
+            section, _, key = dotted.partition(".")
+            if section in OPEN_SECTIONS and key == "kind" and raw[section].get("kind") != value:
+                raw[section] = {"kind": value}
         for dotted, value in overrides.items():
             parts = dotted.split(".")
             if len(parts) != 2:

@@ -21,8 +21,8 @@ import numpy as np
 
 from circform.angles import wrap
 from circform.errors import require_positive
-from circform.graphs import Graph
 from circform.sensing import Measurements, relative_geometry
+from circform.sensors.base import SlotSensor
 from circform.sensors.visibility import (
     FULL_CIRCLE_DEG,
     check_fov_deg,
@@ -33,7 +33,7 @@ from circform.sensors.visibility import (
 )
 
 
-class BearingSensor:
+class BearingSensor(SlotSensor):
     """Noisy bearings of the neighbours robot ``i`` can see.
 
     Args:
@@ -46,6 +46,8 @@ class BearingSensor:
     With no noise and no dropout the sensor is a pure function of the state (``stateless``) and
     may also run under the RK4 integrator; with all defaults it equals the ideal sensor.
     """
+
+    streams = 3  # bearing noise, dropout, range noise
 
     def __init__(
         self,
@@ -63,31 +65,13 @@ class BearingSensor:
         self.range_noise_m = require_positive(
             "sensing.range_noise_m", range_noise_m, allow_zero=True
         )
+        super().__init__()
         self.stateless = self.noise_deg == 0 and self.dropout == 0 and self.range_noise_m == 0
-        self._table: np.ndarray | None = None
-        self._with_range = False
-        self._rngs: list[np.random.Generator] = []
-
-    def reset(
-        self,
-        x0: np.ndarray,
-        graph: Graph,
-        rng: np.random.Generator | None = None,
-        *,
-        with_range: bool,
-    ) -> None:
-        self._table = graph.neighbor_table()
-        self._with_range = with_range
-        if rng is None:
-            rng = np.random.default_rng(0)
-        # one child stream per purpose, so that e.g. turning dropout on leaves the noise unchanged
-        self._rngs = rng.spawn(3)
 
     def measure(self, t: float, x: np.ndarray, u_applied: np.ndarray | None = None) -> Measurements:
-        if self._table is None:
-            raise RuntimeError("BearingSensor.measure called before reset")
+        table = self.table()
         noise_rng, drop_rng, range_rng = self._rngs
-        bearing, dist, valid, coincident = relative_geometry(x, self._table)
+        bearing, dist, valid, coincident = relative_geometry(x, table)
         seen = visible_mask(
             bearing, dist, valid, fov_deg=self.fov_deg, max_range_m=self.max_range_m
         )
@@ -101,7 +85,7 @@ class BearingSensor:
             if self.range_noise_m > 0:
                 dist = np.abs(dist + range_rng.normal(0.0, self.range_noise_m, size=dist.shape))
             rho = np.where(seen, dist, np.inf)
-        return Measurements(bearing, seen, rho, self._table, coincident)
+        return Measurements(bearing, seen, rho, table, coincident)
 
     def describe(self) -> dict:
         return {

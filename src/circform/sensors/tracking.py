@@ -27,15 +27,15 @@ import numpy as np
 
 from circform.angles import wrap
 from circform.errors import ConfigError, require_positive
-from circform.graphs import Graph
 from circform.sensing import Measurements, relative_geometry
 from circform.sensors import ekf
+from circform.sensors.base import SlotSensor
 
 TIME_TOL = 1e-9
 """Slack (s) when deciding whether a tracking period has passed."""
 
 
-class TrackingSensor:
+class TrackingSensor(SlotSensor):
     """Bearings from a per-robot EKF estimate and the neighbours' tracked positions.
 
     Args:
@@ -47,7 +47,7 @@ class TrackingSensor:
         use_ekf: fuse odometry and tracking (the paper) or use the raw tracked pose.
     """
 
-    stateless = False
+    streams = 2  # tracker frames, odometry
 
     def __init__(
         self,
@@ -80,9 +80,7 @@ class TrackingSensor:
             max(self.position_std_m, floor), max(math.radians(self.heading_std_deg), floor)
         )
         self.q = ekf.odometry_covariance(self.odometry_std_mps, self.wheel_base_m)
-        self._table: np.ndarray | None = None
-        self._with_range = False
-        self._rngs: list[np.random.Generator] = []
+        super().__init__()
         self._t_last = 0.0
         self._t_frame = -math.inf
         self.mean: np.ndarray | None = None
@@ -92,19 +90,7 @@ class TrackingSensor:
         self.tracked: np.ndarray | None = None
         """``(B, N, 3)`` the last tracker frame."""
 
-    def reset(
-        self,
-        x0: np.ndarray,
-        graph: Graph,
-        rng: np.random.Generator | None = None,
-        *,
-        with_range: bool,
-    ) -> None:
-        self._table = graph.neighbor_table()
-        self._with_range = with_range
-        if rng is None:
-            rng = np.random.default_rng(0)
-        self._rngs = rng.spawn(2)  # tracker frames, odometry
+    def start(self, x0: np.ndarray) -> None:
         self._t_last = 0.0
         self._t_frame = -math.inf
         self.mean = self.cov = self.tracked = None
@@ -158,16 +144,15 @@ class TrackingSensor:
                 self.mean, self.cov = ekf.update(self.mean, self.cov, self.tracked, self.r)
 
     def measure(self, t: float, x: np.ndarray, u_applied: np.ndarray | None = None) -> Measurements:
-        if self._table is None:
-            raise RuntimeError("TrackingSensor.measure called before reset")
+        table = self.table()
         self._estimate(t, x, u_applied)
         assert self.tracked is not None and self.mean is not None
         own = self.mean if self.use_ekf else self.tracked
         bearing, dist, valid, coincident = relative_geometry(
-            own, self._table, targets=self.tracked[..., :2]
+            own, table, targets=self.tracked[..., :2]
         )
         rho = dist if self._with_range else None
-        return Measurements(bearing, valid, rho, self._table, coincident)
+        return Measurements(bearing, valid, rho, table, coincident)
 
     def describe(self) -> dict:
         return {
