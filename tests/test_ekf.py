@@ -143,3 +143,20 @@ def test_tracker_frames_at_the_tracking_rate_exact_prediction_between():
         u = np.stack([v, omega], axis=-1)
     changed = [k for k in range(1, 12) if not np.array_equal(frames[k], frames[k - 1])]
     assert changed == [4, 8]
+
+
+def test_batched_filter_equals_the_filter_run_robot_by_robot():
+    rng = np.random.default_rng(8)
+    mean = rng.normal(size=(3, 4, 3))
+    a = rng.normal(size=(3, 4, 3, 3)) * 0.05
+    cov = a @ np.swapaxes(a, -1, -2) + 1e-4 * np.eye(3)
+    u = np.stack([rng.uniform(0, 0.3, (3, 4)), rng.uniform(-1, 1, (3, 4))], axis=-1)
+    z = mean + rng.normal(size=mean.shape) * 0.02
+    q = ekf.odometry_covariance(0.01, 0.21)
+    r = ekf.tracker_covariance(0.02, math.radians(5))
+    m_b, p_b = ekf.update(*ekf.predict(mean, cov, u, 0.1, q), z, r)
+    for b in range(3):
+        for i in range(4):
+            m_1, p_1 = ekf.update(*ekf.predict(mean[b, i], cov[b, i], u[b, i], 0.1, q), z[b, i], r)
+            np.testing.assert_allclose(m_b[b, i], m_1, rtol=0, atol=1e-14)
+            np.testing.assert_allclose(p_b[b, i], p_1, rtol=0, atol=1e-16)

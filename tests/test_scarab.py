@@ -105,3 +105,17 @@ def test_fig8_scarab_tracked_is_seeded(tracked_runs):
     # and the noise is really there: not the ideal run from the same initial poses
     ideal = run_config(small.with_overrides({"sensing.kind": "ideal"}))
     assert 1e-4 < np.abs(ideal.x - a.x).max()
+
+
+@pytest.mark.parametrize("name", ["fig6", "fig8", "fig9"])
+def test_paper_configs_take_the_profile_as_an_option(tmp_path, name):
+    text = (PAPER / f"{name}.toml").read_text()
+    assert '# profile = "../robots/scarab.toml"' in text
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text.replace('# profile = "../robots/scarab.toml"', f'profile = "{SCARAB}"'))
+    cfg = RunConfig.from_toml(path)
+    assert isinstance(cfg.make_actuator(), DifferentialDrive)
+    assert isinstance(cfg.make_sensor(), TrackingSensor)
+    plain = RunConfig.from_toml(PAPER / f"{name}.toml")
+    assert plain.data["sensing"] == {"kind": "ideal"}
+    assert cfg.data["law"] == plain.data["law"] and cfg.data["graph"] == plain.data["graph"]

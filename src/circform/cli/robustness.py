@@ -199,7 +199,10 @@ def plot_rows(rows: list[dict[str, Any]], *, title: str):
         if name == "fov_deg":
             ax.invert_xaxis()
         twin = ax.twinx()
-        twin.plot(xs, [r["median_time_s"] for r in sel], "^:", color="tab:red")
+        times = [r["median_time_s"] for r in sel]
+        twin.plot(xs, times, "^:", color="tab:red")
+        finite = [t for t in times if math.isfinite(t)]
+        twin.set_ylim(0, 1.15 * max(finite) if finite else 1.0)  # from 0: honest proportions
         twin.set_ylabel("median convergence time (s)", color="tab:red")
     panels[0][0].legend(loc="lower left", fontsize=8)
     fig.suptitle(title)
