@@ -21,7 +21,7 @@ AVOID = BearingAvoidanceLaw(0.2, 0.08, 0.1, balanced_d0(GRAPH, 1.0))
 X0 = random_initial_states(np.random.default_rng(4), 3, N, arena=3.0, min_separation=0.4)
 
 
-def run(sensor, *, law=AVOID, seed=0, t_final=30.0, graph=GRAPH, x0=X0):
+def run(sensor, *, law=AVOID, seed=0, t_final=30.0, graph=GRAPH, x0=X0, control_dt=0.1):
     return simulate(
         x0,
         graph=graph,
@@ -30,6 +30,7 @@ def run(sensor, *, law=AVOID, seed=0, t_final=30.0, graph=GRAPH, x0=X0):
         dt=0.1,
         t_final=t_final,
         integrator="sampled",
+        control_dt=control_dt,
         sensor=sensor,
         rng=np.random.default_rng(seed),
     )
@@ -50,9 +51,10 @@ ZERO_NOISE_MODELS = {
 
 @pytest.mark.parametrize("name", list(ZERO_NOISE_MODELS))
 @pytest.mark.parametrize("law", [AVOID, BearingOnlyLaw(0.2, 0.08)], ids=["law21", "law17"])
-def test_zero_noise_gives_the_ideal_trajectory(name, law):
-    ideal = run(IdealSensor(), law=law)
-    other = run(ZERO_NOISE_MODELS[name](), law=law)
+@pytest.mark.parametrize("control_dt", [0.1, 0.3])
+def test_zero_noise_gives_the_ideal_trajectory(name, law, control_dt):
+    ideal = run(IdealSensor(), law=law, control_dt=control_dt)
+    other = run(ZERO_NOISE_MODELS[name](), law=law, control_dt=control_dt)
     np.testing.assert_array_equal(other.x, ideal.x)
     np.testing.assert_array_equal(other.omega, ideal.omega)
     np.testing.assert_array_equal(other.n_visible, ideal.n_visible)
