@@ -81,3 +81,13 @@ def test_large_complete_graph_builds_no_dense_matrix():
     assert g.max_degree == 29_999
     with pytest.raises(ConfigError, match="dense"):
         g.adjacency()
+
+
+def test_simulate_warns_when_guarantee_is_lost():
+    from circform.laws import BearingOnlyLaw
+    from circform.sim import random_initial_states, simulate
+
+    g = graphs.from_edges(4, [(0, 1), (2, 3)])
+    x0 = random_initial_states(np.random.default_rng(0), 1, 4, arena=2.0)
+    with pytest.warns(UserWarning, match="disconnected"):
+        simulate(x0, graph=g, law=BearingOnlyLaw(0.2, 0.1), v=0.2, dt=0.1, t_final=1.0)

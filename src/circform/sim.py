@@ -292,6 +292,7 @@ def make_problem(x0: Any, **kw: Any) -> Problem:
         )
     rng = kw["rng"] if kw["rng"] is not None else np.random.default_rng(0)
     law = kw["law"]
+    graph.warn_lost_guarantees(type(law).__name__)
     config = run_description(graph, law, sensor, actuator, kw["config"])
     config["sim"] = {
         "v": v,

@@ -129,8 +129,13 @@ class Trajectory:
         return summarize(self, **convergence_options)
 
     def to_pandas(self, trial: int = 0):
-        """Long table of trial ``trial``: one row per sample and robot."""
-        import pandas as pd
+        """Long table of trial ``trial``: one row per sample and robot (needs pandas)."""
+        try:
+            import pandas as pd
+        except ImportError:
+            from circform.errors import MissingExtraError
+
+            raise MissingExtraError("Trajectory.to_pandas", "sweep") from None
 
         t_count, n = self.x.shape[1], self.x.shape[2]
         return pd.DataFrame(
