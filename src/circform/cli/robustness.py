@@ -36,13 +36,19 @@ def register(sub: argparse._SubParsersAction) -> None:
         description=(
             "For each CONFIG (e.g. examples/paper/fig8.toml and fig9.toml), replace [sensing] by "
             "the direct bearing sensor and vary one impairment at a time: bearing noise "
-            "(0-10 deg), delay (0-0.5 s), field of view (360-90 deg), dropout (0-50%%), with "
+            "(0-10 deg), delay (0-0.5 s), field of view (360-90 deg), dropout (0-50 percent), with "
             "SEEDS batched trials per point. Prints tables; writes robustness.csv, "
             "robustness.json and one PNG per scenario into DIR."
         ),
     )
     p.add_argument("configs", nargs="+", type=Path, metavar="CONFIG", help="run configs (TOML)")
-    p.add_argument("--out", type=Path, default=Path("out/robustness"), metavar="DIR")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("out/robustness"),
+        metavar="DIR",
+        help="output folder (default out/robustness)",
+    )
     p.add_argument("--seeds", type=int, default=16, help="trials per point (default 16)")
     p.add_argument(
         "--axes",
