@@ -105,3 +105,22 @@ def test_cli_user_errors_exit_2(tmp_path, capsys, args, message):
     code = main(["robustness", str(PAPER / "fig8.toml"), "--out", str(tmp_path), *args])
     assert code == 2
     assert message in capsys.readouterr().err
+
+
+@pytest.mark.benchmark
+def test_default_study_reproduces_the_documented_findings():
+    """docs/ROBOTS.md: noise to 10 deg and delay to 0.5 s leave Figs. 8 and 9 balanced; a
+    180-degree view loses the design circle in both; the ring holds down to 240 degrees."""
+    axes = {"noise_deg": (0.0, 10.0), "delay_s": (0.5,), "fov_deg": (240.0, 180.0)}
+    rows = {}
+    for name in ("fig8", "fig9"):
+        cfg = RunConfig.from_toml(PAPER / f"{name}.toml")
+        for r in robustness_study(cfg, axes=axes, seeds=16):
+            rows[(name, r["axis"], r["value"])] = r
+    for name in ("fig8", "fig9"):
+        assert rows[(name, "noise_deg", 10.0)]["balanced_rate"] == 1.0
+        assert rows[(name, "delay_s", 0.5)]["balanced_rate"] == 1.0
+        assert rows[(name, "fov_deg", 180.0)]["balanced_rate"] == 0.0
+    assert rows[("fig9", "fov_deg", 240.0)]["balanced_rate"] == 1.0
+    assert rows[("fig8", "fov_deg", 180.0)]["circular_rate"] == 1.0
+    assert 1.4 < rows[("fig8", "fov_deg", 180.0)]["radius_m"] < 1.6
