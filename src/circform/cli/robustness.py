@@ -11,7 +11,6 @@ import argparse
 import csv
 import json
 import math
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -149,10 +148,13 @@ def handle(args: argparse.Namespace) -> int:
             }
         )
     for (scenario, axis), value in breaking_points(all_rows).items():
-        verdict = "holds over the whole range" if value is None else f"fails from {value:g}"
-        print(f"{scenario}: {axis}: balanced in fewer than half the trials? {verdict}")
+        if value is None:
+            verdict = "balanced in at least half the trials over the whole range"
+        else:
+            verdict = f"balanced in fewer than half the trials from {value:g}"
+        print(f"{scenario}: {axis}: {verdict}")
     write_outputs(all_rows, meta, args.out, plots=not args.no_plots, seeds=args.seeds)
-    print(f"-> {args.out}", file=sys.stderr)
+    print(f"-> {args.out}")
     return 0
 
 
