@@ -265,7 +265,9 @@ def make_problem(x0: Any, **kw: Any) -> Problem:
     integrator = kw["integrator"]
     if integrator not in INTEGRATORS:
         raise ConfigError("integrator", integrator, f"allowed: {', '.join(INTEGRATORS)}")
-    omega_max = require_positive("omega_max", kw["omega_max"])
+    omega_max = kw["omega_max"]
+    if omega_max != math.inf:  # inf (the default) means no limit
+        omega_max = require_positive("omega_max", omega_max)
     record_every = kw["record_every"]
     if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
         raise ConfigError("record_every", record_every, "must be an integer >= 1")
