@@ -1,6 +1,5 @@
 """Antipodal critical points of the complete graph are equilibria of (3) and are left (Thm 3.3)."""
 
-import numpy as np
 import pytest
 
 from circform.analysis.critical_points import (

@@ -49,7 +49,9 @@ def splay_phases(n: int, d: int) -> np.ndarray:
 
 
 def phase_model_rhs(theta: np.ndarray, kappa: float, graph: Graph) -> np.ndarray:
-    """Eq. (11): ``theta_i' = kappa sum_{j in N_i} sin(theta_i - theta_j)`` (= ``kappa B sin(B^T theta)``).
+    """Eq. (11): ``theta_i' = kappa sum_{j in N_i} sin(theta_i - theta_j)``.
+
+    That is ``theta' = kappa B sin(B^T theta)``, summed over neighbour slots (not built from B).
 
     Law (3) with the ``1/|z_ij|`` weights dropped, on the angles ``z_i = (cos theta_i, sin
     theta_i)`` of the rotating frame. ``theta`` is ``(..., N)``.
@@ -63,7 +65,7 @@ def phase_model_rhs(theta: np.ndarray, kappa: float, graph: Graph) -> np.ndarray
 
 
 def exact_law_rhs(theta: np.ndarray, kappa: float, graph: Graph) -> np.ndarray:
-    """Eqs. (2)-(3): ``theta_i' = u_i = -kappa sum_j <v_i, q_ij>`` on ``z_i = (cos, sin)(theta_i)``."""
+    """Eqs. (2)-(3): ``theta_i' = u_i = -kappa sum_j <v_i, q_ij>`` with ``z_i = e^(i theta_i)``."""
     theta = np.asarray(theta, dtype=float)
     z = np.stack([np.cos(theta), np.sin(theta)], axis=-1).reshape(-1, graph.n, 2)
     return rotating_frame_law(z, kappa, graph).reshape(theta.shape)
@@ -172,7 +174,7 @@ class RingEquilibrium:
         return float(np.max(np.abs(self.jacobian_analytic - self.jacobian_numeric)))
 
     def as_row(self) -> dict[str, Any]:
-        """A JSON-able row with ``n, d, phi0, eigenvalues_analytic, eigenvalues_numeric, stable``."""
+        """JSON-able: ``n, d, phi0, eigenvalues_analytic, eigenvalues_numeric, stable`` and more."""
         row: dict[str, Any] = {
             "n": self.n,
             "d": self.d,
@@ -265,5 +267,5 @@ def ring_equilibria(n: int, **kwargs: Any) -> list[RingEquilibrium]:
 
 
 def theorem_stable_set(n: int) -> list[int]:
-    """Theorem 3.5's stable polygons: ``d`` with ``pi/2 < 2 pi d/n < 3 pi/2`` (``n/4 < d < 3n/4``)."""
+    """Theorem 3.5's stable polygons: ``pi/2 < 2 pi d/n < 3 pi/2``, i.e. ``n/4 < d < 3n/4``."""
     return [d for d in range(1, n) if n < 4 * d < 3 * n]
