@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -252,6 +253,23 @@ def roa_config(
     )
 
 
+def roa_chunk(
+    n: int,
+    start: int,
+    stop: int,
+    *,
+    seed: int,
+    graph: str,
+    t_final: float | None,
+    base: dict | None,
+    collision_distance_m: float,
+) -> list[dict[str, Any]]:
+    """Trials ``start..stop-1`` of ``n`` robots (a module-level task for process executors)."""
+    cfg = roa_config(n, graph=graph, t_final=t_final, base=base)
+    seeds = [trial_seed(seed, (n, k)) for k in range(start, stop)]
+    return run_trials(cfg, seeds, collision_distance_m=collision_distance_m)
+
+
 def roa_study(
     n_values: Iterable[int],
     trials: int,
@@ -262,28 +280,47 @@ def roa_study(
     batch_size: int = 250,
     base: dict | None = None,
     collision_distance_m: float = COLLISION_DISTANCE_M,
+    executor: Callable[..., Iterable[tuple[tuple, list[dict[str, Any]]]]] | None = None,
     on_chunk: Callable[[int], None] | None = None,
 ) -> list[RoaRow]:
     """Monte Carlo regions of attraction: ``trials`` seeded runs for every ``n``.
 
-    Trial ``k`` of ``n`` starts from ``trial_seed(seed, (n, k))``, so results do not depend on
-    ``batch_size``. ``on_chunk(done)`` is called after each batch (progress).
+    Trial ``k`` of ``n`` starts from ``trial_seed(seed, (n, k))``, so results depend neither on
+    ``batch_size`` nor on the executor (``executor(fn, tasks)`` yields ``(task, result)`` as in
+    :mod:`circform.sweep.executors`; default: this process). ``on_chunk(trials_done)`` is
+    called after each batch (progress).
     """
     if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
         raise ConfigError("trials", trials, "expected an integer >= 1")
     if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
         raise ConfigError("batch_size", batch_size, "expected an integer >= 1")
     collision_distance_m = require_positive("collision_distance_m", collision_distance_m)
+    n_values = [int(n) for n in n_values]
+    for n in n_values:  # validate every n before the first long run
+        roa_config(n, graph=graph, t_final=t_final, base=base)
+    task_fn = partial(
+        roa_chunk,
+        seed=seed,
+        graph=graph,
+        t_final=t_final,
+        base=base,
+        collision_distance_m=collision_distance_m,
+    )
+    tasks = [
+        (n, start, min(trials, start + batch_size))
+        for n in n_values
+        for start in range(0, trials, batch_size)
+    ]
+    results: dict[tuple, list[dict[str, Any]]] = {}
+    done = 0
+    runner = executor or (lambda fn, ts: ((t, fn(*t)) for t in ts))
+    for task, records in runner(task_fn, tasks):
+        results[tuple(task)] = records
+        done += task[2] - task[1]
+        if on_chunk is not None:
+            on_chunk(done)
     rows = []
     for n in n_values:
-        cfg = roa_config(int(n), graph=graph, t_final=t_final, base=base)
-        records: list[dict[str, Any]] = []
-        for start in range(0, trials, batch_size):
-            seeds = [
-                trial_seed(seed, (n, k)) for k in range(start, min(trials, start + batch_size))
-            ]
-            records += run_trials(cfg, seeds, collision_distance_m=collision_distance_m)
-            if on_chunk is not None:
-                on_chunk(len(seeds))
-        rows.append(tally(int(n), records))
+        records = [r for task in tasks if task[0] == n for r in results[task]]
+        rows.append(tally(n, records))
     return rows

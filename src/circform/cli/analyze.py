@@ -1,0 +1,216 @@
+"""`circform analyze ring|roa`: ring equilibria and their stability; regions of attraction.
+
+``analyze ring --n 3..12`` prints, for every polygon {N/d}, phi0 = 2 pi d/N and the Jacobian of
+the phase model (11) two ways: the paper's J = kappa cos(phi0) B B^T and central finite
+differences of circform's phase-model right-hand side. Extra columns, clearly separate: law (3)
+with its exact 1/|z_ij| weights (every splay stable) and the unicycle closed loop under the
+bearing law (17), linearised in a frame co-rotating with the formation.
+
+``analyze roa --graph ring --n 3..12 --trials 1000`` runs seeded Monte Carlo trials of (17) and
+prints the outcome frequencies per N with Wilson 95 % intervals (and a figure with ``--out``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from circform.cli.main import CLIError
+
+N_MAX = 200
+
+
+def parse_n_range(text: str) -> list[int]:
+    """``"3..12"`` (inclusive), ``"5"`` or ``"3,5,8"``; every value an integer >= 3."""
+    try:
+        if ".." in text:
+            lo, hi = (int(part) for part in text.split("..", 1))
+            values = list(range(lo, hi + 1))
+        else:
+            values = [int(part) for part in text.split(",")]
+    except ValueError:
+        raise CLIError(f"--n: got {text!r}; expected e.g. 3..12, 5 or 3,5,8") from None
+    if not values or min(values) < 3 or max(values) > N_MAX:
+        raise CLIError(f"--n: got {text!r}; need robot counts in 3..{N_MAX} (a non-empty range)")
+    return values
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "analyze",
+        help="theory and Monte Carlo: ring equilibria/stability, regions of attraction",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    kinds = p.add_subparsers(dest="analysis", metavar="ANALYSIS", required=True)
+
+    ring = kinds.add_parser("ring", help="equilibria {N/d} of the ring and their stability")
+    ring.add_argument("--n", default="3..12", help="robot counts, e.g. 3..12 (default), 7, 4,6")
+    ring.add_argument("--kappa", type=float, default=1.0, help="gain of (11) and (3) (default 1)")
+    ring.add_argument(
+        "--bearing-kappa", type=float, default=0.1, help="gain of (17) in the unicycle loop"
+    )
+    ring.add_argument("--v", type=float, default=0.2, help="speed of the unicycle loop, m/s")
+    ring.add_argument("--omega0", type=float, default=0.2, help="turn rate of that loop, rad/s")
+    ring.add_argument("--json", action="store_true", help="print one JSON object")
+    ring.set_defaults(func=handle_ring)
+
+    roa = kinds.add_parser("roa", help="regions of attraction by Monte Carlo (law 17)")
+    roa.add_argument("--graph", default="ring", choices=["ring", "complete", "directed_ring"])
+    roa.add_argument("--n", default="3..8", help="robot counts, e.g. 3..12 (default 3..8)")
+    roa.add_argument("--trials", type=int, default=200, help="trials per N (default 200)")
+    roa.add_argument("--seed", type=int, default=0, help="study seed (default 0)")
+    roa.add_argument("--t-final", type=float, default=None, help="horizon, s (default 300 + 150 N)")
+    roa.add_argument("--batch", type=int, default=250, help="trials per batched simulation")
+    roa.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    roa.add_argument(
+        "--out", type=Path, default=None, metavar="DIR", help="write roa.json, roa.png"
+    )
+    roa.add_argument("--json", action="store_true", help="print one JSON object")
+    roa.add_argument("--quiet", action="store_true", help="no progress line")
+    roa.set_defaults(func=handle_roa)
+
+
+def _fmt_top(eigenvalues: np.ndarray) -> str:
+    from circform.analysis.ring_theory import top_real_part_beyond
+
+    return f"{top_real_part_beyond(eigenvalues, [0.0]):+.4f}"
+
+
+def handle_ring(args: argparse.Namespace) -> int:
+    from circform.analysis.ring_theory import ring_equilibria
+
+    ns = parse_n_range(args.n)
+    tables = [
+        ring_equilibria(
+            n, kappa=args.kappa, bearing_kappa=args.bearing_kappa, v=args.v, omega0=args.omega0
+        )
+        for n in ns
+    ]
+    rows = [eq for table in tables for eq in table]
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "analysis": "ring_equilibria",
+                    "kappa": args.kappa,
+                    "bearing_loop": {
+                        "kappa": args.bearing_kappa,
+                        "v": args.v,
+                        "omega0": args.omega0,
+                    },
+                    "rows": [eq.as_row() for eq in rows],
+                }
+            )
+        )
+        return 0
+    print(
+        "Ring equilibria {N/d}, phi0 = 2 pi d/N. Phase model (11) theta' = kappa B sin(B^T theta):"
+        f" kappa = {args.kappa}\n"
+        "  'analytic' = eig of the paper's J = kappa cos(phi0) B B^T, 'numeric' = eig of central"
+        " differences of (11);\n  top = largest eigenvalue besides the rotation mode 0."
+    )
+    print(
+        "  extra: 'law (3)' = exact rotating-frame law (1/|z_ij| weights kept); 'loop (17)' = "
+        f"unicycles under the bearing law, kappa = {args.bearing_kappa}, v = {args.v},"
+        f" omega0 = {args.omega0},\n  co-rotating frame, top Re beyond the 3 symmetry modes."
+    )
+    header = (
+        f"{'N':>3} {'d':>3} {'phi0/pi':>8} {'top analytic':>13} {'top numeric':>12} "
+        f"{'|Ja-Jn|max':>10} {'(11) Thm 3.5':>13} | {'law (3)':>8} | "
+        f"{'loop (17)':>10} {'top Re':>8}"
+    )
+    print(header)
+    print("-" * len(header))
+    for eq in rows:
+        print(
+            f"{eq.n:>3} {eq.d:>3} {eq.phi0 / np.pi:>8.4f} {_fmt_top(eq.eigenvalues_analytic):>13} "
+            f"{_fmt_top(eq.eigenvalues_numeric):>12} {eq.max_abs_error:>10.1e} "
+            f"{eq.verdict:>13} | {eq.exact_verdict:>8} | {eq.bearing_verdict:>10} "
+            f"{eq.bearing_top_real_part:>+8.4f}"
+        )
+    print(
+        "Note: the paper's J is the Jacobian of the phase model (11), which drops the 1/|z_ij|"
+        " weights of (3).\n  Under the exact law (3) every splay is locally stable"
+        " (J = -(kappa/2)|sin(phi0/2)| L). The bearing law (17) on unicycles\n  is exponentially"
+        " stable only at d = N/2 (even N) or (N +- 1)/2 (odd N) and unstable or marginal"
+        " elsewhere."
+    )
+    return 0
+
+
+def _roa_shares(rows: list[Any]) -> tuple[dict, dict]:
+    shares = {row.n: row.frequencies for row in rows}
+    errors = {row.n: row.intervals for row in rows}
+    return shares, errors
+
+
+def handle_roa(args: argparse.Namespace) -> int:
+    from circform.analysis.roa import default_horizon, roa_study
+    from circform.progress import Progress
+    from circform.sweep.executors import process_executor
+
+    ns = parse_n_range(args.n)
+    if args.trials < 1:
+        raise CLIError(f"--trials: got {args.trials}; expected an integer >= 1")
+    executor = process_executor(args.workers)
+    total = args.trials * len(ns)
+    bar = Progress(
+        total, enabled=not args.quiet and sys.stderr.isatty(), label="roa", unit="trials"
+    )
+    rows = roa_study(
+        ns,
+        args.trials,
+        graph=args.graph,
+        seed=args.seed,
+        t_final=args.t_final,
+        batch_size=args.batch,
+        executor=executor,
+        on_chunk=bar.update,
+    )
+    bar.close()
+    horizons = {n: args.t_final or default_horizon(n) for n in ns}
+    result = {
+        "analysis": "roa",
+        "graph": args.graph,
+        "law": "bearing_only (17), omega0 = 0.2, kappa = 0.1, v = 0.2",
+        "trials_per_n": args.trials,
+        "seed": args.seed,
+        "horizon_s": horizons,
+        "per_n": [row.as_dict() for row in rows],
+    }
+    if args.out is not None:
+        from circform.io import write_json
+        from circform.sweep.plots import outcome_bars
+
+        write_json(args.out / "roa.json", result)
+        shares, errors = _roa_shares(rows)
+        title = f"regions of attraction, {args.graph}, law (17), {args.trials} trials per N"
+        outcome_bars(shares, args.out / "roa.png", xlabel="N", title=title, errors=errors)
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    print(
+        f"Regions of attraction: {args.graph}, law (17) (omega0 = 0.2, kappa = 0.1, v = 0.2), "
+        f"{args.trials} trials per N, seed {args.seed}; Wilson 95 % intervals"
+    )
+    for row in rows:
+        d = row.as_dict()
+        verdict = "confirms" if d["confirms_paper"] else "does not confirm"
+        print(
+            f"N = {row.n:>2} (horizon {horizons[row.n]:.0f} s): largest {d['largest']}, "
+            f"paper {' or '.join(d['paper_largest'])}: {verdict}"
+        )
+        for label, count in d["counts"].items():
+            lo, hi = d["wilson95"][label]
+            print(f"    {label:>14} {count:>6} {count / row.trials:>7.3f} [{lo:.3f}, {hi:.3f}]")
+        if d["not_converged_phase_polygons"]:
+            print(f"    not converged but phase-locked: {d['not_converged_phase_polygons']}")
+    if args.out is not None:
+        print(f"-> {args.out / 'roa.json'}, {args.out / 'roa.png'}")
+    return 0
