@@ -111,3 +111,30 @@ def test_bad_input():
         ring_equilibria(2)
     with pytest.raises(ConfigError, match="kappa"):
         ring_equilibrium(5, 2, kappa=-1.0)
+
+
+def test_cli_ring_json_and_table(capsys):
+    import json
+
+    from circform.cli.main import main
+
+    assert main(["analyze", "ring", "--n", "3..5", "--json"]) == 0
+    out = capsys.readouterr().out
+    data = json.loads(out)  # exactly one JSON object
+    assert [(r["n"], r["d"]) for r in data["rows"]] == [
+        (n, d) for n in range(3, 6) for d in range(1, n)
+    ]
+    assert [r["d"] for r in data["rows"] if r["n"] == 5 and r["stable"]] == [2, 3]
+    assert main(["analyze", "ring", "--n", "6"]) == 0
+    text = capsys.readouterr().out
+    assert "J = kappa cos(phi0) B B^T" in text and "law (3)" in text and "loop (17)" in text
+    assert len([line for line in text.splitlines() if line.startswith("  6 ")]) == 5
+
+
+@pytest.mark.parametrize("bad", ["2..5", "x", "5..3", "3..999"])
+def test_cli_ring_bad_range(capsys, bad):
+    from circform.cli.main import main
+
+    assert main(["analyze", "ring", "--n", bad]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("circform: error: --n:") and "Traceback" not in err

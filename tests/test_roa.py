@@ -113,3 +113,20 @@ def test_bad_input():
         roa_study([5], 0)
     with pytest.raises(ConfigError, match="robots.n|graph.n"):
         roa_study([2], 3)
+
+
+def test_cli_roa_json(capsys, tmp_path):
+    import json
+
+    from circform.cli.main import main
+
+    argv = ["analyze", "roa", "--n", "4..5", "--trials", "6", "--t-final", "60", "--workers", "1"]
+    assert main([*argv, "--json", "--quiet", "--out", str(tmp_path)]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert [row["n"] for row in data["per_n"]] == [4, 5]
+    for row in data["per_n"]:
+        assert sum(row["counts"].values()) == 6
+        assert math.fsum(row["frequencies"].values()) == pytest.approx(1.0)
+    assert (tmp_path / "roa.png").stat().st_size > 1000
+    assert json.loads((tmp_path / "roa.json").read_text()) == data
+    assert main(["analyze", "roa", "--n", "5", "--trials", "0"]) == 2

@@ -188,3 +188,36 @@ def test_joint_grid_axis():
     ]
     with pytest.raises(ConfigError, match="lists of 2 values"):
         sweep_from_dict(spec_dict(grid={"robots.n,sim.t_final": [3, 4]}))
+
+
+def test_cli_sweep(tmp_path, capsys):
+    import json
+
+    from circform.cli.main import main
+
+    spec = tmp_path / "s.toml"
+    spec.write_text(
+        textwrap.dedent(
+            """
+            [base]
+            robots = { n = 4, v = 0.2 }
+            graph = { kind = "ring" }
+            law = { kind = "bearing_only", omega0 = 0.2, kappa = 0.1 }
+            sim = { integrator = "sampled", dt = 0.2, t_final = 30.0, record_every = 5 }
+            [sweep]
+            seed = 3
+            trials = 2
+            [sweep.grid]
+            "robots.n" = [3, 4]
+            """
+        )
+    )
+    out = tmp_path / "out"
+    assert main(["sweep", str(spec), "--out", str(out), "--workers", "1", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["total_trials"] == 4 and data["ran_trials"] == 4
+    assert (out / "plots" / "outcomes_vs_robots_n.png").is_file()
+    assert main(["sweep", str(spec), "--out", str(out), "--workers", "1", "--no-plots"]) == 0
+    assert "(0 run now, 4 resumed)" in capsys.readouterr().out
+    assert main(["sweep", str(tmp_path / "missing.toml"), "--out", str(out)]) == 2
+    assert "no such file" in capsys.readouterr().err
