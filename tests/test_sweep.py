@@ -12,16 +12,14 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from circform.analysis.roa import trial_seed
+from circform.analysis.roa import ROA_BASE, trial_seed
 from circform.errors import ConfigError, MissingExtraError
 from circform.sweep import load_sweep, read_table, run_sweep, sweep_from_dict
 
 BASE = {
+    **ROA_BASE,
     "robots": {"n": 4, "v": 0.2},
-    "graph": {"kind": "ring"},
-    "law": {"kind": "bearing_only", "omega0": 0.2, "kappa": 0.1},
     "sim": {"integrator": "sampled", "dt": 0.2, "t_final": 40.0, "record_every": 5},
-    "init": {"arena": 3.0, "min_separation": 0.4},
     "convergence": {"dwell_s": 5.0},
 }
 
