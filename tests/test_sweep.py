@@ -66,6 +66,22 @@ def test_dask_local_cluster_equals_local(reference, tmp_path):
     assert table(tmp_path).equals(table(reference))
 
 
+def test_dask_scheduler_address_equals_local(reference, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        result = run_sweep(sweep_from_dict(spec_dict()), tmp_path, dask=cluster.scheduler_address)
+    assert result.ran_trials == 8
+    assert table(tmp_path).equals(table(reference))
+
+
+def test_unreachable_scheduler_is_a_config_error(tmp_path):
+    pytest.importorskip("distributed")
+    with pytest.raises(ConfigError, match="--dask"):
+        run_sweep(sweep_from_dict(spec_dict()), tmp_path, dask="tcp://127.0.0.1:1")
+
+
 def test_chunk_size_does_not_change_rows(reference, tmp_path):
     run_sweep(sweep_from_dict(spec_dict(chunk=3)), tmp_path, workers=1)
     assert table(tmp_path).equals(table(reference))

@@ -30,6 +30,7 @@ import numpy as np
 from circform.analysis.metrics import convergence, min_pairwise_distance, ring_polygon
 from circform.config import RunConfig
 from circform.errors import ConfigError, require_positive
+from circform.sensing import IdealSensor
 from circform.sim import random_initial_states, simulate
 
 COLLISION_DISTANCE_M = 1e-3
@@ -134,7 +135,25 @@ def run_trials(
     *,
     collision_distance_m: float = COLLISION_DISTANCE_M,
 ) -> list[dict[str, Any]]:
-    """Run ``len(seeds)`` trials of ``cfg`` in one batched :func:`simulate` call; classify them."""
+    """Run ``len(seeds)`` trials of ``cfg`` and classify them.
+
+    With the ideal (deterministic) sensor the trials run as one batched :func:`simulate` call.
+    A stochastic sensor draws from the run's generator, which a batch would share; then each
+    trial runs alone with the generator ``circform run`` gives ``init.seed = seed``, so that a
+    trial's result never depends on which trials share its chunk.
+    """
+    if not isinstance(cfg.make_sensor(), IdealSensor):
+        out = []
+        for seed in seeds:
+            one = cfg.with_overrides({"init.seed": int(seed), "init.batch": 1})
+            out += _simulate_and_classify(one, [seed], collision_distance_m)
+        return out
+    return _simulate_and_classify(cfg, seeds, collision_distance_m)
+
+
+def _simulate_and_classify(
+    cfg: RunConfig, seeds: Sequence[int], collision_distance_m: float
+) -> list[dict[str, Any]]:
     x0 = initial_states_for_seeds(cfg, seeds)
     kwargs = cfg.simulate_kwargs()
     kwargs["config"] = None
