@@ -266,8 +266,9 @@ def make_problem(x0: Any, **kw: Any) -> Problem:
     if integrator not in INTEGRATORS:
         raise ConfigError("integrator", integrator, f"allowed: {', '.join(INTEGRATORS)}")
     omega_max = kw["omega_max"]
-    if omega_max != math.inf:  # inf (the default) means no limit
-        omega_max = require_positive("omega_max", omega_max)
+    if not (isinstance(omega_max, int | float) and omega_max > 0):  # NaN fails too
+        raise ConfigError("omega_max", omega_max, "must be > 0 rad/s (inf for no limit)")
+    omega_max = float(omega_max)
     record_every = kw["record_every"]
     if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
         raise ConfigError("record_every", record_every, "must be an integer >= 1")
@@ -291,6 +292,7 @@ def make_problem(x0: Any, **kw: Any) -> Problem:
         )
     rng = kw["rng"] if kw["rng"] is not None else np.random.default_rng(0)
     law = kw["law"]
+    graph.warn_lost_guarantees(type(law).__name__)
     config = run_description(graph, law, sensor, actuator, kw["config"])
     config["sim"] = {
         "v": v,
