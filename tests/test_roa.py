@@ -101,9 +101,11 @@ def test_tally_labels():
             {"outcome": "polygon", "polygon_d": 3},
             {"outcome": "not_converged", "polygon_d": 2},
             {"outcome": "collision", "polygon_d": None},
+            {"outcome": "polygon", "polygon_d": 3.0},  # as a pandas row holds it
+            {"outcome": "not_converged", "polygon_d": float("nan")},
         ],
     )
-    assert row.counts == {"{6/3}": 1, "not_converged": 1, "collision": 1}
+    assert row.counts == {"{6/3}": 2, "not_converged": 2, "collision": 1}
     assert row.phase_only == {"{6/2}": 1}
     assert row.largest == "{6/3}"
 

@@ -163,10 +163,18 @@ def _simulate_and_classify(
     return classify_trajectory(traj, cfg, collision_distance_m=collision_distance_m)
 
 
+def _as_int(value: Any) -> int | None:
+    """An integer field of a record or a table row (pandas gives floats and NaN for missing)."""
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return None
+    return int(value)
+
+
 def outcome_label(record: dict[str, Any], n: int) -> str:
     """``"{n/d}"`` for a converged ring polygon, else the outcome name."""
-    if record["outcome"] == "polygon" and record.get("polygon_d") is not None:
-        return f"{{{n}/{record['polygon_d']}}}"
+    d = _as_int(record.get("polygon_d"))
+    if record["outcome"] == "polygon" and d is not None:
+        return f"{{{_as_int(n)}/{d}}}"
     return str(record["outcome"])
 
 
@@ -251,8 +259,9 @@ def tally(n: int, records: Iterable[dict[str, Any]]) -> RoaRow:
     for record in records:
         label = outcome_label(record, n)
         counts[label] = counts.get(label, 0) + 1
-        if record["outcome"] == "not_converged" and record.get("polygon_d") is not None:
-            key = f"{{{n}/{record['polygon_d']}}}"
+        d = _as_int(record.get("polygon_d"))
+        if record["outcome"] == "not_converged" and d is not None:
+            key = f"{{{n}/{d}}}"
             phase_only[key] = phase_only.get(key, 0) + 1
         total += 1
     return RoaRow(n, total, counts, phase_only)

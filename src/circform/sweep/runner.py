@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from circform.analysis.roa import outcome_label as roa_label
 from circform.analysis.roa import wilson_interval
 from circform.progress import Progress
 from circform.sweep.executors import make_executor
@@ -31,9 +32,8 @@ class SweepResult:
 
 def outcome_label(row: dict[str, Any]) -> str:
     """``{n/d}`` for a converged ring polygon, else ``polygon``, ``not_converged``, ...."""
-    if row["outcome"] == "polygon" and row.get("polygon_d") is not None:
-        return f"{{{row['robots.n']}/{row['polygon_d']}}}"
-    return str(row["outcome"])
+    n = row["robots.n"]
+    return roa_label(row, n if n is None or n == n else None)
 
 
 def summarize_table(table: Any, spec: SweepSpec) -> dict[str, Any]:
