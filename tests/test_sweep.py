@@ -76,8 +76,11 @@ def test_dask_scheduler_address_equals_local(reference, tmp_path):
     assert table(tmp_path).equals(table(reference))
 
 
-def test_unreachable_scheduler_is_a_config_error(tmp_path):
+def test_unreachable_scheduler_is_a_config_error(tmp_path, monkeypatch):
     pytest.importorskip("distributed")
+    import circform.sweep.dask_executor as dask_executor
+
+    monkeypatch.setattr(dask_executor, "CONNECT_TIMEOUT_S", 1.0)
     with pytest.raises(ConfigError, match="--dask"):
         run_sweep(sweep_from_dict(spec_dict()), tmp_path, dask="tcp://127.0.0.1:1")
 

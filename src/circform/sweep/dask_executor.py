@@ -20,6 +20,9 @@ except ImportError:  # pragma: no cover - exercised by the missing-extra test
 
 from circform.sweep.executors import Executor, Task, default_workers
 
+CONNECT_TIMEOUT_S = 10.0
+"""How long to wait for a scheduler given by address."""
+
 
 def dask_executor(address: str, *, workers: int | None = None) -> Executor:
     """An executor submitting every task to Dask and yielding results as they complete."""
@@ -40,7 +43,7 @@ def dask_executor(address: str, *, workers: int | None = None) -> Executor:
             client = distributed.Client(cluster)
         else:
             try:
-                client = distributed.Client(address, timeout="10s")
+                client = distributed.Client(address, timeout=f"{CONNECT_TIMEOUT_S}s")
             except (OSError, TimeoutError) as exc:
                 raise ConfigError(
                     "--dask", address, f"cannot reach the scheduler ({exc})"
