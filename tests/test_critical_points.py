@@ -7,6 +7,7 @@ from circform.analysis.critical_points import (
     antipodal_critical_points,
     critical_w,
     perturb_critical_point,
+    perturb_critical_point_unicycles,
 )
 from circform.analysis.metrics import lyapunov_w
 from circform.errors import ConfigError
@@ -43,3 +44,13 @@ def test_bad_m():
         antipodal_configuration(6, 3)
     with pytest.raises(ConfigError, match="m"):
         antipodal_configuration(6, 0)
+
+
+@pytest.mark.parametrize(("n", "m"), [(4, 1), (5, 2), (6, 1), (7, 3)])
+def test_unicycles_under_bearing_law_leave_the_antipodal_point(n, m):
+    run = perturb_critical_point_unicycles(n, m, epsilon=1e-3, t_final=120.0, dt=0.1, seed=m)
+    assert run.w[0] == pytest.approx(run.w_critical, abs=1e-4)
+    assert run.left
+    assert run.w[-1] < 1e-4  # balanced: |p| ~ 0
+    # w(z) falls overall, but not monotonically: (6) holds for (3), not for (17) on unicycles
+    assert run.w[len(run.w) // 2] < 0.5 * run.w_critical

@@ -203,6 +203,7 @@ class RoaRow:
     counts: dict[str, int]
     phase_only: dict[str, int]
     """Not-converged trials whose headings already form ``{n/d}`` (centres still apart)."""
+    graph: str = "ring"
 
     @property
     def frequencies(self) -> dict[str, float]:
@@ -246,12 +247,16 @@ class RoaRow:
             "wilson95": {k: list(v) for k, v in sorted(self.intervals.items())},
             "not_converged_phase_polygons": dict(sorted(self.phase_only.items())),
             "largest": self.largest,
-            "paper_largest": [f"{{{self.n}/{d}}}" for d in paper_largest(self.n)],
-            "confirms_paper": self.confirms_paper(),
+            "paper_largest": (
+                [f"{{{self.n}/{d}}}" for d in paper_largest(self.n)]
+                if self.graph == "ring"
+                else None
+            ),
+            "confirms_paper": self.confirms_paper() if self.graph == "ring" else None,
         }
 
 
-def tally(n: int, records: Iterable[dict[str, Any]]) -> RoaRow:
+def tally(n: int, records: Iterable[dict[str, Any]], *, graph: str = "ring") -> RoaRow:
     """Count outcome labels of the records of one ``N``."""
     counts: dict[str, int] = {}
     phase_only: dict[str, int] = {}
@@ -264,7 +269,7 @@ def tally(n: int, records: Iterable[dict[str, Any]]) -> RoaRow:
             key = f"{{{n}/{d}}}"
             phase_only[key] = phase_only.get(key, 0) + 1
         total += 1
-    return RoaRow(n, total, counts, phase_only)
+    return RoaRow(n, total, counts, phase_only, graph)
 
 
 def roa_config(
@@ -350,5 +355,5 @@ def roa_study(
     rows = []
     for n in n_values:
         records = [r for task in tasks if task[0] == n for r in results[task]]
-        rows.append(tally(n, records))
+        rows.append(tally(n, records, graph=graph))
     return rows

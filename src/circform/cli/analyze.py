@@ -201,11 +201,13 @@ def handle_roa(args: argparse.Namespace) -> int:
     )
     for row in rows:
         d = row.as_dict()
-        verdict = "confirms" if d["confirms_paper"] else "does not confirm"
-        print(
-            f"N = {row.n:>2} (horizon {horizons[row.n]:.0f} s): largest {d['largest']}, "
-            f"paper {' or '.join(d['paper_largest'])}: {verdict}"
-        )
+        line = f"N = {row.n:>2} (horizon {horizons[row.n]:.0f} s)"
+        if d["largest"] is not None:
+            line += f": largest {d['largest']}"
+        if d["paper_largest"] is not None:
+            verdict = "confirms" if d["confirms_paper"] else "does not confirm"
+            line += f", paper {' or '.join(d['paper_largest'])}: {verdict}"
+        print(line)
         for label, count in d["counts"].items():
             lo, hi = d["wilson95"][label]
             print(f"    {label:>14} {count:>6} {count / row.trials:>7.3f} [{lo:.3f}, {hi:.3f}]")
