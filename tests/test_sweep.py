@@ -106,7 +106,14 @@ def test_failing_trials_become_failed_rows(tmp_path):
     assert (bad["law.kappa"] == -1.0).all()
 
 
-SLOW = {"t_final": 1200.0, "dt": 0.2, "record_every": 25, "integrator": "sampled"}
+# the reference backend keeps chunks slow enough to be killed mid-run whatever "auto" finds
+SLOW = {
+    "t_final": 1200.0,
+    "dt": 0.2,
+    "record_every": 25,
+    "integrator": "sampled",
+    "backend": "numpy",
+}
 
 
 def test_killed_sweep_resumes_to_the_same_table(tmp_path):
