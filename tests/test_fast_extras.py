@@ -138,3 +138,31 @@ def test_second_process_loads_kernels_from_the_disk_cache():
     _run_child(code)  # fills the cache if this is the first run on this machine
     second = _run_child(code)
     assert second["hits"] >= 1 and second["misses"] == 0, second
+
+
+def _forked_run(queue):
+    queue.put(_small_run().x)
+
+
+def _small_run():
+    import circform as cf
+
+    x0 = cf.random_initial_states(np.random.default_rng(4), 40, 5, arena=3.0)
+    return cf.simulate(x0, graph=cf.complete(5), law=cf.BearingOnlyLaw(0.3, 0.1), v=0.3, dt=0.1,
+                       t_final=2.0)  # fmt: skip
+
+
+def test_forked_worker_runs_serially_with_the_same_numbers():
+    """A process-pool worker forked after the parent used the thread pool must not launch
+    threads (Numba's pool does not survive fork); it gets the same bits serially."""
+    import multiprocessing
+
+    here = _small_run()  # the parent runs parallel kernels first
+    ctx = multiprocessing.get_context("fork")
+    queue = ctx.Queue()
+    child = ctx.Process(target=_forked_run, args=(queue,))
+    child.start()
+    there = queue.get(timeout=120)
+    child.join(timeout=60)
+    assert child.exitcode == 0
+    np.testing.assert_array_equal(there, here.x)

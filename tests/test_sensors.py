@@ -33,6 +33,7 @@ def run(sensor, *, law=AVOID, seed=0, t_final=30.0, graph=GRAPH, x0=X0, control_
         control_dt=control_dt,
         sensor=sensor,
         rng=np.random.default_rng(seed),
+        backend="numpy",  # bit-for-bit comparisons between sensors: all on the reference path
     )
 
 

@@ -19,6 +19,7 @@ Either way every number depends only on the inputs, never on the thread count.
 from __future__ import annotations
 
 import math
+import os
 import time
 
 import numpy as np
@@ -27,7 +28,7 @@ from circform.dynamics import OmegaLimit
 from circform.fast.drive_parallel import run_parallel
 from circform.fast.kernels_complete import TilePlan
 from circform.fast.kernels_lanes import LANES
-from circform.fast.loops import COMPLETE, TABLE, run_chunks
+from circform.fast.loops import COMPLETE, TABLE, run_chunk, run_chunks
 from circform.laws import BearingAvoidanceLaw, BearingOnlyLaw
 from circform.progress import Progress
 from circform.sensing import IdealSensor
@@ -39,6 +40,24 @@ PARALLEL_MIN_ROBOTS_TABLE = 50_000
 """Neighbour-table graphs from this size split each evaluation over threads."""
 LANES_MAX_ROBOTS = 48
 """Trials of at most this many robots run ``LANES`` side by side in SIMD lanes."""
+
+
+_FORKED = False
+
+
+def _mark_forked() -> None:
+    global _FORKED
+    _FORKED = True
+
+
+os.register_at_fork(after_in_child=_mark_forked)
+
+
+def threads_allowed() -> bool:
+    """False in a process forked from one that imported circform.fast (a process-pool worker):
+    Numba's default thread pool does not survive ``fork`` and a parallel launch there crashes.
+    Such workers run the same serial kernels, so their numbers are the same."""
+    return not _FORKED
 
 
 def unsupported(problem) -> str | None:
@@ -100,6 +119,20 @@ def _from_lanes(a: np.ndarray, batch: int) -> np.ndarray:
     return np.ascontiguousarray(moved.reshape(-1, *moved.shape[2:])[:batch])
 
 
+def _run_chunks(chunks, graph, common, out, status) -> None:
+    """:func:`run_chunks` over threads, or chunk by chunk in a forked worker (same numbers)."""
+    if threads_allowed():
+        run_chunks(chunks, graph, *common, out, status)
+        return
+    lanes = chunks.shape[2]
+    kind, table, size, ti, tj, index, sums, counts = graph
+    for b in range(chunks.shape[0]):
+        own = (kind, table, size, ti, tj, index, np.zeros_like(sums), np.zeros_like(counts))
+        hits, failed = run_chunk(chunks[b], own, *common, tuple(a[b] for a in out))
+        status[b, :lanes] = hits
+        status[b, lanes] = failed
+
+
 def run(problem, *, parallel: bool | None = None) -> Trajectory | None:
     """Run ``problem`` (a :class:`circform.sim.Problem`) compiled; None when not handled.
 
@@ -132,6 +165,7 @@ def run(problem, *, parallel: bool | None = None) -> Trajectory | None:
     batch, n, t_count = x0.shape[0], x0.shape[1], len(rec)
     rk4 = p.integrator == "rk4"
     split = choose_parallel(p.graph) if parallel is None else parallel
+    split = split and threads_allowed()
     common = (deg, prm, flags, rk4, p.control_every, p.n_steps, rec)
     progress = Progress(batch, enabled=p.progress, label="simulate", unit="trials")
     if n <= LANES_MAX_ROBOTS and not split:
@@ -144,7 +178,7 @@ def run(problem, *, parallel: bool | None = None) -> Trajectory | None:
             np.empty((c_count, t_count, n, lanes), dtype=np.int32),
         )
         status = np.zeros((c_count, lanes + 1), dtype=np.int64)
-        run_chunks(chunks, graph, *common, out, status)
+        _run_chunks(chunks, graph, common, out, status)
         xs, oms, vis = (_from_lanes(a, batch) for a in out)
         coincident = status[:, :lanes].reshape(-1)[:batch].copy()
         failed = bool((status[:, lanes] >= 0).any())
@@ -163,7 +197,7 @@ def run(problem, *, parallel: bool | None = None) -> Trajectory | None:
         else:
             status = np.zeros((batch, 2), dtype=np.int64)
             one_lane = (xs[:, :, :, None, :], oms[:, :, :, None], vis[:, :, :, None])
-            run_chunks(x0[:, :, None, :], graph, *common, one_lane, status)
+            _run_chunks(x0[:, :, None, :], graph, common, one_lane, status)
             coincident = status[:, 0].copy()
             failed = bool((status[:, 1] >= 0).any())
     progress.update(batch)
