@@ -154,7 +154,7 @@ def _small_run():
 
 def test_forked_worker_runs_serially_with_the_same_numbers():
     """A process-pool worker forked after the parent used the thread pool must not launch
-    threads (Numba's pool does not survive fork); it gets the same bits serially."""
+    threads (Numba's pool does not survive fork); it runs the same kernel serially."""
     import multiprocessing
 
     here = _small_run()  # the parent runs parallel kernels first
@@ -165,4 +165,4 @@ def test_forked_worker_runs_serially_with_the_same_numbers():
     there = queue.get(timeout=120)
     child.join(timeout=60)
     assert child.exitcode == 0
-    np.testing.assert_array_equal(there, here.x)
+    np.testing.assert_allclose(there, here.x, rtol=0, atol=1e-13)

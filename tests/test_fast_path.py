@@ -160,26 +160,30 @@ def test_coincidence_inside_a_large_tiled_swarm():
 
 
 @pytest.mark.parametrize("kind", ["complete", "ring"])
-def test_same_run_whatever_the_thread_count_and_driver(kind):
+def test_same_run_whatever_the_thread_count(kind):
+    """Bit for bit whatever the thread count, for the parallel driver of one large swarm and for
+    the serial one. The two drivers run the same arithmetic in the same order, but are compiled
+    separately (LLVM may inline and vectorise a shared kernel differently in each), so between
+    them only round-off agreement is asserted; which one runs depends on N, never on threads."""
     n = 700 if kind == "complete" else 3000
     graph = graphs.complete(n) if kind == "complete" else graphs.ring(n)
     x0 = random_initial_states(np.random.default_rng(5), 1, n, arena=30.0)
     kw = dict(graph=graph, law=LAWS["21"], v=1.0, dt=0.01, t_final=0.05)
     problem = problem_of(x0, **kw)
     before = numba.get_num_threads()
-    runs = []
+    runs = {True: [], False: []}
     try:
-        for threads in sorted({1, numba.config.NUMBA_NUM_THREADS}):
+        for threads in sorted({1, 2, numba.config.NUMBA_NUM_THREADS}):
             numba.set_num_threads(threads)
-            runs += [
-                fast_backend.run(problem, parallel=True),
-                fast_backend.run(problem, parallel=False),
-            ]
+            for parallel in (True, False):
+                runs[parallel].append(fast_backend.run(problem, parallel=parallel))
     finally:
         numba.set_num_threads(before)
-    for other in runs[1:]:
-        assert other.equals(runs[0])  # bit for bit
-    assert_same_run(runs[0], run_numpy(problem), tol=1e-11)
+    for driver in runs.values():
+        for other in driver[1:]:
+            assert other.equals(driver[0])  # bit for bit
+    assert_same_run(runs[True][0], runs[False][0], tol=1e-13)
+    assert_same_run(runs[True][0], run_numpy(problem), tol=1e-11)
 
 
 def test_batched_trials_equal_single_trials_bit_for_bit():

@@ -13,7 +13,10 @@ Threads by size: a parallel launch costs microseconds, more than a whole step of
   complete graph, robot blocks for a neighbour table);
 - otherwise: one serial call.
 
-Either way every number depends only on the inputs, never on the thread count.
+Either way a run's numbers never depend on the thread count (the driver is chosen by size). The
+serial and parallel drivers do the same arithmetic in the same order but are compiled apart, so
+between them (e.g. ``parallel=`` forced, or a forked worker) they agree to round-off, not always
+to the bit.
 """
 
 from __future__ import annotations
@@ -56,7 +59,7 @@ os.register_at_fork(after_in_child=_mark_forked)
 def threads_allowed() -> bool:
     """False in a process forked from one that imported circform.fast (a process-pool worker):
     Numba's default thread pool does not survive ``fork`` and a parallel launch there crashes.
-    Such workers run the same serial kernels, so their numbers are the same."""
+    Such workers run the same kernels serially."""
     return not _FORKED
 
 
@@ -120,7 +123,7 @@ def _from_lanes(a: np.ndarray, batch: int) -> np.ndarray:
 
 
 def _run_chunks(chunks, graph, common, out, status) -> None:
-    """:func:`run_chunks` over threads, or chunk by chunk in a forked worker (same numbers)."""
+    """:func:`run_chunks` over threads, or chunk by chunk in a forked worker."""
     if threads_allowed():
         run_chunks(chunks, graph, *common, out, status)
         return
@@ -138,7 +141,7 @@ def run(problem, *, parallel: bool | None = None) -> Trajectory | None:
 
     Args:
         parallel: force splitting each evaluation over threads (True) or not (False); default by
-            size (:func:`choose_parallel`). The numbers are the same either way.
+            size (:func:`choose_parallel`). The numbers agree to round-off either way.
     """
     if unsupported(problem) is not None:
         return None

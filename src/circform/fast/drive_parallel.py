@@ -4,8 +4,9 @@ Each law evaluation is one or two parallel launches, each per-robot pass does al
 work at once (sine and cosine, the sums, the law, the RK4 accumulation, the next stage state),
 and stages are double-buffered: neighbours are read from the stage being evaluated while the
 next one is written elsewhere. Same maths, records and counts as :func:`circform.fast.loops.
-run_chunk`, and the same bits: the pair sums use the same tiles (complete graph) or each
-robot's own slots (neighbour table), reduced in the same order, whatever the thread count.
+run_chunk`, and the same order of arithmetic: the pair sums use the same tiles (complete graph)
+or each robot's own slots (neighbour table), reduced in the same order, so the bits do not
+depend on the thread count (and match the serial loop to round-off).
 
 The time loop is Python on purpose: a parallel kernel called from another cached kernel can
 crash Numba when both are loaded from the disk cache; called from Python it cannot, and a launch

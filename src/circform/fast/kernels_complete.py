@@ -8,9 +8,9 @@ For robots ``i != j`` with ``q_ij = r_ij/|r_ij|`` (one square root and one divid
 so one pair feeds robot ``i`` and, with ``j``'s heading and the opposite sign, robot ``j``. The
 pair space is cut into square tiles of ``T`` robots (upper triangle); each tile writes its partial
 sums to its own buffer rows and the buffers are summed robot by robot over the tiles in a fixed
-order. A run's numbers therefore do not depend on how many threads took part, nor on whether the
-serial or the parallel driver ran. No ``N x N`` array exists: the buffers hold
-``ntiles * T ~ N * nblocks / 2`` numbers per sum, with ``nblocks <= MAX_BLOCKS``.
+order. A run's numbers therefore do not depend on how many threads took part. No ``N x N``
+array exists: the buffers hold ``ntiles * T ~ N * nblocks / 2`` numbers per sum, with
+``nblocks <= MAX_BLOCKS``.
 
 Coincident robots (``|r_ij| < COINCIDENT_DISTANCE``) add nothing and are counted for both robots,
 as :func:`circform.sensing.relative_geometry` counts both slots.
