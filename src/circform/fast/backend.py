@@ -37,8 +37,8 @@ from circform.progress import Progress
 from circform.sensing import IdealSensor
 from circform.trajectory import Trajectory
 
-PARALLEL_MIN_ROBOTS_COMPLETE = 384
-"""Complete graphs from this size split each evaluation over threads."""
+PARALLEL_MIN_ROBOTS_COMPLETE = 512
+"""Complete graphs from this size split each evaluation over threads (measured crossover ~500)."""
 PARALLEL_MIN_ROBOTS_TABLE = 50_000
 """Neighbour-table graphs from this size split each evaluation over threads."""
 LANES_MAX_ROBOTS = 48
