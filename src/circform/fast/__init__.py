@@ -10,8 +10,10 @@ Kernels are compiled on first use and cached on disk next to their modules
 is not writable), so a second process starts without compiling (about 1 s to load instead of
 about 30-60 s to compile). Modules: :mod:`~circform.fast.trig` (vectorisable sine
 and cosine), :mod:`~circform.fast.kernels_complete` (tiled unordered pairs),
-:mod:`~circform.fast.kernels_sparse` (neighbour tables), :mod:`~circform.fast.loops` (fused time
-loops), :mod:`~circform.fast.backend` (dispatch), :mod:`~circform.fast.rotating` (eq. 3).
+:mod:`~circform.fast.kernels_sparse` (neighbour tables), :mod:`~circform.fast.kernels_lanes`
+(small trials side by side in SIMD lanes), :mod:`~circform.fast.loops` (the fused time loop),
+:mod:`~circform.fast.drive_parallel` (one large swarm over all cores),
+:mod:`~circform.fast.backend` (dispatch by size), :mod:`~circform.fast.rotating` (eq. 3).
 """
 
 from __future__ import annotations

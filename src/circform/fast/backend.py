@@ -39,10 +39,12 @@ from circform.trajectory import Trajectory
 
 PARALLEL_MIN_ROBOTS_COMPLETE = 512
 """Complete graphs from this size split each evaluation over threads (measured crossover ~500)."""
-PARALLEL_MIN_ROBOTS_TABLE = 50_000
-"""Neighbour-table graphs from this size split each evaluation over threads."""
-LANES_MAX_ROBOTS = 48
-"""Trials of at most this many robots run ``LANES`` side by side in SIMD lanes."""
+PARALLEL_MIN_ROBOTS_TABLE = 200_000
+"""Neighbour-table graphs from this size split each evaluation over threads (on a shared machine
+the parallel driver only beat the serial loop clearly at 10^6 robots)."""
+LANES_MAX_ROBOTS = 12
+"""Trials of at most this many robots run ``LANES`` side by side in SIMD lanes (W2-sized studies);
+larger ones one by one, vectorised over neighbours."""
 
 
 _FORKED = False
