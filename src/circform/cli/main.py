@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from circform import __version__
 from circform.errors import CircformError
 
-SUBCOMMANDS = ["run", "paper"]
+SUBCOMMANDS = ["run", "paper", "ros"]
 
 
 class CLIError(CircformError):

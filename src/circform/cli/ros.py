@@ -1,0 +1,140 @@
+"""`circform ros launch CONFIG`: run a config on the ROS 2 stack (extra ``circform[ros]``)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from circform.cli.run import parse_override
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    ros = sub.add_parser("ros", help="ROS 2 runtime: controllers, tracker, fleet simulator")
+    ros_sub = ros.add_subparsers(dest="ros_command", metavar="COMMAND", required=True)
+    p = ros_sub.add_parser(
+        "launch",
+        help="run a TOML config through ROS 2 nodes; record MCAP; write summary.json",
+        description=(
+            "Start the fleet simulator (publishing /clock), the tracker and one controller per "
+            "robot from CONFIG, record every topic to DIR/recording.mcap, stop on Ctrl-C, on "
+            "convergence or at sim.t_final, and write DIR/summary.json (the keys of "
+            "`circform run` plus 'ros': message rates, command latency) and DIR/trajectory.npz. "
+            "The ROS environment (RMW, domain, discovery) is set for the children: "
+            "ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE are taken from the environment "
+            "unless given here."
+        ),
+    )
+    p.add_argument("config", type=Path, help="run config (TOML), as for `circform run`")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override a config field (as `circform run --set`)",
+    )
+    p.add_argument(
+        "--real",
+        action="store_true",
+        help="real robots: start only the controllers (and the tracker), wall time",
+    )
+    p.add_argument(
+        "--no-tracker",
+        action="store_true",
+        help="with --real: an external tracker publishes /<robot>/tracked",
+    )
+    p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (0..232)")
+    p.add_argument(
+        "--discovery",
+        default=None,
+        help="ROS_AUTOMATIC_DISCOVERY_RANGE (default LOCALHOST; SUBNET for robots)",
+    )
+    p.add_argument(
+        "--real-time-factor",
+        type=float,
+        default=0.0,
+        help="cap simulated time at this multiple of wall time (0: no cap)",
+    )
+    p.add_argument(
+        "--position-noise",
+        type=float,
+        default=0.0,
+        metavar="M",
+        help="tracker position noise, standard deviation in metres",
+    )
+    p.add_argument(
+        "--heading-noise",
+        type=float,
+        default=0.0,
+        metavar="RAD",
+        help="tracker heading noise, standard deviation in radians",
+    )
+    p.add_argument(
+        "--stale-timeout",
+        type=float,
+        default=0.5,
+        metavar="S",
+        help="controllers stop when their measurements are older (default 0.5 s)",
+    )
+    p.add_argument(
+        "--cmd-timeout",
+        type=float,
+        default=0.5,
+        metavar="S",
+        help="the fleet sim stops a robot whose cmd_vel is older (default 0.5 s)",
+    )
+    p.add_argument(
+        "--lockstep-timeout",
+        type=float,
+        default=0.5,
+        metavar="S",
+        help="wall seconds the fleet sim waits for commands at a control step",
+    )
+    p.add_argument(
+        "--no-stop-on-convergence",
+        action="store_true",
+        help="run to sim.t_final even when the formation has converged",
+    )
+    p.add_argument(
+        "--wall-timeout",
+        type=float,
+        default=600.0,
+        metavar="S",
+        help="stop after this many wall seconds (default 600)",
+    )
+    p.set_defaults(func=handle)
+
+
+def handle(args: argparse.Namespace) -> int:
+    from circform.config import RunConfig
+    from circform.ros.launch import LaunchOptions, launch
+
+    cfg = RunConfig.from_toml(args.config)
+    if args.set:
+        cfg = cfg.with_overrides(dict(parse_override(s) for s in args.set))
+    opts = LaunchOptions(
+        real=args.real,
+        tracker=not args.no_tracker,
+        domain_id=args.domain_id,
+        discovery=args.discovery or ("SUBNET" if args.real else None),
+        real_time_factor=args.real_time_factor,
+        position_noise=args.position_noise,
+        heading_noise=args.heading_noise,
+        stale_timeout=args.stale_timeout,
+        cmd_timeout=args.cmd_timeout,
+        lockstep_timeout=args.lockstep_timeout,
+        stop_on_convergence=not args.no_stop_on_convergence,
+        wall_timeout=args.wall_timeout,
+    )
+    s = launch(cfg, args.out, opts)
+    ros = s["ros"]
+    t_conv = s["convergence_time_s"]
+    lat = ros["command_latency_ms"]["mean"]
+    print(
+        f"{args.config}: stopped={ros['stopped_because']} converged={s['converged']} "
+        f"t_conv={'-' if t_conv is None else f'{t_conv:.1f} s'} "
+        f"|p|={s['final_order_parameter']:.2e} spread={s['final_center_spread_m']:.3f} m "
+        f"sim={ros['sim_time_s']:.1f} s wall={ros['wall_time_s']:.1f} s "
+        f"latency={'-' if lat is None else f'{lat:.2f} ms'} -> {args.out}"
+    )
+    return 0 if ros["stopped_because"] in ("converged", "t_final") else 1

@@ -1,0 +1,53 @@
+"""ROS 2 runtime: thin rclpy nodes around circform's shared law (extra ``circform[ros]``).
+
+The paper's Section V stack as ROS 2 processes (every topic name is absolute):
+
+| topic | type | publisher -> subscriber |
+|---|---|---|
+| ``/clock`` | ``rosgraph_msgs/Clock`` | fleet sim -> every node (``use_sim_time``) |
+| ``/<robot>/odom`` | ``nav_msgs/Odometry`` | fleet sim (or a real robot) -> tracker, recorder |
+| ``/<robot>/tracked`` | ``geometry_msgs/PoseArray`` | tracker -> that robot's controller only |
+| ``/<robot>/cmd_vel`` | ``geometry_msgs/Twist`` | controller -> fleet sim (or a real robot) |
+| ``/<robot>/cmd_stamp`` | ``std_msgs/Header`` | controller -> fleet sim (lock-step handshake) |
+| ``/<robot>/controller_stats`` | ``std_msgs/Float64MultiArray`` | controller -> recorder |
+
+``tracked`` is the tracking system's view handed to one robot (the paper hides the global state
+and gives each robot "the current state of the robot as well as the positions of each robot's set
+of neighbors"): ``header.stamp`` is the time of the ground truth it was made from, ``poses[0]`` is
+the robot's own pose (position and yaw) and ``poses[1 + k]`` the position of the ``k``-th name of
+the robot's neighbour list, in the order of the graph's neighbour table. A neighbour the tracker
+does not currently see has NaN coordinates. ``controller_stats`` holds
+``[commands, mean_latency_s, max_latency_s, stops]`` (see :mod:`circform.ros.control`).
+``cmd_stamp`` follows every ``cmd_vel`` and carries the stamp of the measurement the command
+answers (the node's time for a stop); the fleet simulator uses it to step in lock-step with the
+controllers, a real robot ignores it.
+
+Nothing here imports rclpy at import time; the nodes call :func:`require_ros` first.
+"""
+
+from __future__ import annotations
+
+from circform.errors import MissingExtraError
+
+ROBOT_PREFIX = "robot"
+"""Robots of a config are named ``robot0 .. robot{N-1}``."""
+
+
+def robot_names(n: int) -> list[str]:
+    """The names of ``n`` robots: ``["robot0", "robot1", ...]``."""
+    return [f"{ROBOT_PREFIX}{i}" for i in range(n)]
+
+
+def topic(robot: str, name: str) -> str:
+    """The absolute topic ``/<robot>/<name>``."""
+    return f"/{robot}/{name}"
+
+
+def require_ros(feature: str = "the ROS 2 runtime") -> None:
+    """Raise :class:`~circform.errors.MissingExtraError` unless rclpy and the messages import."""
+    try:
+        import geometry_msgs.msg  # noqa: F401
+        import nav_msgs.msg  # noqa: F401
+        import rclpy  # noqa: F401
+    except ImportError:
+        raise MissingExtraError(feature, "ros") from None

@@ -1,0 +1,197 @@
+"""The controller's logic without ROS: measurements in, a safe command out.
+
+One robot, as in the paper's Section V: it knows its own pose and its neighbours' positions
+(from the tracker), computes the bearings by eq. (16)
+(:func:`circform.sensing.bearings_from_positions`) and its turn rate with the same law object
+the simulator uses (eq. 17 or 21), called on ``(1, 1, K)`` arrays. The ROS node
+(:mod:`circform.ros.controller`) only moves messages.
+
+Safety rules:
+
+- A command is computed once per control period of measurement time (the tick is the
+  measurement's stamp), so the loop is the simulator's sampled-data loop.
+- Measurements older than ``stale_timeout`` (by the node's clock) give a stop: zero linear and
+  angular velocity. The first fresh measurement afterwards resumes control.
+- Commands are always within the limits: ``|omega| <= omega_max``, ``0 <= v <= v_max``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from circform.dynamics import saturate
+from circform.errors import ConfigError, require_finite, require_positive
+from circform.laws import Law, make_law
+from circform.sensing import bearings_from_positions
+
+TICK_TOLERANCE = 1e-6
+"""A measurement counts as the next tick when it is at least (1 - this) control periods newer."""
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """Validated parameters of one robot's controller."""
+
+    robot: str
+    neighbors: tuple[str, ...]
+    law: Law
+    v: float
+    omega_max: float = math.inf
+    v_max: float = math.inf
+    control_rate_hz: float = 10.0
+    stale_timeout_s: float = 0.5
+
+    @property
+    def control_period_s(self) -> float:
+        return 1.0 / self.control_rate_hz
+
+
+def make_settings(p: dict) -> ControllerSettings:
+    """Settings from the node's parameter values (see :data:`circform.ros.controller.PARAMETERS`).
+
+    Raises ConfigError naming the first bad parameter.
+    """
+    robot = p["robot"]
+    if not robot.replace("_", "").isalnum() or robot[0].isdigit():
+        raise ConfigError("robot", robot, "must be letters, digits and '_' (not first a digit)")
+    neighbors = tuple(p["neighbors"])
+    if not neighbors:
+        raise ConfigError("neighbors", [], "need at least one neighbour name")
+    if robot in neighbors or len(set(neighbors)) != len(neighbors):
+        raise ConfigError("neighbors", list(neighbors), "must be distinct and not the robot itself")
+    params = {"omega0": p["omega0"], "kappa": p["kappa"]}
+    if p["law"] == "bearing_avoidance":
+        params.update(kappa_s=p["kappa_s"], d0=p["d0"])
+    law = make_law(p["law"], **params)
+    v = require_positive("v", p["v"], allow_zero=True)
+    omega_max = _limit("omega_max", p["omega_max"])
+    v_max = _limit("v_max", p["v_max"])
+    if v > v_max:
+        raise ConfigError("v", v, f"must not exceed v_max = {v_max}")
+    return ControllerSettings(
+        robot=robot,
+        neighbors=neighbors,
+        law=law,
+        v=v,
+        omega_max=omega_max,
+        v_max=v_max,
+        control_rate_hz=require_positive("control_rate", p["control_rate"]),
+        stale_timeout_s=require_positive("stale_timeout", p["stale_timeout"]),
+    )
+
+
+def _limit(name: str, value: float) -> float:
+    if value != math.inf:
+        require_positive(name, value)
+    return float(value)
+
+
+@dataclass
+class ControllerStats:
+    """What the controller reports on ``controller_stats``."""
+
+    commands: int = 0
+    latency_sum_s: float = 0.0
+    latency_max_s: float = 0.0
+    stops: int = 0
+
+    def add(self, latency_s: float) -> None:
+        self.commands += 1
+        self.latency_sum_s += latency_s
+        self.latency_max_s = max(self.latency_max_s, latency_s)
+
+    def as_list(self) -> list[float]:
+        mean = self.latency_sum_s / self.commands if self.commands else 0.0
+        return [float(self.commands), mean, self.latency_max_s, float(self.stops)]
+
+
+@dataclass
+class ControllerCore:
+    """State of one controller between ticks: the last measurement and whether it is stopped."""
+
+    settings: ControllerSettings
+    stamp_s: float | None = None
+    pose: np.ndarray | None = None
+    neighbor_xy: np.ndarray | None = None
+    last_tick_s: float | None = None
+    stopped: bool = True
+    stats: ControllerStats = field(default_factory=ControllerStats)
+
+    def measure(self, stamp_s: float, pose: np.ndarray, neighbor_xy: np.ndarray) -> bool:
+        """Store a measurement; True when it starts a new control tick (compute a command now).
+
+        Args:
+            stamp_s: time of the ground truth it was made from, seconds.
+            pose: ``(3,)`` own pose; a non-finite pose is ignored.
+            neighbor_xy: ``(K, 2)`` neighbour positions in the order of ``settings.neighbors``;
+                NaN rows are neighbours not seen now.
+        """
+        stamp_s = require_finite("tracked.header.stamp", stamp_s)
+        neighbor_xy = np.asarray(neighbor_xy, dtype=float).reshape(-1, 2)
+        if neighbor_xy.shape[0] != len(self.settings.neighbors):
+            raise ConfigError(
+                "tracked.poses",
+                1 + neighbor_xy.shape[0],
+                f"expected 1 + {len(self.settings.neighbors)} poses (self + neighbours)",
+            )
+        if not np.all(np.isfinite(pose)) or (self.stamp_s is not None and stamp_s <= self.stamp_s):
+            return False  # lost own pose, or a stamp already seen
+        self.stamp_s, self.pose, self.neighbor_xy = stamp_s, np.asarray(pose, float), neighbor_xy
+        period = self.settings.control_period_s
+        due = self.last_tick_s is None or stamp_s - self.last_tick_s >= period * (
+            1 - TICK_TOLERANCE
+        )
+        if due:
+            self.last_tick_s = stamp_s
+        return due
+
+    def is_repeat(self, stamp_s: float) -> bool:
+        """Whether ``stamp_s`` is the stamp of the last tick again (a re-sent measurement).
+
+        The node then re-sends its last command: during start-up the simulator re-sends the
+        initial state until every robot's first command has reached it.
+        """
+        return self.last_tick_s is not None and stamp_s == self.last_tick_s
+
+    def is_stale(self, now_s: float) -> bool:
+        """Whether the last measurement is older than the stale timeout at ``now_s``."""
+        return self.stamp_s is None or now_s - self.stamp_s > self.settings.stale_timeout_s
+
+    def omega(self) -> float:
+        """Turn rate of the law on the last measurement, saturated (rad/s)."""
+        if self.pose is None or self.neighbor_xy is None:
+            raise RuntimeError("ControllerCore.omega before any measurement")
+        seen = np.all(np.isfinite(self.neighbor_xy), axis=1)
+        k = len(seen)
+        bearing, rng = np.zeros(k), np.full(k, np.inf)
+        valid = np.zeros(k, dtype=bool)
+        if seen.any():
+            b, r, ok = bearings_from_positions(self.pose, self.neighbor_xy[seen])
+            bearing[seen], rng[seen], valid[seen] = b, r, ok
+        law = self.settings.law
+        w = law.omega(bearing[None, None], valid[None, None], rng[None, None])[0, 0]
+        return float(saturate(np.asarray(w), self.settings.omega_max))
+
+    def command(self, now_s: float) -> tuple[float, float, str | None]:
+        """``(v, omega, note)`` to publish at ``now_s``; ``note`` says why the state changed.
+
+        A stale measurement gives ``(0, 0)``; ``note`` is set on the change to stopped and on
+        the change back to driving, else None.
+        """
+        if self.is_stale(now_s):
+            note = None
+            if not self.stopped:
+                age = math.inf if self.stamp_s is None else now_s - self.stamp_s
+                note = (
+                    f"stopping: last measurement is {age:.3f} s old "
+                    f"(stale_timeout {self.settings.stale_timeout_s} s)"
+                )
+                self.stats.stops += 1
+            self.stopped = True
+            return 0.0, 0.0, note
+        note = "fresh measurements: resuming control" if self.stopped else None
+        self.stopped = False
+        return min(self.settings.v, self.settings.v_max), self.omega(), note

@@ -1,0 +1,233 @@
+"""``circform-fleet-sim``: N kinematic differential-drive robots and the simulation clock.
+
+The contract of Gazebo's diff-drive plugin, for every robot: subscribes ``/<robot>/cmd_vel``
+(``geometry_msgs/Twist``: ``linear.x`` forward speed, ``angular.z`` turn rate), publishes
+``/<robot>/odom`` (``nav_msgs/Odometry``, ground truth) every step, and stops a robot whose last
+command is older than ``cmd_timeout`` seconds of simulated time. The state advances by the exact
+arc of a unicycle under the held command (:func:`circform.dynamics.arc_step`, eq. 15).
+
+It owns ``/clock`` (``rosgraph_msgs/Clock``): nodes started with ``use_sim_time`` run on it.
+Simulated time advances as fast as the robots are commanded:
+
+- ``lockstep = true``: at every ``lockstep_every``-th step the simulator waits (at most
+  ``lockstep_timeout`` seconds of wall time) until every live robot (one whose command is not
+  stale) has answered the odometry just published: a ``cmd_vel`` and then a ``cmd_stamp``
+  (``std_msgs/Header``) whose stamp is at least the current time. With a perfect tracker this
+  is the sampled-data loop of ``circform run``, step for step.
+- ``real_time_factor > 0`` caps the speed at that multiple of wall time (0: no cap).
+
+Before the first step it publishes the initial state until every robot has sent a first command
+and every ``odom`` topic has ``odom_subscribers`` subscribers (the tracker, a recorder), at most
+``startup_timeout`` seconds of wall time, so that late-starting nodes miss nothing.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from circform.dynamics import arc_step, saturate
+from circform.errors import ConfigError, require_positive
+from circform.ros import require_ros, topic
+from circform.ros.messages import set_pose, set_stamp
+from circform.ros.params import REQUIRED, declare, run_node
+
+PARAMETERS = {
+    "robots": ("str_list", REQUIRED),
+    "initial_poses": ("float_list", REQUIRED),
+    "dt": ("float", 0.1),
+    "real_time_factor": ("float", 0.0),
+    "cmd_timeout": ("float", 0.5),
+    "lockstep": ("bool", True),
+    "lockstep_every": ("int", 1),
+    "lockstep_timeout": ("float", 0.5),
+    "startup_timeout": ("float", 60.0),
+    "odom_subscribers": ("int", 1),
+    "omega_max": ("float", math.inf),
+    "v_max": ("float", math.inf),
+}
+"""name -> (kind, default). ``initial_poses`` is flat ``[x0, y0, theta0, x1, ...]``; times in
+seconds (``cmd_timeout`` simulated, ``lockstep_timeout`` and ``startup_timeout`` wall)."""
+
+STATS_TOPIC = "/fleet_sim/stats"
+"""``std_msgs/Float64MultiArray`` ``[steps, lockstep_misses, sim_time_s]``."""
+
+STATS_EVERY = 10
+"""Steps between two messages on :data:`STATS_TOPIC`."""
+
+STARTUP_REPUBLISH_S = 0.1
+"""While waiting for the first commands, the initial state is re-sent this often (wall s)."""
+
+
+def initial_state(robots: list[str], flat: list[float]) -> np.ndarray:
+    """``(1, N, 3)`` states from the flat ``initial_poses`` parameter."""
+    if len(robots) < 1 or len(set(robots)) != len(robots):
+        raise ConfigError("robots", robots, "need distinct robot names")
+    if len(flat) != 3 * len(robots) or not np.all(np.isfinite(flat)):
+        raise ConfigError(
+            "initial_poses", flat, f"expected 3 x {len(robots)} finite numbers [x, y, theta, ...]"
+        )
+    return np.asarray(flat, dtype=float).reshape(1, len(robots), 3)
+
+
+def make_node():
+    """Build the fleet simulator (after ``rclpy.init``); raises ConfigError for bad parameters."""
+    require_ros("circform-fleet-sim")
+    from geometry_msgs.msg import Twist
+    from nav_msgs.msg import Odometry
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float64MultiArray, Header
+
+    class FleetSim(Node):
+        def __init__(self) -> None:
+            super().__init__("circform_fleet_sim")
+            p = declare(self, PARAMETERS)
+            self.robots = p["robots"]
+            self.x = initial_state(self.robots, p["initial_poses"])
+            n = len(self.robots)
+            self.dt = require_positive("dt", p["dt"])
+            self.dt_ns = int(round(self.dt * 1e9))
+            self.rtf = require_positive("real_time_factor", p["real_time_factor"], allow_zero=True)
+            self.cmd_timeout_ns = int(require_positive("cmd_timeout", p["cmd_timeout"]) * 1e9)
+            self.lockstep = p["lockstep"]
+            if p["lockstep_every"] < 1:
+                raise ConfigError("lockstep_every", p["lockstep_every"], "must be >= 1")
+            self.lockstep_every = p["lockstep_every"]
+            self.lockstep_timeout = require_positive("lockstep_timeout", p["lockstep_timeout"])
+            self.startup_timeout = require_positive("startup_timeout", p["startup_timeout"])
+            self.odom_subscribers = p["odom_subscribers"]
+            self.omega_max = p["omega_max"]
+            self.v_max = p["v_max"]
+            for name in ("omega_max", "v_max"):
+                if not p[name] > 0:
+                    raise ConfigError(name, p[name], "must be > 0 (or .inf for no limit)")
+            self.cmd = np.zeros((n, 2))
+            self.cmd_ns = np.full(n, -(2**62), dtype=np.int64)
+            self.fresh_cmd = np.zeros(n, dtype=bool)
+            self.acked_ns = np.full(n, -1, dtype=np.int64)
+            self.ever = np.zeros(n, dtype=bool)
+            self.t_ns = 0
+            self.lockstep_misses = 0
+            qos = QoSProfile(depth=10)
+            self.clock_pub = self.create_publisher(Clock, "/clock", qos)
+            self.stats_pub = self.create_publisher(Float64MultiArray, STATS_TOPIC, qos)
+            self.odom_pubs = [
+                self.create_publisher(Odometry, topic(r, "odom"), qos) for r in self.robots
+            ]
+            for i, robot in enumerate(self.robots):
+                self.create_subscription(
+                    Twist, topic(robot, "cmd_vel"), lambda m, i=i: self.on_cmd(i, m), qos
+                )
+            for i, robot in enumerate(self.robots):
+                self.create_subscription(
+                    Header, topic(robot, "cmd_stamp"), lambda m, i=i: self.on_ack(i, m), qos
+                )
+            self.executor_ = SingleThreadedExecutor()
+            self.executor_.add_node(self)
+
+        def on_cmd(self, i: int, msg: Twist) -> None:
+            v, w = msg.linear.x, msg.angular.z
+            if not (math.isfinite(v) and math.isfinite(w)):
+                self.get_logger().warning(f"{self.robots[i]}: ignoring non-finite cmd_vel")
+                return
+            self.cmd[i] = min(max(v, -self.v_max), self.v_max), w
+            self.cmd_ns[i] = self.t_ns
+            self.fresh_cmd[i] = True
+
+        def on_ack(self, i: int, msg: Header) -> None:
+            stamp = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec
+            self.acked_ns[i] = max(self.acked_ns[i], stamp)
+            self.ever[i] = True
+
+        def publish_state(self) -> None:
+            clock = Clock()
+            set_stamp(clock.clock, self.t_ns)
+            self.clock_pub.publish(clock)
+            v, w = self.applied()
+            for i, pub in enumerate(self.odom_pubs):
+                msg = Odometry()
+                set_stamp(msg.header.stamp, self.t_ns)
+                msg.header.frame_id = "map"
+                msg.child_frame_id = f"{self.robots[i]}/base_link"
+                set_pose(msg.pose.pose, *self.x[0, i])
+                msg.twist.twist.linear.x, msg.twist.twist.angular.z = float(v[i]), float(w[i])
+                pub.publish(msg)
+            self.fresh_cmd[:] = False
+
+        def answered(self) -> np.ndarray:
+            """Robots whose command answers the state just published."""
+            return self.fresh_cmd & (self.acked_ns >= self.t_ns)
+
+        def applied(self) -> tuple[np.ndarray, np.ndarray]:
+            """``(v, omega)`` each robot drives now: the held command, zero when stale."""
+            live = self.t_ns - self.cmd_ns <= self.cmd_timeout_ns
+            v = np.where(live, self.cmd[:, 0], 0.0)
+            w = saturate(np.where(live, self.cmd[:, 1], 0.0), self.omega_max)
+            return v, w
+
+        def wait_for(self, done, timeout_s: float) -> bool:
+            deadline = time.monotonic() + timeout_s
+            while not done():
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self.executor_.spin_once(timeout_sec=min(left, 0.01))
+            return True
+
+        def ready(self) -> bool:
+            """Every robot answered the initial state; every odom topic has its subscribers."""
+            subs = min(pub.get_subscription_count() for pub in self.odom_pubs)
+            return bool(self.ever.all()) and subs >= self.odom_subscribers
+
+        def run(self) -> None:
+            start = time.monotonic()
+            while (
+                self.context.ok()
+                and not self.ready()
+                and time.monotonic() - start < self.startup_timeout
+            ):
+                self.publish_state()
+                self.wait_for(self.ready, STARTUP_REPUBLISH_S)
+            self.get_logger().info(f"starting: {int(self.ever.sum())}/{len(self.robots)} robots")
+            self.publish_state()  # once more, now that every subscriber is matched
+            wall0, step = time.monotonic(), 0
+            while self.context.ok():
+                if step == 0:
+                    pass  # every robot's first command answered the state at t = 0
+                elif self.lockstep and step % self.lockstep_every == 0:
+                    live = self.t_ns - self.cmd_ns <= self.cmd_timeout_ns
+                    if not self.wait_for(
+                        lambda live=live: bool(np.all(self.answered() | ~live)),
+                        self.lockstep_timeout,
+                    ):
+                        self.lockstep_misses += 1
+                else:
+                    self.executor_.spin_once(timeout_sec=0.0)
+                if self.rtf > 0:
+                    ahead = self.t_ns * 1e-9 / self.rtf - (time.monotonic() - wall0)
+                    if ahead > 0:
+                        self.wait_for(lambda: False, ahead)
+                v, w = self.applied()
+                self.x = arc_step(self.x, w[None], v[None], self.dt)
+                self.t_ns += self.dt_ns
+                step += 1
+                self.publish_state()
+                if step % STATS_EVERY == 0:
+                    stats = [float(step), float(self.lockstep_misses), self.t_ns * 1e-9]
+                    self.stats_pub.publish(Float64MultiArray(data=stats))
+
+    return FleetSim()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``circform-fleet-sim``."""
+    return run_node("circform-fleet-sim", make_node, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

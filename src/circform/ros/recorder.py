@@ -1,0 +1,186 @@
+"""The launcher's recorder: every topic of a run into an MCAP file, and the run as arrays.
+
+The MCAP file has the ``ros2`` profile (schemas ``ros2msg``, messages ``cdr``, as ``ros2 bag``
+writes them), so Foxglove and ``ros2 bag`` read it; log times are simulated time in ``sim`` mode.
+Messages are stored as received (raw CDR, no re-encoding).
+
+:class:`RunRecord` keeps what the summary needs: the ground truth of every step (states,
+applied turn rates), how many neighbours each robot was shown, message counts, and the command
+latencies measured by the controllers and by the recorder (odometry received to the robot's next
+``cmd_vel`` received: the whole tracker-controller loop).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from circform.ros import topic
+from circform.ros.fleet_sim import STATS_TOPIC
+from circform.ros.messages import message_definition, pose_xyt, type_name
+
+
+@dataclass
+class RunRecord:
+    """Ground truth and statistics of a run, keyed by the odometry stamps (nanoseconds)."""
+
+    n: int
+    by_stamp: bool = True
+    """True: a step is the set of odometry messages with one stamp (simulation)."""
+    states: dict[int, np.ndarray] = field(default_factory=dict)
+    applied_omega: dict[int, np.ndarray] = field(default_factory=dict)
+    visible: dict[int, np.ndarray] = field(default_factory=dict)
+    counts: dict[str, int] = field(default_factory=dict)
+    controller_stats: dict[int, list[float]] = field(default_factory=dict)
+    fleet_stats: list[float] = field(default_factory=list)
+    loop_latency_s: list[float] = field(default_factory=list)
+    pending_odom_wall: dict[int, float] = field(default_factory=dict)
+    wall_start: float = field(default_factory=time.monotonic)
+
+    latest: np.ndarray | None = None
+    latest_omega: np.ndarray | None = None
+
+    def add_odom(self, i: int, stamp_ns: int, xyt: np.ndarray, omega: float, wall: float) -> None:
+        self.pending_odom_wall.setdefault(i, wall)
+        if not self.by_stamp:
+            if self.latest is None:
+                self.latest, self.latest_omega = np.full((self.n, 3), np.nan), np.zeros(self.n)
+            self.latest[i], self.latest_omega[i] = xyt, omega
+            return
+        row = self.states.setdefault(stamp_ns, np.full((self.n, 3), np.nan))
+        row[i] = xyt
+        self.applied_omega.setdefault(stamp_ns, np.full(self.n, np.nan))[i] = omega
+
+    def snapshot(self, t_ns: int) -> None:
+        """Take the latest odometry of every robot as the step at ``t_ns`` (real robots)."""
+        if self.latest is not None and np.all(np.isfinite(self.latest)):
+            self.states[t_ns] = self.latest.copy()
+            self.applied_omega[t_ns] = self.latest_omega.copy()
+
+    def add_cmd(self, i: int, wall: float) -> None:
+        sent = self.pending_odom_wall.pop(i, None)
+        if sent is not None:
+            self.loop_latency_s.append(wall - sent)
+
+    def add_tracked(self, i: int, stamp_ns: int, n_visible: int) -> None:
+        self.visible.setdefault(stamp_ns, np.zeros(self.n, dtype=np.int64))[i] = n_visible
+
+    def count(self, kind: str) -> None:
+        self.counts[kind] = self.counts.get(kind, 0) + 1
+
+    def samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``t (T,)``, ``x (T, N, 3)``, ``omega (T, N)``, ``n_visible (T, N)`` of complete steps.
+
+        ``omega[k]`` is the turn rate applied from sample ``k`` on (what the odometry of the next
+        step reports); the last sample repeats the one before.
+        """
+        stamps = sorted(s for s, x in self.states.items() if np.all(np.isfinite(x)))
+        if not stamps:
+            empty = np.zeros((0, self.n))
+            return np.zeros(0), np.zeros((0, self.n, 3)), empty, empty.astype(np.int64)
+        t = np.array(stamps, dtype=float) * 1e-9
+        x = np.stack([self.states[s] for s in stamps])
+        reported = np.stack([self.applied_omega[s] for s in stamps])
+        omega = np.concatenate([reported[1:], reported[-1:]]) if len(stamps) > 1 else reported
+        zero = np.zeros(self.n, dtype=np.int64)
+        vis = np.stack([self.visible.get(s, zero) for s in stamps])
+        return t, x, np.nan_to_num(omega), vis
+
+
+def make_recorder(robots: list[str], path: Path, *, use_sim_time: bool, context: Any = None):
+    """A node recording ``/clock`` and every robot's topics to ``path`` (after ``rclpy.init``).
+
+    Without ``use_sim_time`` (real robots) the steps are snapshots of the latest odometry of every
+    robot, taken by the caller with ``record.snapshot(t_ns)``.
+
+    Returns ``(node, record)``; call ``node.close()`` to finish the MCAP file.
+    """
+    from geometry_msgs.msg import PoseArray, Twist
+    from mcap.writer import Writer
+    from nav_msgs.msg import Odometry
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rclpy.qos import QoSProfile
+    from rclpy.serialization import deserialize_message
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float64MultiArray, Header
+
+    class Recorder(Node):
+        def __init__(self) -> None:
+            super().__init__(
+                "circform_recorder",
+                context=context,
+                parameter_overrides=[Parameter("use_sim_time", Parameter.Type.BOOL, use_sim_time)],
+            )
+            self.record = RunRecord(len(robots), by_stamp=use_sim_time)
+            self.file = open(path, "wb")
+            self.writer = Writer(self.file)
+            self.writer.start(profile="ros2", library="circform")
+            self.schemas: dict[str, int] = {}
+            qos = QoSProfile(depth=100)
+            self.watch("/clock", Clock, None, qos)
+            self.watch(STATS_TOPIC, Float64MultiArray, self.on_fleet_stats, qos)
+            for i, robot in enumerate(robots):
+                self.watch(topic(robot, "odom"), Odometry, lambda m, i=i: self.on_odom(i, m), qos)
+                self.watch(topic(robot, "cmd_vel"), Twist, lambda m, i=i: self.on_cmd(i, m), qos)
+                self.watch(
+                    topic(robot, "tracked"), PoseArray, lambda m, i=i: self.on_tracked(i, m), qos
+                )
+                self.watch(topic(robot, "cmd_stamp"), Header, None, qos)
+                self.watch(
+                    topic(robot, "controller_stats"),
+                    Float64MultiArray,
+                    lambda m, i=i: self.on_ctrl_stats(i, m),
+                    qos,
+                )
+
+        def watch(self, name: str, msg_type: Any, handler: Any, qos: Any) -> None:
+            schema_name = type_name(msg_type)
+            if schema_name not in self.schemas:
+                text = message_definition(schema_name).encode()
+                self.schemas[schema_name] = self.writer.register_schema(
+                    schema_name, "ros2msg", text
+                )
+            channel = self.writer.register_channel(name, "cdr", self.schemas[schema_name])
+            kind = name.rsplit("/", 1)[-1]
+
+            def on_raw(data: bytes) -> None:
+                now = self.get_clock().now().nanoseconds
+                self.writer.add_message(channel, log_time=now, data=data, publish_time=now)
+                self.record.count(kind)
+                if handler is not None:
+                    handler(deserialize_message(data, msg_type))
+
+            self.create_subscription(msg_type, name, on_raw, qos, raw=True)
+
+        def on_odom(self, i: int, msg: Any) -> None:
+            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            xyt = pose_xyt(msg.pose.pose)
+            self.record.add_odom(i, stamp, xyt, msg.twist.twist.angular.z, time.monotonic())
+
+        def on_cmd(self, i: int, msg: Any) -> None:
+            self.record.add_cmd(i, time.monotonic())
+
+        def on_tracked(self, i: int, msg: Any) -> None:
+            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            seen = sum(1 for p in msg.poses[1:] if np.isfinite(p.position.x))
+            self.record.add_tracked(i, stamp, seen)
+
+        def on_ctrl_stats(self, i: int, msg: Any) -> None:
+            self.record.controller_stats[i] = list(msg.data)
+
+        def on_fleet_stats(self, msg: Any) -> None:
+            self.record.fleet_stats = list(msg.data)
+
+        def close(self) -> None:
+            if self.file.closed:
+                return
+            self.writer.finish()
+            self.file.close()
+
+    node = Recorder()
+    return node, node.record
