@@ -27,6 +27,9 @@ from circform.errors import ConfigError, require_finite, require_positive
 from circform.laws import Law, make_law
 from circform.sensing import bearings_from_positions
 
+STALE_ROUNDOFF_S = 1e-9
+"""Ages within this of the stale timeout count as the timeout (round-off of stamp seconds)."""
+
 TICK_TOLERANCE = 1e-6
 """A measurement counts as the next tick when it is at least (1 - this) control periods newer."""
 
@@ -158,7 +161,10 @@ class ControllerCore:
 
     def is_stale(self, now_s: float) -> bool:
         """Whether the last measurement is older than the stale timeout at ``now_s``."""
-        return self.stamp_s is None or now_s - self.stamp_s > self.settings.stale_timeout_s
+        if self.stamp_s is None:
+            return True
+        # an age of exactly the timeout (stamps on a grid of control periods) is not stale
+        return now_s - self.stamp_s > self.settings.stale_timeout_s + STALE_ROUNDOFF_S
 
     def omega(self) -> float:
         """Turn rate of the law on the last measurement, saturated (rad/s)."""

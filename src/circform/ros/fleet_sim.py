@@ -195,7 +195,7 @@ def make_node():
                 self.wait_for(self.ready, STARTUP_REPUBLISH_S)
             self.get_logger().info(f"starting: {int(self.ever.sum())}/{len(self.robots)} robots")
             self.publish_state()  # once more, now that every subscriber is matched
-            wall0, step = time.monotonic(), 0
+            wall_next, step = time.monotonic(), 0
             while self.context.ok():
                 if step == 0:
                     pass  # every robot's first command answered the state at t = 0
@@ -208,10 +208,9 @@ def make_node():
                         self.lockstep_misses += 1
                 else:
                     self.executor_.spin_once(timeout_sec=0.0)
-                if self.rtf > 0:
-                    ahead = self.t_ns * 1e-9 / self.rtf - (time.monotonic() - wall0)
-                    if ahead > 0:
-                        self.wait_for(lambda: False, ahead)
+                if self.rtf > 0:  # no faster than rtf, and no catching up after a wait
+                    wall_next = max(wall_next + self.dt / self.rtf, time.monotonic())
+                    self.wait_for(lambda: False, wall_next - time.monotonic())
                 v, w = self.applied()
                 self.x = arc_step(self.x, w[None], v[None], self.dt)
                 self.t_ns += self.dt_ns

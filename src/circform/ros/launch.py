@@ -32,12 +32,15 @@ import numpy as np
 from circform.analysis.metrics import convergence
 from circform.errors import ConfigError, StateError
 from circform.io import write_json
-from circform.ros import require_ros, robot_names
+from circform.ros import require_ros, robot_names, topic
 from circform.ros.tracker import neighbor_names
 
 RMW = "rmw_fastrtps_cpp"
 STOP_GRACE_S = 5.0
 """Seconds a child gets to exit after SIGINT before it is killed."""
+
+STARTUP_TIMEOUT_S = 60.0
+"""Wall seconds the nodes get to start and discover each other."""
 
 CHECK_EVERY_S = 0.5
 """Wall seconds between two checks of convergence and of the children."""
@@ -48,11 +51,16 @@ def ros_environment(
 ) -> dict[str, str]:
     """The environment variables the ROS 2 wheels need, for this process and its children.
 
-    ``RMW_IMPLEMENTATION`` is Fast DDS; ``ROS_DOMAIN_ID`` and ``ROS_AUTOMATIC_DISCOVERY_RANGE``
+    ``RMW_IMPLEMENTATION`` is Fast DDS; node logs are unbuffered (they go to files);
+    ``ROS_DOMAIN_ID`` and ``ROS_AUTOMATIC_DISCOVERY_RANGE``
     come from the arguments, else from the current environment, else ``0`` and ``LOCALHOST``.
     (The wheels set their own ``LD_LIBRARY_PATH`` when Python starts.)
     """
-    env = {"RMW_IMPLEMENTATION": RMW, "PYTHONUNBUFFERED": "1"}
+    env = {
+        "RMW_IMPLEMENTATION": RMW,
+        "PYTHONUNBUFFERED": "1",
+        "RCUTILS_LOGGING_BUFFERED_STREAM": "0",
+    }
     if domain_id is None:
         domain_id = int(os.environ.get("ROS_DOMAIN_ID", "0"))
     if not 0 <= domain_id <= 232:
@@ -247,9 +255,13 @@ def launch(cfg: Any, out: Path, opts: LaunchOptions | None = None) -> dict[str, 
         )
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(recorder)
+        # the clock last: the recorder must hear every publisher before simulated time starts
+        plan.sort(key=lambda p: p[0] == "circform_fleet_sim")
         for name, module, required in plan:
+            if name == "circform_fleet_sim":
+                wait_for_publishers(executor, recorder, robots, children, opts)
             children.append(start_child(name, module, params_file, logs, env, required))
-        write_json(out / "processes.json", {c.name: c.proc.pid for c in children})
+            write_json(out / "processes.json", {c.name: c.proc.pid for c in children})
         reason = supervise(cfg, opts, executor, record, children, wall0)
     except KeyboardInterrupt:
         reason = "interrupted"
@@ -261,6 +273,23 @@ def launch(cfg: Any, out: Path, opts: LaunchOptions | None = None) -> dict[str, 
         rclpy.try_shutdown(context=context)
     wall = time.monotonic() - wall0
     return write_summary(cfg, opts, record, out, reason, wall, children)
+
+
+def wait_for_publishers(executor, node, robots, children, opts) -> None:
+    """Spin until the recorder sees a publisher on every robot's command and tracker topic."""
+    topics = [topic(r, "cmd_vel") for r in robots]
+    if opts.tracker:
+        topics += [topic(r, "tracked") for r in robots]
+    deadline = time.monotonic() + STARTUP_TIMEOUT_S
+    while time.monotonic() < deadline:
+        if all(node.count_publishers(t) > 0 for t in topics):
+            return
+        for c in children:
+            if c.proc.poll() is not None:
+                raise StateError(f"{c.name}: {c.last_line()}")
+        executor.spin_once(timeout_sec=0.05)
+    missing = [t for t in topics if node.count_publishers(t) == 0]
+    raise StateError(f"no publisher on {', '.join(missing)} after {STARTUP_TIMEOUT_S} s")
 
 
 def supervise(cfg, opts, executor, record, children, wall0) -> str:
@@ -306,7 +335,8 @@ def rates(record: Any, sim_s: float, wall_s: float) -> dict[str, Any]:
     n = record.n
     out = {}
     for kind, count in sorted(record.counts.items()):
-        per = count / n if kind in ("odom", "cmd_vel", "tracked", "controller_stats") else count
+        per_robot = ("odom", "cmd_vel", "cmd_stamp", "tracked", "controller_stats")
+        per = count / n if kind in per_robot else count
         out[kind] = {
             "messages": count,
             "per_robot_sim_hz": per / sim_s if sim_s > 0 else None,
