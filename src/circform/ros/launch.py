@@ -331,7 +331,11 @@ def supervise(cfg, opts, executor, record, children, wall0) -> str:
 
 
 def rates(record: Any, sim_s: float, wall_s: float) -> dict[str, Any]:
-    """Messages per second of each topic kind, per robot for per-robot topics."""
+    """Messages per second of each topic kind, per robot for per-robot topics.
+
+    ``sim_s`` is the simulated time of the run, ``wall_s`` the wall time from the first step to
+    the last (start-up excluded).
+    """
     n = record.n
     out = {}
     for kind, count in sorted(record.counts.items()):
@@ -379,13 +383,15 @@ def write_summary(cfg, opts, record, out: Path, reason: str, wall_s: float, chil
     got = [s for s in stats if s]
     means = [s[1] for s in got if s[0] > 0]
     sim_s = float(t[-1] - t[0])
+    run_sim_s, run_wall_s = record.running()
     loop = np.asarray(record.loop_latency_s)
     summary["ros"] = {
         "stopped_because": reason,
         "sim_time_s": sim_s,
         "wall_time_s": wall_s,
-        "real_time_factor": sim_s / wall_s if wall_s > 0 else None,
-        "message_rates": rates(record, sim_s, wall_s),
+        "running_wall_time_s": run_wall_s,
+        "real_time_factor": run_sim_s / run_wall_s if run_wall_s > 0 else None,
+        "message_rates": rates(record, sim_s, run_wall_s),
         "control_rate_hz": {
             "configured": 1.0 / (cfg.section("sim")["control_dt"] or cfg.section("sim")["dt"]),
             "achieved_sim": [s[0] / sim_s if s and sim_s > 0 else None for s in stats],

@@ -44,8 +44,15 @@ class RunRecord:
     latest: np.ndarray | None = None
     latest_omega: np.ndarray | None = None
 
+    first_step: tuple[int, float] | None = None
+    """``(stamp_ns, wall)`` of the first odometry after the start (simulated time > 0)."""
+    last_step: tuple[int, float] | None = None
+
     def add_odom(self, i: int, stamp_ns: int, xyt: np.ndarray, omega: float, wall: float) -> None:
         self.pending_odom_wall.setdefault(i, wall)
+        if stamp_ns > 0 or not self.by_stamp:
+            self.first_step = self.first_step or (stamp_ns, wall)
+            self.last_step = (stamp_ns, wall)
         if not self.by_stamp:
             if self.latest is None:
                 self.latest, self.latest_omega = np.full((self.n, 3), np.nan), np.zeros(self.n)
@@ -60,6 +67,15 @@ class RunRecord:
         if self.latest is not None and np.all(np.isfinite(self.latest)):
             self.states[t_ns] = self.latest.copy()
             self.applied_omega[t_ns] = self.latest_omega.copy()
+
+    def running(self) -> tuple[float, float]:
+        """``(simulated, wall)`` seconds between the first and the last step after the start."""
+        if self.first_step is None or self.last_step is None:
+            return 0.0, 0.0
+        return (
+            1e-9 * (self.last_step[0] - self.first_step[0]),
+            self.last_step[1] - self.first_step[1],
+        )
 
     def add_cmd(self, i: int, wall: float) -> None:
         sent = self.pending_odom_wall.pop(i, None)
