@@ -266,6 +266,10 @@ def launch(cfg: Any, out: Path, opts: LaunchOptions | None = None) -> dict[str, 
     except KeyboardInterrupt:
         reason = "interrupted"
     finally:
+        # the clock first, then let the recorder write what is still queued, then the rest
+        stop_children([c for c in children if c.name == "circform_fleet_sim"])
+        if recorder is not None:
+            drain(executor, record)
         stop_children(children)
         if recorder is not None:
             recorder.close()
@@ -273,6 +277,17 @@ def launch(cfg: Any, out: Path, opts: LaunchOptions | None = None) -> dict[str, 
         rclpy.try_shutdown(context=context)
     wall = time.monotonic() - wall0
     return write_summary(cfg, opts, record, out, reason, wall, children)
+
+
+def drain(executor: Any, record: Any, quiet_s: float = 0.3, limit_s: float = 10.0) -> None:
+    """Spin the recorder until no message has come for ``quiet_s`` (at most ``limit_s``)."""
+    deadline = time.monotonic() + limit_s
+    last_count, last_change = -1, time.monotonic()
+    while time.monotonic() < deadline and time.monotonic() - last_change < quiet_s:
+        executor.spin_once(timeout_sec=0.05)
+        count = sum(record.counts.values())
+        if count != last_count:
+            last_count, last_change = count, time.monotonic()
 
 
 def wait_for_publishers(executor, node, robots, children, opts) -> None:

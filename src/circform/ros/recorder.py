@@ -23,6 +23,10 @@ from circform.ros import topic
 from circform.ros.fleet_sim import STATS_TOPIC
 from circform.ros.messages import message_definition, pose_xyt, type_name
 
+RECORDER_DEPTH = 100_000
+"""History of each recorder subscription: the recorder may fall behind a fast simulation (rclpy
+costs about a millisecond per message) but must not lose messages; it catches up at the end."""
+
 
 @dataclass
 class RunRecord:
@@ -137,7 +141,7 @@ def make_recorder(robots: list[str], path: Path, *, use_sim_time: bool, context:
             self.writer = Writer(self.file)
             self.writer.start(profile="ros2", library="circform")
             self.schemas: dict[str, int] = {}
-            qos = QoSProfile(depth=100)
+            qos = QoSProfile(depth=RECORDER_DEPTH)
             self.watch("/clock", Clock, None, qos)
             self.watch(STATS_TOPIC, Float64MultiArray, self.on_fleet_stats, qos)
             for i, robot in enumerate(robots):
