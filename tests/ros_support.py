@@ -77,6 +77,17 @@ def circform_cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "circform.cli.main", *args]
 
 
+def start_launch(env: dict[str, str], *args: str) -> subprocess.Popen:
+    """``circform ros launch ARGS`` as a process with piped text output."""
+    return subprocess.Popen(
+        circform_cmd("ros", "launch", *args),
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
 def wait_for(predicate, timeout: float, step: float = 0.05) -> bool:
     """Poll ``predicate`` until it is true or ``timeout`` wall seconds have passed."""
     deadline = time.monotonic() + timeout

@@ -23,7 +23,7 @@ import pytest
 from circform.analysis.summary import SUMMARY_KEYS
 from circform.angles import wrap
 from circform.trajectory import Trajectory
-from tests.ros_support import ROOT, circform_cmd, isolated_env, kill_tree, read_mcap
+from tests.ros_support import ROOT, circform_cmd, isolated_env, kill_tree, read_mcap, start_launch
 
 FIG8 = ROOT / "examples" / "paper" / "fig8.toml"
 EXACT_TOL = 1e-6
@@ -34,22 +34,10 @@ def fig8(tmp_path_factory):
     """Fig. 8 through `circform ros launch` (stops on convergence) and through `circform run`."""
     out = tmp_path_factory.mktemp("fig8")
     env = isolated_env(out / "roslog")
-    ros = subprocess.Popen(
-        circform_cmd(
-            "ros",
-            "launch",
-            str(FIG8),
-            "--out",
-            str(out / "ros"),
-            "--lockstep-timeout",
-            "5",
-            "--wall-timeout",
-            "240",
-        ),
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
+    ros = start_launch(
+        env,
+        *(str(FIG8), "--out", str(out / "ros"), "--lockstep-timeout", "5"),
+        *("--wall-timeout", "240"),
     )
     try:
         stdout, stderr = ros.communicate(timeout=300)

@@ -10,7 +10,6 @@ import json
 import math
 import os
 import signal
-import subprocess
 import time
 
 import numpy as np
@@ -21,11 +20,11 @@ from circform.ros.launch import LaunchOptions, node_parameters, start_child, wri
 from circform.ros.messages import stamp_seconds
 from tests.ros_support import (  # noqa: F401
     ROOT,
-    circform_cmd,
     kill_tree,
     processes,
     read_mcap,
     ros_env,
+    start_launch,
     wait_for,
 )
 
@@ -183,23 +182,10 @@ def test_stale_measurements_stop_every_robot_and_fresh_ones_resume(
 
 def test_killed_controller_stops_its_robot_others_go_on(ros_env, processes, tmp_path):
     out = tmp_path / "out"
-    proc = subprocess.Popen(
-        circform_cmd(
-            "ros",
-            "launch",
-            str(FIG8),
-            "--out",
-            str(out),
-            "--set",
-            "sim.t_final=25",
-            "--no-stop-on-convergence",
-            "--lockstep-timeout",
-            "0.2",
-        ),
-        env=ros_env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
+    proc = start_launch(
+        ros_env,
+        *(str(FIG8), "--out", str(out), "--set", "sim.t_final=25"),
+        *("--no-stop-on-convergence", "--lockstep-timeout", "0.2"),
     )
     processes.append(proc)
     log = out / "logs" / "robot2_controller.log"
