@@ -13,6 +13,7 @@ import signal
 import time
 
 import numpy as np
+import psutil
 import pytest
 
 from circform.config import RunConfig
@@ -188,8 +189,8 @@ def test_killed_controller_stops_its_robot_others_go_on(ros_env, processes, tmp_
         *("--no-stop-on-convergence", "--lockstep-timeout", "0.2"),
     )
     processes.append(proc)
-    log = out / "logs" / "robot2_controller.log"
-    assert wait_for(lambda: log.exists() and "resuming control" in log.read_text(), 60)
+    log = out / "logs" / "circform_fleet_sim.log"
+    assert wait_for(lambda: log.exists() and "starting: 5/5" in log.read_text(), 60)
     time.sleep(2.0)
     pids = json.loads((out / "processes.json").read_text())
     os.kill(pids["robot2_controller"], signal.SIGKILL)
@@ -224,3 +225,22 @@ def test_killed_controller_stops_its_robot_others_go_on(ros_env, processes, tmp_
             if t > t_kill + 1.0
         ]
         assert np.ptp(moved) > 0.05, r
+
+
+def test_ctrl_c_stops_every_process_cleanly(ros_env, processes, tmp_path):
+    out = tmp_path / "out"
+    proc = start_launch(ros_env, str(FIG8), "--out", str(out))
+    processes.append(proc)
+    log = out / "logs" / "circform_fleet_sim.log"
+    assert wait_for(lambda: log.exists() and "starting: 5/5" in log.read_text(), 60)
+    time.sleep(1.0)
+    pids = json.loads((out / "processes.json").read_text())
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 1, stderr  # stopped before convergence: not a finished run
+    assert "stopped=interrupted" in stdout
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ros"]["stopped_because"] == "interrupted"
+    assert summary["ros"]["exit_codes"] == {name: 0 for name in pids}  # each node ended cleanly
+    assert not any(psutil.pid_exists(pid) for pid in pids.values())
+    assert len(read_mcap(out / "recording.mcap")["/robot0/cmd_vel"]) > 10

@@ -185,6 +185,18 @@ class Child:
         return lines[-1] if lines else f"{self.name} exited with status {self.proc.returncode}"
 
 
+class _StopRequest:
+    """Signal handler: the first SIGINT/SIGTERM asks for a clean stop, the second interrupts."""
+
+    def __init__(self) -> None:
+        self.requested = False
+
+    def __call__(self, signum: int, frame: Any) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+
 def start_child(name: str, module: str, params: Path, logs: Path, env: dict, required: bool):
     """Start ``python -m module`` as node ``name`` with the parameter file."""
     log = logs / f"{name}.log"
@@ -247,6 +259,8 @@ def launch(cfg: Any, out: Path, opts: LaunchOptions | None = None) -> dict[str, 
     rclpy.init(args=[], context=context, signal_handler_options=SignalHandlerOptions.NO)
     children: list[Child] = []
     recorder = None
+    stop = _StopRequest()
+    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     reason = "interrupted"
     wall0 = time.monotonic()
     try:
@@ -262,7 +276,7 @@ def launch(cfg: Any, out: Path, opts: LaunchOptions | None = None) -> dict[str, 
                 wait_for_publishers(executor, recorder, robots, children, opts)
             children.append(start_child(name, module, params_file, logs, env, required))
             write_json(out / "processes.json", {c.name: c.proc.pid for c in children})
-        reason = supervise(cfg, opts, executor, record, children, wall0)
+        reason = supervise(cfg, opts, executor, record, children, wall0, stop)
     except KeyboardInterrupt:
         reason = "interrupted"
     finally:
@@ -275,6 +289,8 @@ def launch(cfg: Any, out: Path, opts: LaunchOptions | None = None) -> dict[str, 
             recorder.close()
             recorder.destroy_node()
         rclpy.try_shutdown(context=context)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     wall = time.monotonic() - wall0
     return write_summary(cfg, opts, record, out, reason, wall, children)
 
@@ -307,7 +323,7 @@ def wait_for_publishers(executor, node, robots, children, opts) -> None:
     raise StateError(f"no publisher on {', '.join(missing)} after {STARTUP_TIMEOUT_S} s")
 
 
-def supervise(cfg, opts, executor, record, children, wall0) -> str:
+def supervise(cfg, opts, executor, record, children, wall0, stop: _StopRequest) -> str:
     """Spin the recorder until a stop condition; return why the run stopped."""
     sim, robots_cfg, law = cfg.section("sim"), cfg.section("robots"), cfg.section("law")
     criteria = cfg.criteria()
@@ -315,6 +331,8 @@ def supervise(cfg, opts, executor, record, children, wall0) -> str:
     next_check = next_snapshot = time.monotonic()
     while True:
         executor.spin_once(timeout_sec=0.02)
+        if stop.requested:
+            return "interrupted"
         now = time.monotonic()
         if opts.real and now >= next_snapshot:
             record.snapshot(int((now - wall0) * 1e9))

@@ -119,6 +119,10 @@ def run_node(prog: str, make_node: Callable[[], Any], args: list[str] | None = N
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        if rclpy.ok():
+            raise
+        # shut down by a signal while publishing: a clean stop
     finally:
         if node is not None:
             node.destroy_node()
