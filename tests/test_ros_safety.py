@@ -244,3 +244,48 @@ def test_ctrl_c_stops_every_process_cleanly(ros_env, processes, tmp_path):
     assert summary["ros"]["exit_codes"] == {name: 0 for name in pids}  # each node ended cleanly
     assert not any(psutil.pid_exists(pid) for pid in pids.values())
     assert len(read_mcap(out / "recording.mcap")["/robot0/cmd_vel"]) > 10
+
+
+def test_real_mode_drives_robots_that_publish_odometry(ros_env, processes, tmp_path):
+    """`--real`: only controllers and tracker start, on wall time, for robots already there."""
+    cfg = RunConfig.from_toml(FIG8)
+    robots = node_parameters(cfg, LaunchOptions())["circform_fleet_sim"]
+    robots.update(wall_clock=True, odom_subscribers=1)  # a stand-in for five real robots
+    yaml = write_params_yaml(tmp_path / "robots.yaml", {"circform_fleet_sim": robots})
+    (tmp_path / "logs").mkdir()
+    fleet = start_child(
+        "circform_fleet_sim", "circform.ros.fleet_sim", yaml, tmp_path / "logs", ros_env, True
+    )
+    processes.append(fleet.proc)
+    out = tmp_path / "out"
+    proc = start_launch(
+        ros_env,
+        str(FIG8),
+        "--out",
+        str(out),
+        "--real",
+        "--discovery",
+        "LOCALHOST",
+        "--set",
+        "sim.t_final=6",
+        "--no-stop-on-convergence",
+    )
+    processes.append(proc)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 0, stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["ros"]["exit_codes"]) == {"circform_tracker"} | {
+        f"{r}_controller" for r in ROBOTS
+    }
+    assert summary["ros"]["stopped_because"] == "t_final"
+    # commands at the control rate of wall time, within the limits
+    assert summary["ros"]["message_rates"]["cmd_vel"]["per_robot_wall_hz"] == pytest.approx(
+        10.0, rel=0.2
+    )
+    messages = read_mcap(out / "recording.mcap")
+    for r in ROBOTS:
+        cmds = [m for _, m in messages[f"/{r}/cmd_vel"]]
+        assert len(cmds) >= 40 and all(abs(m.angular.z) <= 1.5 for m in cmds)
+        assert sum(m.linear.x == pytest.approx(0.2) for m in cmds) >= 40
+    traj_t = np.load(out / "trajectory.npz")["t"]
+    assert traj_t[-1] >= 6.0 and np.all(np.diff(traj_t) > 0)

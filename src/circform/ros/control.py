@@ -30,8 +30,10 @@ from circform.sensing import bearings_from_positions
 STALE_ROUNDOFF_S = 1e-9
 """Ages within this of the stale timeout count as the timeout (round-off of stamp seconds)."""
 
-TICK_TOLERANCE = 1e-6
-"""A measurement counts as the next tick when it is at least (1 - this) control periods newer."""
+TICK_TOLERANCE = 0.25
+"""A measurement starts the next tick when it is at least (1 - this) control periods newer than
+the last tick: stamps on the simulator's grid tick exactly every period, and jittery stamps of
+real robots (a 10 Hz stream at 0.09 s, then 0.11 s) do not make every other tick late."""
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,8 @@ Simulated time advances as fast as the robots are commanded:
   (``std_msgs/Header``) whose stamp is at least the current time. With a perfect tracker this
   is the sampled-data loop of ``circform run``, step for step.
 - ``real_time_factor > 0`` caps the speed at that multiple of wall time (0: no cap).
+- ``wall_clock = true`` makes it a stand-in for real robots: stamps are wall-clock time, there
+  is no ``/clock``, no lock-step, and it runs in real time (``circform ros launch --real``).
 
 Before the first step it publishes the initial state until every robot has sent a first command
 and every ``odom`` topic has ``odom_subscribers`` subscribers (the tracker, a recorder), at most
@@ -45,6 +47,7 @@ PARAMETERS = {
     "lockstep_timeout": ("float", 0.5),
     "startup_timeout": ("float", 60.0),
     "odom_subscribers": ("int", 1),
+    "wall_clock": ("bool", False),
     "omega_max": ("float", math.inf),
     "v_max": ("float", math.inf),
 }
@@ -111,7 +114,10 @@ def make_node():
             self.fresh_cmd = np.zeros(n, dtype=bool)
             self.acked_ns = np.full(n, -1, dtype=np.int64)
             self.ever = np.zeros(n, dtype=bool)
-            self.t_ns = 0
+            self.wall_clock = p["wall_clock"]
+            if self.wall_clock:  # stand-in for real robots: wall-clock stamps, no /clock
+                self.lockstep, self.rtf = False, 1.0
+            self.t_ns = time.time_ns() if self.wall_clock else 0
             self.lockstep_misses = 0
             qos = QoSProfile(depth=10)
             self.clock_pub = self.create_publisher(Clock, "/clock", qos)
@@ -147,7 +153,8 @@ def make_node():
         def publish_state(self) -> None:
             clock = Clock()
             set_stamp(clock.clock, self.t_ns)
-            self.clock_pub.publish(clock)
+            if not self.wall_clock:
+                self.clock_pub.publish(clock)
             v, w = self.applied()
             for i, pub in enumerate(self.odom_pubs):
                 msg = Odometry()
@@ -213,7 +220,7 @@ def make_node():
                     self.wait_for(lambda: False, wall_next - time.monotonic())
                 v, w = self.applied()
                 self.x = arc_step(self.x, w[None], v[None], self.dt)
-                self.t_ns += self.dt_ns
+                self.t_ns = time.time_ns() if self.wall_clock else self.t_ns + self.dt_ns
                 step += 1
                 self.publish_state()
                 if step % STATS_EVERY == 0:

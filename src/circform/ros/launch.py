@@ -353,7 +353,7 @@ def supervise(cfg, opts, executor, record, children, wall0, stop: _StopRequest) 
         t, x, _, _ = record.samples()
         if len(t) == 0:
             continue
-        if t[-1] >= sim["t_final"] - 1e-9:
+        if t[-1] - (t[0] if opts.real else 0.0) >= sim["t_final"] - 1e-9:
             return "t_final"
         if opts.stop_on_convergence:
             conv = convergence(
