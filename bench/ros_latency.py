@@ -91,7 +91,6 @@ def main() -> None:
                 )
                 s = launch(cfg, Path(tmp) / "out", opts)["ros"]
             sim_s, wall_s = s["sim_time_s"], s["running_wall_time_s"]
-            cmds = s["message_rates"]["cmd_vel"]
             rate_sim = float(np.mean([r for r in s["control_rate_hz"]["achieved_sim"] if r]))
             lat = s["command_latency_ms"]
             rows.append(
@@ -103,7 +102,7 @@ def main() -> None:
                     s["loop_latency_ms"]["mean"],
                     s["loop_latency_ms"]["p95"],
                     rate_sim,
-                    cmds["per_robot_wall_hz"],
+                    float(np.mean(s["control_rate_hz"]["achieved_wall"])),
                     s["real_time_factor"],
                     s["lockstep_misses"],
                     ref_law,

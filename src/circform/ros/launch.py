@@ -366,8 +366,8 @@ def supervise(cfg, opts, executor, record, children, wall0, stop: _StopRequest) 
 def rates(record: Any, sim_s: float, wall_s: float) -> dict[str, Any]:
     """Messages per second of each topic kind, per robot for per-robot topics.
 
-    ``sim_s`` is the simulated time of the run, ``wall_s`` the wall time from the first step to
-    the last (start-up excluded).
+    ``sim_s`` and ``wall_s`` are the simulated and wall time from the first step to the last
+    recorded (start-up excluded; the run may go on a little after the stop condition).
     """
     n = record.n
     out = {}
@@ -424,10 +424,17 @@ def write_summary(cfg, opts, record, out: Path, reason: str, wall_s: float, chil
         "wall_time_s": wall_s,
         "running_wall_time_s": run_wall_s,
         "real_time_factor": run_sim_s / run_wall_s if run_wall_s > 0 else None,
-        "message_rates": rates(record, sim_s, run_wall_s),
+        "message_rates": rates(record, run_sim_s, run_wall_s),
         "control_rate_hz": {
             "configured": 1.0 / (cfg.section("sim")["control_dt"] or cfg.section("sim")["dt"]),
-            "achieved_sim": [s[0] / sim_s if s and sim_s > 0 else None for s in stats],
+            "achieved_sim": [
+                record.cmd_counts.get(i, 0) / run_sim_s if run_sim_s > 0 else None
+                for i in range(record.n)
+            ],
+            "achieved_wall": [
+                record.cmd_counts.get(i, 0) / run_wall_s if run_wall_s > 0 else None
+                for i in range(record.n)
+            ],
         },
         "command_latency_ms": {
             "what": "measurement received -> Twist published, inside each controller (wall)",

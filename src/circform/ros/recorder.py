@@ -39,6 +39,7 @@ class RunRecord:
     applied_omega: dict[int, np.ndarray] = field(default_factory=dict)
     visible: dict[int, np.ndarray] = field(default_factory=dict)
     counts: dict[str, int] = field(default_factory=dict)
+    cmd_counts: dict[int, int] = field(default_factory=dict)
     controller_stats: dict[int, list[float]] = field(default_factory=dict)
     fleet_stats: list[float] = field(default_factory=list)
     loop_latency_s: list[float] = field(default_factory=list)
@@ -89,8 +90,10 @@ class RunRecord:
     def add_tracked(self, i: int, stamp_ns: int, n_visible: int) -> None:
         self.visible.setdefault(stamp_ns, np.zeros(self.n, dtype=np.int64))[i] = n_visible
 
-    def count(self, kind: str) -> None:
-        self.counts[kind] = self.counts.get(kind, 0) + 1
+    def count(self, kind: str, log_time_ns: int) -> None:
+        """Count a message; the start-up re-sends of the initial state (time 0) do not count."""
+        if log_time_ns > 0:
+            self.counts[kind] = self.counts.get(kind, 0) + 1
 
     def samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``t (T,)``, ``x (T, N, 3)``, ``omega (T, N)``, ``n_visible (T, N)`` of complete steps.
@@ -171,7 +174,7 @@ def make_recorder(robots: list[str], path: Path, *, use_sim_time: bool, context:
             def on_raw(data: bytes) -> None:
                 now = self.get_clock().now().nanoseconds
                 self.writer.add_message(channel, log_time=now, data=data, publish_time=now)
-                self.record.count(kind)
+                self.record.count(kind, now)
                 if handler is not None:
                     handler(deserialize_message(data, msg_type))
 
@@ -184,6 +187,8 @@ def make_recorder(robots: list[str], path: Path, *, use_sim_time: bool, context:
 
         def on_cmd(self, i: int, msg: Any) -> None:
             self.record.add_cmd(i, time.monotonic())
+            if self.get_clock().now().nanoseconds > 0:
+                self.record.cmd_counts[i] = self.record.cmd_counts.get(i, 0) + 1
 
         def on_tracked(self, i: int, msg: Any) -> None:
             stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
