@@ -40,11 +40,10 @@ class Observer:
 
     def __init__(self) -> None:
         import rclpy
-        from geometry_msgs.msg import PoseArray, Twist
+        from geometry_msgs.msg import PoseArray, Twist, TwistStamped
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
         from rclpy.parameter import Parameter
-        from std_msgs.msg import Header
 
         self.context = rclpy.Context()
         rclpy.init(args=[], context=self.context)
@@ -55,7 +54,7 @@ class Observer:
         )
         self.cmds = {r: [] for r in ROBOTS}  # (sim time received, v, omega)
         self.tracked = {r: [] for r in ROBOTS}  # stamps
-        self.acks = {r: [] for r in ROBOTS}  # cmd_stamp: what each command answered (stamp)
+        self.acks = {r: [] for r in ROBOTS}  # cmd_vel_stamped: what each answered
         for r in ROBOTS:
             self.node.create_subscription(
                 Twist,
@@ -70,9 +69,9 @@ class Observer:
                 100,
             )
             self.node.create_subscription(
-                Header,
-                f"/{r}/cmd_stamp",
-                lambda m, r=r: self.acks[r].append(stamp_seconds(m.stamp)),
+                TwistStamped,
+                f"/{r}/cmd_vel_stamped",
+                lambda m, r=r: self.acks[r].append(stamp_seconds(m.header.stamp)),
                 100,
             )
         self.executor = SingleThreadedExecutor(context=self.context)
@@ -147,7 +146,7 @@ def test_stale_measurements_stop_every_robot_and_fresh_ones_resume(
 
     assert observer.spin_until(stopped, 30), "not every controller stopped"
     for r in ROBOTS:
-        # cmd_stamp of a command is the stamp of the measurement it answers; of a stop, the
+        # cmd_vel_stamped of a command has the stamp of the measurement it answers; of a stop, the
         # controller's clock. The last answered measurement may be older than the last one the
         # observer saw (the tracker died while sending), never newer.
         used = max(t for t in observer.acks[r] if t <= last[r] + 1e-9)
@@ -278,14 +277,13 @@ def test_real_mode_drives_robots_that_publish_odometry(ros_env, processes, tmp_p
         f"{r}_controller" for r in ROBOTS
     }
     assert summary["ros"]["stopped_because"] == "t_final"
-    # commands at the control rate of wall time, within the limits
-    assert summary["ros"]["message_rates"]["cmd_vel"]["per_robot_wall_hz"] == pytest.approx(
-        10.0, rel=0.2
-    )
+    # once driving, one command per control period of wall time, within the limits
     messages = read_mcap(out / "recording.mcap")
     for r in ROBOTS:
-        cmds = [m for _, m in messages[f"/{r}/cmd_vel"]]
-        assert len(cmds) >= 40 and all(abs(m.angular.z) <= 1.5 for m in cmds)
-        assert sum(m.linear.x == pytest.approx(0.2) for m in cmds) >= 40
+        cmds = [(t * 1e-9, m) for t, m in messages[f"/{r}/cmd_vel"]]
+        driving = [t for t, m in cmds if m.linear.x == pytest.approx(0.2)]
+        assert len(driving) >= 40, r
+        assert (len(driving) - 1) / (driving[-1] - driving[0]) == pytest.approx(10.0, rel=0.1)
+        assert all(abs(m.angular.z) <= 1.5 for _, m in cmds)
     traj_t = np.load(out / "trajectory.npz")["t"]
     assert traj_t[-1] >= 6.0 and np.all(np.diff(traj_t) > 0)

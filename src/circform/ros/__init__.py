@@ -8,7 +8,7 @@ The paper's Section V stack as ROS 2 processes (every topic name is absolute):
 | ``/<robot>/odom`` | ``nav_msgs/Odometry`` | fleet sim (or a real robot) -> tracker, recorder |
 | ``/<robot>/tracked`` | ``geometry_msgs/PoseArray`` | tracker -> that robot's controller only |
 | ``/<robot>/cmd_vel`` | ``geometry_msgs/Twist`` | controller -> fleet sim (or a real robot) |
-| ``/<robot>/cmd_stamp`` | ``std_msgs/Header`` | controller -> fleet sim (lock-step handshake) |
+| ``/<robot>/cmd_vel_stamped`` | ``geometry_msgs/TwistStamped`` | controller -> fleet sim |
 | ``/<robot>/controller_stats`` | ``std_msgs/Float64MultiArray`` | controller -> recorder |
 
 ``tracked`` is the tracking system's view handed to one robot (the paper hides the global state
@@ -18,8 +18,8 @@ the robot's own pose (position and yaw) and ``poses[1 + k]`` the position of the
 the robot's neighbour list, in the order of the graph's neighbour table. A neighbour the tracker
 does not currently see has NaN coordinates. ``controller_stats`` holds
 ``[commands, mean_latency_s, max_latency_s, stops]`` (see :mod:`circform.ros.control`).
-``cmd_stamp`` follows every ``cmd_vel`` and carries the stamp of the measurement the command
-answers (the node's time for a stop); the fleet simulator uses it to step in lock-step with the
+``cmd_vel_stamped`` is the same command as ``cmd_vel``, stamped with the measurement it answers
+(the node's time for a stop); the fleet simulator uses it to step in lock-step with the
 controllers, a real robot ignores it.
 
 Nothing here imports rclpy at import time; the nodes call :func:`require_ros` first.

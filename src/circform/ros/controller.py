@@ -2,8 +2,9 @@
 
 Subscribes ``/<robot>/tracked`` (its own pose and its neighbours' positions, see
 :mod:`circform.ros`), publishes ``geometry_msgs/Twist`` on ``/<robot>/cmd_vel``: one command per
-control tick of measurement time (followed by a ``std_msgs/Header`` on ``/<robot>/cmd_stamp``
-whose stamp is the measurement the command answers, the simulator's lock-step handshake),
+control tick of measurement time (the same command also as ``geometry_msgs/TwistStamped`` on
+``/<robot>/cmd_vel_stamped``, stamped with the measurement it answers: the simulator's lock-step
+handshake),
 computed by eq. (17) or (21) through :class:`circform.ros.control.ControllerCore`, and a stop
 at every control period while the measurements are stale. It never subscribes to another
 robot's ground truth.
@@ -45,10 +46,10 @@ PARAMETERS = {
 def make_node():
     """Build the controller node (after ``rclpy.init``); raises ConfigError for bad parameters."""
     require_ros("circform-controller")
-    from geometry_msgs.msg import PoseArray, Twist
+    from geometry_msgs.msg import PoseArray, Twist, TwistStamped
     from rclpy.node import Node
     from rclpy.qos import QoSProfile
-    from std_msgs.msg import Float64MultiArray, Header
+    from std_msgs.msg import Float64MultiArray
 
     class Controller(Node):
         def __init__(self) -> None:
@@ -58,7 +59,9 @@ def make_node():
             s = self.core.settings
             qos = QoSProfile(depth=10)
             self.cmd_pub = self.create_publisher(Twist, topic(s.robot, "cmd_vel"), qos)
-            self.ack_pub = self.create_publisher(Header, topic(s.robot, "cmd_stamp"), qos)
+            self.stamped_pub = self.create_publisher(
+                TwistStamped, topic(s.robot, "cmd_vel_stamped"), qos
+            )
             self.stats_pub = self.create_publisher(
                 Float64MultiArray, topic(s.robot, "controller_stats"), qos
             )
@@ -87,10 +90,7 @@ def make_node():
             if due:
                 self.publish(self.now_s(), received, msg.header.stamp)
             elif self.core.is_repeat(stamp) and self.last_cmd is not None:
-                self.cmd_pub.publish(self.last_cmd)
-                self.ack_pub.publish(
-                    Header(stamp=msg.header.stamp, frame_id=self.core.settings.robot)
-                )
+                self.send(self.last_cmd, msg.header.stamp)
 
         def on_watchdog(self) -> None:
             if self.core.is_stale(self.now_s()):
@@ -100,13 +100,19 @@ def make_node():
             v, omega, note = self.core.command(now_s)
             cmd = Twist()
             cmd.linear.x, cmd.angular.z = v, omega
-            self.cmd_pub.publish(cmd)
-            self.ack_pub.publish(Header(stamp=answers, frame_id=self.core.settings.robot))
+            self.send(cmd, answers)
             self.last_cmd = cmd
             if received is not None:
                 self.core.stats.add(time.perf_counter() - received)
             if note:
                 self.get_logger().warning(note) if v == 0.0 else self.get_logger().info(note)
+
+        def send(self, cmd: Twist, answers) -> None:
+            """``cmd`` on ``cmd_vel``, and stamped with the measurement it answers."""
+            self.cmd_pub.publish(cmd)
+            stamped = TwistStamped(twist=cmd)
+            stamped.header.stamp, stamped.header.frame_id = answers, self.core.settings.robot
+            self.stamped_pub.publish(stamped)
 
         def on_stats(self) -> None:
             self.stats_pub.publish(Float64MultiArray(data=self.core.stats.as_list()))

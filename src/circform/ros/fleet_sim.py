@@ -11,9 +11,11 @@ Simulated time advances as fast as the robots are commanded:
 
 - ``lockstep = true``: at every ``lockstep_every``-th step the simulator waits (at most
   ``lockstep_timeout`` seconds of wall time) until every live robot (one whose command is not
-  stale) has answered the odometry just published: a ``cmd_vel`` and then a ``cmd_stamp``
-  (``std_msgs/Header``) whose stamp is at least the current time. With a perfect tracker this
-  is the sampled-data loop of ``circform run``, step for step.
+  stale) has answered the odometry just published: a ``cmd_vel_stamped``
+  (``geometry_msgs/TwistStamped``) stamped at or after the current time. The stamped command is
+  the one applied (it pairs the command with the step it answers); a robot that only ever sends
+  ``cmd_vel`` (a third-party controller) is driven by that and not waited for. With a perfect
+  tracker this is the sampled-data loop of ``circform run``, step for step.
 - ``real_time_factor > 0`` caps the speed at that multiple of wall time (0: no cap).
 - ``wall_clock = true`` makes it a stand-in for real robots: stamps are wall-clock time, there
   is no ``/clock``, no lock-step, and it runs in real time (``circform ros launch --real``).
@@ -78,13 +80,13 @@ def initial_state(robots: list[str], flat: list[float]) -> np.ndarray:
 def make_node():
     """Build the fleet simulator (after ``rclpy.init``); raises ConfigError for bad parameters."""
     require_ros("circform-fleet-sim")
-    from geometry_msgs.msg import Twist
+    from geometry_msgs.msg import Twist, TwistStamped
     from nav_msgs.msg import Odometry
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.qos import QoSProfile
     from rosgraph_msgs.msg import Clock
-    from std_msgs.msg import Float64MultiArray, Header
+    from std_msgs.msg import Float64MultiArray
 
     class FleetSim(Node):
         def __init__(self) -> None:
@@ -111,7 +113,7 @@ def make_node():
                     raise ConfigError(name, p[name], "must be > 0 (or .inf for no limit)")
             self.cmd = np.zeros((n, 2))
             self.cmd_ns = np.full(n, -(2**62), dtype=np.int64)
-            self.fresh_cmd = np.zeros(n, dtype=bool)
+            self.stamped = np.zeros(n, dtype=bool)
             self.acked_ns = np.full(n, -1, dtype=np.int64)
             self.ever = np.zeros(n, dtype=bool)
             self.wall_clock = p["wall_clock"]
@@ -131,24 +133,36 @@ def make_node():
                 )
             for i, robot in enumerate(self.robots):
                 self.create_subscription(
-                    Header, topic(robot, "cmd_stamp"), lambda m, i=i: self.on_ack(i, m), qos
+                    TwistStamped,
+                    topic(robot, "cmd_vel_stamped"),
+                    lambda m, i=i: self.on_stamped(i, m),
+                    qos,
                 )
             self.executor_ = SingleThreadedExecutor()
             self.executor_.add_node(self)
 
         def on_cmd(self, i: int, msg: Twist) -> None:
+            if not self.stamped[i]:
+                self.hold(i, msg)
+
+        def on_stamped(self, i: int, msg: TwistStamped) -> None:
+            self.stamped[i] = True
+            if self.hold(i, msg.twist):
+                stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+                self.acked_ns[i] = max(self.acked_ns[i], stamp)
+                self.ever[i] = True
+
+        def hold(self, i: int, msg: Twist) -> bool:
+            """Hold robot ``i``'s command; False for a non-finite one (ignored)."""
             v, w = msg.linear.x, msg.angular.z
             if not (math.isfinite(v) and math.isfinite(w)):
-                self.get_logger().warning(f"{self.robots[i]}: ignoring non-finite cmd_vel")
-                return
+                self.get_logger().warning(f"{self.robots[i]}: ignoring non-finite command")
+                return False
             self.cmd[i] = min(max(v, -self.v_max), self.v_max), w
             self.cmd_ns[i] = self.t_ns
-            self.fresh_cmd[i] = True
-
-        def on_ack(self, i: int, msg: Header) -> None:
-            stamp = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec
-            self.acked_ns[i] = max(self.acked_ns[i], stamp)
-            self.ever[i] = True
+            if not self.stamped[i]:
+                self.ever[i] = True
+            return True
 
         def publish_state(self) -> None:
             clock = Clock()
@@ -164,11 +178,10 @@ def make_node():
                 set_pose(msg.pose.pose, *self.x[0, i])
                 msg.twist.twist.linear.x, msg.twist.twist.angular.z = float(v[i]), float(w[i])
                 pub.publish(msg)
-            self.fresh_cmd[:] = False
 
         def answered(self) -> np.ndarray:
-            """Robots whose command answers the state just published."""
-            return self.fresh_cmd & (self.acked_ns >= self.t_ns)
+            """Robots whose command answers the state just published (or that send no stamps)."""
+            return ~self.stamped | (self.acked_ns >= self.t_ns)
 
         def applied(self) -> tuple[np.ndarray, np.ndarray]:
             """``(v, omega)`` each robot drives now: the held command, zero when stale."""

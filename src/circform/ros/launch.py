@@ -133,7 +133,7 @@ def node_parameters(cfg: Any, opts: LaunchOptions) -> dict[str, dict[str, Any]]:
         "seed": int(cfg.section("init")["seed"]),
         "stale_timeout": opts.stale_timeout,
         "sync": not opts.real,
-        "rate": 1.0 / control_dt if opts.real else 0.0,
+        "rate": 0.0,
     }
     params["circform_tracker"] = {**tracker, **opts.extra.get("tracker", {})}
     if not opts.real:
@@ -372,7 +372,7 @@ def rates(record: Any, sim_s: float, wall_s: float) -> dict[str, Any]:
     n = record.n
     out = {}
     for kind, count in sorted(record.counts.items()):
-        per_robot = ("odom", "cmd_vel", "cmd_stamp", "tracked", "controller_stats")
+        per_robot = ("odom", "cmd_vel", "cmd_vel_stamped", "tracked", "controller_stats")
         per = count / n if kind in per_robot else count
         out[kind] = {
             "messages": count,

@@ -122,7 +122,7 @@ def make_recorder(robots: list[str], path: Path, *, use_sim_time: bool, context:
 
     Returns ``(node, record)``; call ``node.close()`` to finish the MCAP file.
     """
-    from geometry_msgs.msg import PoseArray, Twist
+    from geometry_msgs.msg import PoseArray, Twist, TwistStamped
     from mcap.writer import Writer
     from nav_msgs.msg import Odometry
     from rclpy.node import Node
@@ -130,7 +130,7 @@ def make_recorder(robots: list[str], path: Path, *, use_sim_time: bool, context:
     from rclpy.qos import QoSProfile
     from rclpy.serialization import deserialize_message
     from rosgraph_msgs.msg import Clock
-    from std_msgs.msg import Float64MultiArray, Header
+    from std_msgs.msg import Float64MultiArray
 
     class Recorder(Node):
         def __init__(self) -> None:
@@ -153,7 +153,7 @@ def make_recorder(robots: list[str], path: Path, *, use_sim_time: bool, context:
                 self.watch(
                     topic(robot, "tracked"), PoseArray, lambda m, i=i: self.on_tracked(i, m), qos
                 )
-                self.watch(topic(robot, "cmd_stamp"), Header, None, qos)
+                self.watch(topic(robot, "cmd_vel_stamped"), TwistStamped, None, qos)
                 self.watch(
                     topic(robot, "controller_stats"),
                     Float64MultiArray,

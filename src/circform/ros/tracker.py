@@ -5,12 +5,14 @@ paper's system: about 2 cm in position and 5 degrees in heading) and publishes t
 what it may see on ``/<robot>/tracked``: its own pose and its graph neighbours' positions (NaN for
 a neighbour whose ground truth is older than ``stale_timeout``, i.e. one the tracker lost).
 
-Two publication modes:
+Publication:
 
 - ``sync = true`` (simulation): as soon as every robot that is still reporting has sent its pose
   of the newest time stamp, the whole set is published with that stamp; the controllers then see
   exactly the state the simulator would sense.
-- ``rate > 0`` (real robots): a timer publishes the latest poses at ``rate`` Hz.
+- ``sync = false`` (real robots): a robot's view is published whenever its own odometry arrives,
+  with the latest positions of its neighbours.
+- ``rate > 0``: also a timer that publishes every view at ``rate`` Hz.
 """
 
 from __future__ import annotations
@@ -88,8 +90,6 @@ def make_node():
             rate = require_positive("rate", p["rate"], allow_zero=True)
             if rate > 0:
                 self.create_timer(1.0 / rate, self.on_timer)
-            if not self.sync and rate == 0:
-                raise ConfigError("rate", 0.0, "must be > 0 when sync is false")
 
         def on_odom(self, i: int, msg: Odometry) -> None:
             stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
@@ -97,7 +97,8 @@ def make_node():
                 return
             self.stamp_ns[i], self.pose[i] = stamp, pose_xyt(msg.pose.pose)
             self.arrived[i] = True
-            if not self.sync:
+            if not self.sync:  # real robots: a robot's view follows its own odometry
+                self.publish(int(self.stamp_ns[i]), only=i)
                 return
             newest = int(self.stamp_ns.max())
             fresh = self.stamp_ns >= newest - self.stale_ns
@@ -110,12 +111,13 @@ def make_node():
             if self.stamp_ns.max() >= 0:
                 self.publish(int(self.stamp_ns.max()))
 
-        def publish(self, newest_ns: int) -> None:
+        def publish(self, newest_ns: int, only: int | None = None) -> None:
+            """Each robot's view (or robot ``only``'s) of the latest poses, with noise."""
             self.arrived[:] = False
             seen = (self.stamp_ns >= 0) & (self.stamp_ns >= newest_ns - self.stale_ns)
             noisy = self.pose + self.sigma * self.rng.standard_normal(self.pose.shape)
             for i, pub in enumerate(self.pubs):
-                if not seen[i]:
+                if not seen[i] or (only is not None and i != only):
                     continue
                 msg = PoseArray()
                 msg.header.frame_id = "map"
