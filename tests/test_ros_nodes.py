@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -80,3 +81,80 @@ def test_console_scripts_name_the_missing_extra(module):
     assert done.returncode == 2
     assert done.stderr.strip().endswith('pip install "circform[ros]"'), done.stderr
     assert len(done.stderr.strip().splitlines()) == 1
+
+
+def test_tracker_contract_noise_and_lost_neighbour(ros_env):
+    """The tracker's view for robot a on a ring: own pose, then neighbours [b, d]; noise of the
+    configured size; a neighbour whose odometry stops turns NaN after stale_timeout."""
+    import numpy as np
+    import rclpy
+    from geometry_msgs.msg import PoseArray
+    from nav_msgs.msg import Odometry
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from circform.ros.messages import pose_xyt, set_pose, set_stamp
+    from circform.ros.tracker import make_node
+
+    truth = {"a": (0.0, 0.0, 0.3), "b": (1.0, 0.0, 0.0), "c": (1.0, 1.0, 0.0), "d": (0.0, 1.0, 0.0)}
+    args = [
+        "--ros-args",
+        "-p",
+        "robots:=[a, b, c, d]",
+        "-p",
+        "graph:=ring",
+        "-p",
+        "position_noise:=0.05",
+        "-p",
+        "heading_noise:=0.1",
+        "-p",
+        "seed:=3",
+    ]
+    rclpy.init(args=args)
+    try:
+        tracker = make_node()
+        helper = Node("test_helper")
+        pubs = {r: helper.create_publisher(Odometry, f"/{r}/odom", 100) for r in truth}
+        views = []
+        helper.create_subscription(PoseArray, "/a/tracked", views.append, 1000)
+        executor = SingleThreadedExecutor()
+        executor.add_node(tracker)
+        executor.add_node(helper)
+        deadline = time.monotonic() + 20
+        while not (helper.count_subscribers("/a/odom") and helper.count_publishers("/a/tracked")):
+            executor.spin_once(timeout_sec=0.05)
+            assert time.monotonic() < deadline
+
+        def step(k: int, robots: str) -> None:
+            for r in robots:
+                msg = Odometry()
+                set_stamp(msg.header.stamp, k * 100_000_000)
+                set_pose(msg.pose.pose, *truth[r])
+                pubs[r].publish(msg)
+            wait = time.monotonic() + 1.0
+            while time.monotonic() < wait and not (
+                views
+                and views[-1].header.stamp.sec * 10 + views[-1].header.stamp.nanosec // 10**8 == k
+            ):
+                executor.spin_once(timeout_sec=0.01)
+
+        for k in range(1, 201):
+            step(k, "abcd")
+        for k in range(201, 221):  # d's odometry stops
+            step(k, "abc")
+        tracker.destroy_node()
+        helper.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+    stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in views]
+    assert len(views) >= 200 and all(len(m.poses) == 3 for m in views)
+    full = [m for m, t in zip(views, stamps, strict=True) if t <= 20.0 + 1e-9]
+    own = np.array([pose_xyt(m.poses[0]) for m in full]) - np.array(truth["a"])
+    b = np.array([[m.poses[1].position.x, m.poses[1].position.y] for m in full]) - truth["b"][:2]
+    d = np.array([[m.poses[2].position.x, m.poses[2].position.y] for m in full]) - truth["d"][:2]
+    for err, sigma in ((own[:, 0], 0.05), (own[:, 2], 0.1), (b.ravel(), 0.05), (d.ravel(), 0.05)):
+        assert np.std(err) == pytest.approx(sigma, rel=0.2)
+        assert abs(np.mean(err)) < 4 * sigma / np.sqrt(len(err))
+    lost = [m for m, t in zip(views, stamps, strict=True) if t >= 20.0 + 0.5 + 0.1]
+    assert lost and all(np.isnan(m.poses[2].position.x) for m in lost)
+    assert all(np.isfinite(m.poses[1].position.x) for m in lost)
