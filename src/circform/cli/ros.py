@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from circform.cli.run import parse_override
@@ -112,6 +113,14 @@ def handle(args: argparse.Namespace) -> int:
     cfg = RunConfig.from_toml(args.config)
     if args.set:
         cfg = cfg.with_overrides(dict(parse_override(s) for s in args.set))
+    models = (cfg.section("sensing")["kind"], cfg.section("actuation")["kind"])
+    if models != ("ideal", "unicycle"):
+        print(
+            f"circform ros launch: note: sensing '{models[0]}' and actuation '{models[1]}' of the "
+            "config are not modelled by the ROS nodes (tracker noise: --position-noise, "
+            "--heading-noise; the fleet simulator is a unicycle with omega_max)",
+            file=sys.stderr,
+        )
     opts = LaunchOptions(
         real=args.real,
         tracker=not args.no_tracker,
