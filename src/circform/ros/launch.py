@@ -273,7 +273,7 @@ def launch(cfg: Any, out: Path, opts: LaunchOptions | None = None) -> dict[str, 
         plan.sort(key=lambda p: p[0] == "circform_fleet_sim")
         for name, module, required in plan:
             if name == "circform_fleet_sim":
-                wait_for_publishers(executor, recorder, robots, children, opts)
+                wait_for_publishers(executor, recorder, robots, children, opts, stop)
             children.append(start_child(name, module, params_file, logs, env, required))
             write_json(out / "processes.json", {c.name: c.proc.pid for c in children})
         reason = supervise(cfg, opts, executor, record, children, wall0, stop)
@@ -306,14 +306,14 @@ def drain(executor: Any, record: Any, quiet_s: float = 0.3, limit_s: float = 10.
             last_count, last_change = count, time.monotonic()
 
 
-def wait_for_publishers(executor, node, robots, children, opts) -> None:
+def wait_for_publishers(executor, node, robots, children, opts, stop) -> None:
     """Spin until the recorder sees a publisher on every robot's command and tracker topic."""
     topics = [topic(r, "cmd_vel") for r in robots]
     if opts.tracker:
         topics += [topic(r, "tracked") for r in robots]
     deadline = time.monotonic() + STARTUP_TIMEOUT_S
     while time.monotonic() < deadline:
-        if all(node.count_publishers(t) > 0 for t in topics):
+        if stop.requested or all(node.count_publishers(t) > 0 for t in topics):
             return
         for c in children:
             if c.proc.poll() is not None:
