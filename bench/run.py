@@ -227,9 +227,9 @@ def main(argv=None) -> int:
     fast.run(problem(swarm(5, np.random.default_rng(0), 2), cf.complete(5), LAW17, 2))  # compile
     table = Table()
     table.header()
-    repeat = 1 if args.quick else args.repeat
+    repeat = args.repeat  # the compiled runs are short; the reference runs once
     if args.quick:
-        w1_rate, w1_speed, _ = w1(table, 4000, LAW17, repeat, ref_steps=1, py_steps=0, steps=5)
+        w1_rate, w1_speed, _ = w1(table, 4000, LAW17, repeat, ref_steps=1, py_steps=0, steps=10)
         w2_rate, w2_speed = w2(table, 10_000, LAW17, "sampled", repeat, ref_steps=50, py_trials=0)
     else:
         scaling = {"complete": [], "ring": []}
@@ -258,8 +258,10 @@ def main(argv=None) -> int:
             scaling["ring"].append((n, ring_case(table, n, "rk4", repeat, steps, 0)))
         for kind, n in (("complete", 10_000), ("ring", 1_000_000)):
             peak, rise = peak_memory_mb(kind, n, 3)
-            print(f"peak memory, {kind} N={n}, 3 rk4 steps: {peak:.0f} MB peak RSS of the process "
-                  f"while stepping, {rise:.1f} MB above its RSS before the run ({load()})")  # fmt: skip
+            print(
+                f"peak memory, {kind} N={n}, 3 rk4 steps: {peak:.0f} MB peak RSS of the process "
+                f"while stepping, {rise:.1f} MB above its RSS before the run ({load()})"
+            )
         if args.plot:
             from scaling_plot import plot_scaling
 
