@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
-from circform.cli.run import parse_override
+from circform.cli.run import add_config_arguments, config_from_args
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -25,15 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
             "unless given here."
         ),
     )
-    p.add_argument("config", type=Path, help="run config (TOML), as for `circform run`")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
-    p.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="FIELD=VALUE",
-        help="override a config field (as `circform run --set`)",
-    )
+    add_config_arguments(p)
     p.add_argument(
         "--real",
         action="store_true",
@@ -107,12 +98,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
-    from circform.config import RunConfig
     from circform.ros.launch import LaunchOptions, launch
 
-    cfg = RunConfig.from_toml(args.config)
-    if args.set:
-        cfg = cfg.with_overrides(dict(parse_override(s) for s in args.set))
+    cfg = config_from_args(args)
     models = (cfg.section("sensing")["kind"], cfg.section("actuation")["kind"])
     if models != ("ideal", "unicycle"):
         print(

@@ -24,6 +24,27 @@ def parse_override(text: str) -> tuple[str, object]:
     return key.strip(), value
 
 
+def add_config_arguments(p: argparse.ArgumentParser) -> None:
+    """The arguments every command that runs a config takes: CONFIG, --out DIR, --set F=V."""
+    p.add_argument("config", type=Path, help="run config (TOML)")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override a config field, e.g. --set law.kappa=0.1 (repeatable; TOML values)",
+    )
+
+
+def config_from_args(args: argparse.Namespace) -> RunConfig:
+    """Load ``args.config`` and apply the ``--set`` overrides (validated)."""
+    cfg = RunConfig.from_toml(args.config)
+    if args.set:
+        cfg = cfg.with_overrides(dict(parse_override(s) for s in args.set))
+    return cfg
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "run",
@@ -34,24 +55,14 @@ def register(sub: argparse._SubParsersAction) -> None:
             "energy.png)."
         ),
     )
-    p.add_argument("config", type=Path, help="run config (TOML)")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
-    p.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="FIELD=VALUE",
-        help="override a config field, e.g. --set law.kappa=0.1 (repeatable; TOML values)",
-    )
+    add_config_arguments(p)
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=handle)
 
 
 def handle(args: argparse.Namespace) -> int:
-    cfg = RunConfig.from_toml(args.config)
-    if args.set:
-        cfg = cfg.with_overrides(dict(parse_override(s) for s in args.set))
+    cfg = config_from_args(args)
     traj = run_config(cfg, progress=not args.quiet and sys.stderr.isatty())
     summary = write_run_outputs(traj, args.out, plots=not args.no_plots)
     t_conv = summary["convergence_time_s"]
