@@ -209,3 +209,38 @@ def test_auto_falls_back_to_reference_and_numba_refuses_what_it_cannot_run():
         simulate(x0, sensor=NotIdeal(), backend="numba", **kw)
     problem = problem_of(x0, sensor=NotIdeal(), **kw)
     assert "NotIdeal" in fast_backend.unsupported(problem)
+
+
+@pytest.mark.parametrize("integrator", ["rk4", "sampled"])
+@pytest.mark.parametrize("kind", ["ring", "edges"])
+def test_parallel_table_driver_equals_reference(kind, integrator):
+    """The parallel driver of a neighbour table (the million-robot ring's: ring neighbours by
+    arithmetic, the sampled control update fused with its arc) against the reference, forced
+    at a size that spans several robot blocks, with control updates held over steps, the omega
+    limit, and coincident pairs across the ring's wrap (robots 0 and n - 1) and a block edge."""
+    n = 5000
+    rng = np.random.default_rng(4)
+    if kind == "ring":
+        graph = graphs.ring(n)
+    else:
+        pairs = np.concatenate([rng.integers(0, n, size=(3 * n, 2)), [[0, n - 1], [4095, 4096]]])
+        graph = graphs.from_edges(n, pairs[pairs[:, 0] != pairs[:, 1]])
+    x0 = random_initial_states(rng, 1, n, arena=40.0)
+    problem = problem_of(
+        x0, graph=graph, law=LAWS["21"], v=1.0, dt=0.01, t_final=0.05, integrator=integrator,
+        control_dt=0.02 if integrator == "sampled" else None, omega_max=0.6,
+    )  # fmt: skip
+    problem.x0[0, n - 1] = problem.x0[0, 0]
+    problem.x0[0, 4096] = problem.x0[0, 4095]
+    ref = run_numpy(problem)
+    assert ref.coincident_events[0] > 0
+    before = numba.get_num_threads()
+    runs = []
+    try:
+        for threads in sorted({1, numba.config.NUMBA_NUM_THREADS}):
+            numba.set_num_threads(threads)
+            runs.append(fast_backend.run(problem, parallel=True))
+    finally:
+        numba.set_num_threads(before)
+    assert all(other.equals(runs[0]) for other in runs[1:])  # bit for bit
+    assert_same_run(runs[0], ref, tol=1e-11)

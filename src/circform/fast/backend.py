@@ -31,7 +31,7 @@ from circform.dynamics import OmegaLimit
 from circform.fast.drive_parallel import run_parallel
 from circform.fast.kernels_complete import TilePlan
 from circform.fast.kernels_lanes import LANES
-from circform.fast.loops import COMPLETE, TABLE, run_chunk, run_chunks
+from circform.fast.loops import COMPLETE, RING, TABLE, run_chunk, run_chunks
 from circform.laws import BearingAvoidanceLaw, BearingOnlyLaw
 from circform.progress import Progress
 from circform.sensing import IdealSensor
@@ -97,11 +97,15 @@ def graph_arrays(graph) -> tuple:
         return packed, np.full(n, n - 1, dtype=np.int64)
     table = np.ascontiguousarray(graph.neighbor_table(), dtype=np.int64)
     none = np.zeros(1, dtype=np.int64)
+    kind = RING if graph.kind == "ring" else TABLE
     packed = (
-        TABLE, table, 1, none, none, np.zeros((1, 1), dtype=np.int64),
+        kind, table, 1, none, none, np.zeros((1, 1), dtype=np.int64),
         np.zeros((1, 4, 1)), np.zeros((1, 2, 1), dtype=np.int64),
     )  # fmt: skip
-    return packed, (table >= 0).sum(axis=1).astype(np.int64)
+    deg = np.zeros(n, dtype=np.int64)
+    for k in range(table.shape[1]):  # column by column: a row sum over K ~ 2 is slow in NumPy
+        deg += table[:, k] >= 0
+    return packed, deg
 
 
 def choose_parallel(graph) -> bool:

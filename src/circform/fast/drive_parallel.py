@@ -22,8 +22,8 @@ from numba import njit, prange
 
 from circform.dynamics import ARC_SMALL_TURN
 from circform.fast.kernels_complete import complete_reduce, tiles_parallel
-from circform.fast.kernels_sparse import BLOCK, table_block
-from circform.fast.loops import COMPLETE
+from circform.fast.kernels_sparse import BLOCK, ring_block, table_block
+from circform.fast.loops import COMPLETE, RING
 from circform.fast.trig import FASTMATH, sincos_array, wrap_array
 
 _OPTS = {"cache": True, "fastmath": FASTMATH, "error_model": "numpy"}
@@ -78,8 +78,9 @@ def _law_and_update(
 
 
 @njit(parallel=True, **_OPTS)
-def _table_stage(state, base, nxt, acc, table, prm, flags, weight, step, final, om, co, hits):
-    """A whole stage on a neighbour table, robot blocks in parallel (block-local scratch)."""
+def _table_stage(state, base, nxt, acc, table, ring, prm, flags, weight, step, final, om, co, hits):
+    """A whole stage on a neighbour table (``ring``: the ring's, by arithmetic), robot blocks in
+    parallel (block-local scratch)."""
     qx, qy, qt = state
     n = qx.shape[0]
     for b in prange(-(-n // BLOCK)):
@@ -90,7 +91,10 @@ def _table_stage(state, base, nxt, acc, table, prm, flags, weight, step, final, 
         sum_c = np.empty(hi - lo)
         sum_s = np.empty(hi - lo)
         sincos_array(qt[lo:hi], s, c)
-        table_block(qx, qy, s, c, table, flags[0], prm[3], lo, hi, sum_c, sum_s, co[lo:hi])
+        if ring:
+            ring_block(qx, qy, s, c, flags[0], prm[3], lo, hi, sum_c, sum_s, co[lo:hi])
+        else:
+            table_block(qx, qy, s, c, table, flags[0], prm[3], lo, hi, sum_c, sum_s, co[lo:hi])
         _law_and_update(
             lo, hi, s, c, sum_c, sum_s, base, nxt, acc, prm, flags, weight, step, final, om
         )
@@ -98,6 +102,60 @@ def _table_stage(state, base, nxt, acc, table, prm, flags, weight, step, final, 
         for i in range(lo, hi):
             count += co[i]
         hits[b] = count
+
+
+@njit(parallel=True, **_OPTS)
+def _sampled_step(base, nxt, table, ring, prm, flags, om, co, hits, bad) -> None:
+    """A control update and the arc after it in one pass, robot blocks in parallel: ``om`` and
+    ``co`` at ``base`` as :func:`_table_stage` with ``step == 0``, then ``nxt`` = the arc of
+    :func:`_arc` from ``base`` (neighbours are read from ``base`` while ``nxt`` is written);
+    ``hits[b]``, ``bad[b]``: coincidences and non-finite new states in block ``b``.
+
+    The chord heading's sine and cosine come by angle addition from those of the heading (already
+    computed for the law) and of the half turn: one sine-cosine pair less per robot than
+    :func:`_arc`, equal to it to round-off."""
+    px, py, th = base
+    ox, oy, ot = nxt
+    n = px.shape[0]
+    v = prm[4]
+    dt = prm[5]
+    for b in prange(-(-n // BLOCK)):
+        lo = b * BLOCK
+        hi = min(n, lo + BLOCK)
+        m = hi - lo
+        s = np.empty(m)
+        c = np.empty(m)
+        sum_c = np.empty(m)
+        sum_s = np.empty(m)
+        sincos_array(th[lo:hi], s, c)
+        if ring:
+            ring_block(px, py, s, c, flags[0], prm[3], lo, hi, sum_c, sum_s, co[lo:hi])
+        else:
+            table_block(px, py, s, c, table, flags[0], prm[3], lo, hi, sum_c, sum_s, co[lo:hi])
+        _law_and_update(lo, hi, s, c, sum_c, sum_s, base, nxt, nxt, prm, flags, 0.0, 0.0, False, om)
+        halves = np.empty(m)
+        for r in range(m):
+            halves[r] = 0.5 * (om[lo + r] * dt)
+        sincos_array(halves, sum_s, sum_c)  # the sums are spent: sin and cos of the half turn
+        for r in range(m):
+            i = lo + r
+            a = om[i] * dt
+            half = 0.5 * a
+            factor = 1.0 - half * half / 6.0 if abs(a) < ARC_SMALL_TURN else sum_s[r] / half
+            chord = v * dt * factor
+            ox[i] = px[i] + chord * (c[r] * sum_c[r] - s[r] * sum_s[r])
+            oy[i] = py[i] + chord * (s[r] * sum_c[r] + c[r] * sum_s[r])
+            ot[i] = th[i] + a
+        wrap_array(ot[lo:hi])
+        count = 0
+        worse = 0
+        for i in range(lo, hi):
+            count += co[i]
+            worse += not (
+                (abs(ox[i]) < math.inf) & (abs(oy[i]) < math.inf) & (abs(ot[i]) < math.inf)
+            )
+        hits[b] = count
+        bad[b] = worse
 
 
 @njit(parallel=True, **_OPTS)
@@ -154,13 +212,15 @@ def run_parallel(x0, graph, deg, prm, flags, rk4, control_every, n_steps, rec, o
     om = np.zeros(n)
     co = np.zeros(n, dtype=np.int64)
     hits = np.zeros(-(-n // BLOCK), dtype=np.int64)
+    bad = np.zeros_like(hits)
+    ring = kind == RING
     s, c, sum_c, sum_s = (np.empty(n) for _ in range(4))
     avoid, d0 = bool(flags[0]), float(prm[3])
 
     def stage(state, nxt, weight, step, final):
         if kind != COMPLETE:
             _table_stage(
-                state, base, nxt, acc, table, prm, flags, weight, step, final, om, co, hits
+                state, base, nxt, acc, table, ring, prm, flags, weight, step, final, om, co, hits
             )
             return int(hits.sum())
         sincos_array(state[2], s, c)
@@ -171,19 +231,33 @@ def run_parallel(x0, graph, deg, prm, flags, rk4, control_every, n_steps, rec, o
         )
         return found
 
+    def record(slot):
+        for j in range(3):
+            xs[slot, :, j] = base[j]
+        oms[slot] = om
+        vis[slot] = deg - co
+
     dt = float(prm[5])
     coincident = 0
     slot = 0
     for k in range(n_steps + 1):
         is_rec = slot < len(rec) and k == rec[slot]
+        if not rk4 and kind != COMPLETE and k % control_every == 0 and k < n_steps:
+            # control update and arc fused, into the spare buffer, which becomes the state
+            _sampled_step(base, buf1, table, ring, prm, flags, om, co, hits, bad)
+            coincident += int(hits.sum())
+            if is_rec:
+                record(slot)
+                slot += 1
+            base, buf1 = buf1, base
+            if bad.any():
+                return coincident, k + 1
+            continue
         if (rk4 and (is_rec or k < n_steps)) or (not rk4 and k % control_every == 0):
             found = stage(base, buf1, 0.0, 0.5 * dt if rk4 else 0.0, False)
             coincident += found * (2 if (rk4 and is_rec and k < n_steps) else 1)
         if is_rec:
-            for j in range(3):
-                xs[slot, :, j] = base[j]
-            oms[slot] = om
-            vis[slot] = deg - co
+            record(slot)
             slot += 1
         if k == n_steps:
             break

@@ -61,3 +61,50 @@ def table_terms(px, py, s, c, table, avoid, d0, out_c, out_s, out_co) -> int:
     for i in range(n):
         total += out_co[i]
     return total
+
+
+@njit(inline="always", **_OPTS)
+def _ring_pair(px, py, i, j, cs, sn, avoid, d0) -> tuple[float, float, int]:
+    """One slot of :func:`table_block` (an occupied one): robot ``i`` sees ``j``."""
+    dx = px[j] - px[i]
+    dy = py[j] - py[i]
+    dist = math.sqrt(dx * dx + dy * dy)
+    close = dist < _EPS
+    inv = 1.0 / dist
+    inv = 0.0 if close else inv
+    qx = dx * inv
+    qy = dy * inv
+    term_s = (inv - d0 * inv * inv) * (cs * qy - sn * qx) if avoid else 0.0
+    return cs * qx + sn * qy, term_s, close
+
+
+@njit(inline="always", **_OPTS)
+def _ring_robot(px, py, s, c, avoid, d0, r, i, up, down, out_c, out_s, out_co) -> None:
+    """Robot ``i`` (local index ``r``) with slots ``[up, down]``, summed in slot order."""
+    c0, s0, k0 = _ring_pair(px, py, i, up, c[r], s[r], avoid, d0)
+    c1, s1, k1 = _ring_pair(px, py, i, down, c[r], s[r], avoid, d0)
+    sum_c = 0.0
+    sum_c += c0
+    sum_c += c1
+    sum_s = 0.0
+    sum_s += s0
+    sum_s += s1
+    out_c[r] = sum_c
+    out_s[r] = sum_s
+    out_co[r] = k0 + k1
+
+
+@njit(**_OPTS)
+def ring_block(px, py, s, c, avoid, d0, lo, hi, out_c, out_s, out_co) -> None:
+    """:func:`table_block` of the ring's table ``[i + 1, i - 1] mod n`` (same slots, same order
+    of summation), the neighbours found by arithmetic: no table is read and, away from the two
+    ends, the neighbours' positions are contiguous loads rather than gathers."""
+    n = px.shape[0]
+    first = max(lo, 1)
+    last = min(hi, n - 1)
+    for i in range(first, last):  # the interior: i - 1 and i + 1 need no wrap
+        _ring_robot(px, py, s, c, avoid, d0, i - lo, i, i + 1, i - 1, out_c, out_s, out_co)
+    if lo == 0:
+        _ring_robot(px, py, s, c, avoid, d0, 0, 0, 1, n - 1, out_c, out_s, out_co)
+    if hi == n:
+        _ring_robot(px, py, s, c, avoid, d0, n - 1 - lo, n - 1, 0, n - 2, out_c, out_s, out_co)

@@ -33,6 +33,9 @@ from circform.fast.trig import FASTMATH, sincos_array, wrap_array
 
 COMPLETE = 0
 TABLE = 1
+RING = 2
+"""A neighbour table that is the undirected ring's (the serial loop reads the table; the parallel
+driver finds the neighbours by arithmetic, :func:`~circform.fast.kernels_sparse.ring_block`)."""
 _OPTS = {"cache": True, "fastmath": FASTMATH, "error_model": "numpy"}
 _BLOCK = 8192
 
