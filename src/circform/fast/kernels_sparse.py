@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 from circform.fast.trig import FASTMATH
@@ -64,47 +65,56 @@ def table_terms(px, py, s, c, table, avoid, d0, out_c, out_s, out_co) -> int:
 
 
 @njit(inline="always", **_OPTS)
-def _ring_pair(px, py, i, j, cs, sn, avoid, d0) -> tuple[float, float, int]:
-    """One slot of :func:`table_block` (an occupied one): robot ``i`` sees ``j``."""
-    dx = px[j] - px[i]
-    dy = py[j] - py[i]
+def _ring_edge(px, py, e, f, r, ex, ey, inv, close) -> None:
+    """Offset, inverse distance (0: coincident) and coincidence of edge ``e -> f``, at ``r``."""
+    dx = px[f] - px[e]
+    dy = py[f] - py[e]
     dist = math.sqrt(dx * dx + dy * dy)
-    close = dist < _EPS
-    inv = 1.0 / dist
-    inv = 0.0 if close else inv
-    qx = dx * inv
-    qy = dy * inv
-    term_s = (inv - d0 * inv * inv) * (cs * qy - sn * qx) if avoid else 0.0
-    return cs * qx + sn * qy, term_s, close
+    near = dist < _EPS
+    ex[r] = dx
+    ey[r] = dy
+    inv[r] = 0.0 if near else 1.0 / dist
+    close[r] = near
 
 
 @njit(inline="always", **_OPTS)
-def _ring_robot(px, py, s, c, avoid, d0, r, i, up, down, out_c, out_s, out_co) -> None:
-    """Robot ``i`` (local index ``r``) with slots ``[up, down]``, summed in slot order."""
-    c0, s0, k0 = _ring_pair(px, py, i, up, c[r], s[r], avoid, d0)
-    c1, s1, k1 = _ring_pair(px, py, i, down, c[r], s[r], avoid, d0)
-    sum_c = 0.0
-    sum_c += c0
-    sum_c += c1
-    sum_s = 0.0
-    sum_s += s0
-    sum_s += s1
-    out_c[r] = sum_c
-    out_s[r] = sum_s
-    out_co[r] = k0 + k1
+def _ring_side(dx, dy, inv, cs, sn, avoid, d0) -> tuple[float, float]:
+    """One occupied slot of :func:`table_block` from its offset and inverse distance."""
+    qx = dx * inv
+    qy = dy * inv
+    term_s = (inv - d0 * inv * inv) * (cs * qy - sn * qx) if avoid else 0.0
+    return cs * qx + sn * qy, term_s
 
 
 @njit(**_OPTS)
 def ring_block(px, py, s, c, avoid, d0, lo, hi, out_c, out_s, out_co) -> None:
-    """:func:`table_block` of the ring's table ``[i + 1, i - 1] mod n`` (same slots, same order
-    of summation), the neighbours found by arithmetic: no table is read and, away from the two
-    ends, the neighbours' positions are contiguous loads rather than gathers."""
+    """:func:`table_block` of the ring's table ``[i + 1, i - 1] mod n``, to the bit, with the
+    neighbours found by arithmetic (no table is read, contiguous loads instead of gathers) and
+    each edge's distance computed once for both its robots: edge ``e`` joins ``e`` and
+    ``e + 1 mod n``, and robot ``i`` sees ``i + 1`` along edge ``i`` and ``i - 1`` along edge
+    ``i - 1`` with the offset negated (exactly, so the same distance and the same terms)."""
     n = px.shape[0]
-    first = max(lo, 1)
-    last = min(hi, n - 1)
-    for i in range(first, last):  # the interior: i - 1 and i + 1 need no wrap
-        _ring_robot(px, py, s, c, avoid, d0, i - lo, i, i + 1, i - 1, out_c, out_s, out_co)
-    if lo == 0:
-        _ring_robot(px, py, s, c, avoid, d0, 0, 0, 1, n - 1, out_c, out_s, out_co)
-    if hi == n:
-        _ring_robot(px, py, s, c, avoid, d0, n - 1 - lo, n - 1, 0, n - 2, out_c, out_s, out_co)
+    m = hi - lo
+    ex = np.empty(m + 1)  # edge lo - 1 + r at r
+    ey = np.empty(m + 1)
+    inv = np.empty(m + 1)
+    close = np.empty(m + 1, dtype=np.int64)
+    _ring_edge(px, py, n - 1 if lo == 0 else lo - 1, lo, 0, ex, ey, inv, close)
+    for r in range(1, m):  # edges lo .. hi - 2 need no wrap
+        e = lo - 1 + r
+        _ring_edge(px, py, e, e + 1, r, ex, ey, inv, close)
+    _ring_edge(px, py, hi - 1, 0 if hi == n else hi, m, ex, ey, inv, close)
+    for r in range(m):
+        cs = c[r]
+        sn = s[r]
+        c0, s0 = _ring_side(ex[r + 1], ey[r + 1], inv[r + 1], cs, sn, avoid, d0)
+        c1, s1 = _ring_side(-ex[r], -ey[r], inv[r], cs, sn, avoid, d0)
+        sum_c = 0.0
+        sum_c += c0
+        sum_c += c1
+        sum_s = 0.0
+        sum_s += s0
+        sum_s += s1
+        out_c[r] = sum_c
+        out_s[r] = sum_s
+        out_co[r] = close[r + 1] + close[r]
