@@ -190,6 +190,19 @@ def _arc(px, py, th, om, v, dt) -> None:
 
 
 @njit(parallel=True, **_OPTS)
+def _record(base, om, co, deg, x_out, om_out, vis_out) -> None:
+    """One record: ``x_out (N, 3)`` the state, ``om_out`` the turn rates, ``vis_out`` the
+    visible neighbours, robots in parallel (a record of a million robots is 40 MB of writes)."""
+    px, py, th = base
+    for i in prange(px.shape[0]):
+        x_out[i, 0] = px[i]
+        x_out[i, 1] = py[i]
+        x_out[i, 2] = th[i]
+        om_out[i] = om[i]
+        vis_out[i] = deg[i] - co[i]
+
+
+@njit(parallel=True, **_OPTS)
 def _finite(px, py, th) -> bool:
     bad = 0
     for i in prange(px.shape[0]):
@@ -232,10 +245,7 @@ def run_parallel(x0, graph, deg, prm, flags, rk4, control_every, n_steps, rec, o
         return found
 
     def record(slot):
-        for j in range(3):
-            xs[slot, :, j] = base[j]
-        oms[slot] = om
-        vis[slot] = deg - co
+        _record(base, om, co, deg, xs[slot], oms[slot], vis[slot])
 
     dt = float(prm[5])
     coincident = 0
