@@ -3,7 +3,8 @@
 Slot ``k`` of robot ``i`` holds neighbour ``j = table[i, k]`` (``-1``: empty). Each robot sums its
 own slots (a pair of an undirected graph is evaluated from both ends: ``K`` is small, and every
 robot owns its sums, so the result does not depend on the thread count). The loop runs slot by
-slot over a block of robots so that it vectorises with gathers.
+slot over a block of robots so that it vectorises with gathers. The undirected ring has its own
+:func:`ring_block`, the same numbers without the table.
 """
 
 from __future__ import annotations
