@@ -89,11 +89,11 @@ def _ring_side(dx, dy, inv, cs, sn, avoid, d0) -> tuple[float, float]:
 
 @njit(**_OPTS)
 def ring_block(px, py, s, c, avoid, d0, lo, hi, out_c, out_s, out_co) -> None:
-    """:func:`table_block` of the ring's table ``[i + 1, i - 1] mod n``, to the bit, with the
-    neighbours found by arithmetic (no table is read, contiguous loads instead of gathers) and
-    each edge's distance computed once for both its robots: edge ``e`` joins ``e`` and
-    ``e + 1 mod n``, and robot ``i`` sees ``i + 1`` along edge ``i`` and ``i - 1`` along edge
-    ``i - 1`` with the offset negated (exactly, so the same distance and the same terms)."""
+    """:func:`table_block` of the ring's table ``[i + 1, i - 1] mod n`` (same terms, summed in
+    the same order), with the neighbours found by arithmetic (no table is read, contiguous loads
+    instead of gathers) and each edge's distance computed once for both its robots: edge ``e``
+    joins ``e`` and ``e + 1 mod n``; robot ``i`` sees ``i + 1`` along edge ``i`` and ``i - 1``
+    along edge ``i - 1`` with the offset negated (exactly: the same distance, the same terms)."""
     n = px.shape[0]
     m = hi - lo
     ex = np.empty(m + 1)  # edge lo - 1 + r at r
