@@ -1,13 +1,17 @@
 """Helpers of the ROS 2 tests: isolated environments, processes that are always ended, MCAP reads.
 
-Every test gets its own ``ROS_DOMAIN_ID`` (from the worker's pid and a counter, in 1..101) and
-discovery limited to this host; every process a test starts is killed, with its children, when
-the test ends.
+Every test claims a ROS domain of its own for its whole life (:func:`circform.ros.domain.
+claim_domain`: the same lock files as ``circform ros launch``, so no launch, no other test and
+no other worktree's test on this machine can take it meanwhile) with discovery limited to this
+host; every process a test starts is killed, with its children, when the test ends. A
+``circform ros launch`` started by a test picks its own free domain (``processes.json`` says
+which); :class:`Observer` joins it to watch ``/clock`` and trigger faults on simulated time.
 """
 
 from __future__ import annotations
 
-import itertools
+import atexit
+import json
 import os
 import subprocess
 import sys
@@ -18,31 +22,35 @@ from pathlib import Path
 import psutil
 import pytest
 
+from circform.ros.domain import DomainClaim, claim_domain
 from circform.ros.launch import ros_environment
+from circform.ros.messages import stamp_seconds
 
 ROOT = Path(__file__).resolve().parents[1]
-_counter = itertools.count()
 
 
-def next_domain_id() -> int:
-    """A domain id in 1..101 that differs between tests of this worker and, likely, workers."""
-    return 1 + (os.getpid() * 13 + next(_counter)) % 101
+def isolated_env(log_dir: Path) -> tuple[dict[str, str], DomainClaim]:
+    """A child environment in a freshly claimed domain, localhost discovery, its own log folder.
 
-
-def isolated_env(log_dir: Path) -> dict[str, str]:
-    """A child environment with a fresh domain id, localhost discovery and its own log folder."""
-    env = ros_environment(next_domain_id(), discovery="LOCALHOST", log_dir=log_dir)
-    return {**os.environ, **env}
+    Release the returned claim when done (it is also released when the process ends).
+    """
+    claim = claim_domain()
+    atexit.register(claim.release)
+    env = ros_environment(claim.domain_id, discovery="LOCALHOST", log_dir=log_dir)
+    return {**os.environ, **env}, claim
 
 
 @pytest.fixture
-def ros_env(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> dict[str, str]:
+def ros_env(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[dict[str, str]]:
     """This test's ROS environment, also set in ``os.environ`` for in-process nodes."""
-    env = isolated_env(tmp_path / "roslog")
+    env, claim = isolated_env(tmp_path / "roslog")
     for key in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "RMW_IMPLEMENTATION"):
         monkeypatch.setenv(key, env[key])
     monkeypatch.setenv("ROS_LOG_DIR", env["ROS_LOG_DIR"])
-    return env
+    try:
+        yield env
+    finally:
+        claim.release()
 
 
 def kill_tree(proc: subprocess.Popen) -> None:
@@ -88,6 +96,90 @@ def start_launch(env: dict[str, str], *args: str) -> subprocess.Popen:
     )
 
 
+def launch_processes(out: Path, timeout: float = 90.0) -> dict:
+    """``processes.json`` of a launch writing into ``out`` once it lists the fleet simulator."""
+
+    def ready() -> bool:
+        try:
+            data = json.loads((out / "processes.json").read_text())
+        except (OSError, ValueError):
+            return False
+        return "circform_fleet_sim" in data.get("nodes", {})
+
+    assert wait_for(ready, timeout), f"no fleet simulator in {out / 'processes.json'}"
+    return json.loads((out / "processes.json").read_text())
+
+
+def is_gone(pid: int) -> bool:
+    """Whether ``pid`` has ended (a zombie nobody has reaped yet counts as ended)."""
+    try:
+        return psutil.Process(pid).status() == psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return True
+
+
+class Observer:
+    """An in-process node on simulated time in domain ``domain_id``: ``/clock`` and topics.
+
+    ``subscribe(topic, type)`` keeps ``(sim time received, message)`` of a topic.
+    """
+
+    def __init__(self, domain_id: int | None = None) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        from rclpy.parameter import Parameter
+        from rosgraph_msgs.msg import Clock
+
+        self.context = rclpy.Context()
+        rclpy.init(args=[], context=self.context, domain_id=domain_id)
+        self.node = Node(
+            "test_observer",
+            context=self.context,
+            parameter_overrides=[Parameter("use_sim_time", Parameter.Type.BOOL, True)],
+        )
+        self.clock_s = -1.0
+        self.node.create_subscription(Clock, "/clock", self._on_clock, 100)
+        self.messages: dict[str, list] = {}
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def _on_clock(self, msg) -> None:
+        self.clock_s = max(self.clock_s, stamp_seconds(msg.clock))
+
+    def subscribe(self, topic: str, msg_type, keep=None) -> list:
+        """Keep ``keep(msg)`` (default the message) with the sim time of arrival."""
+        got = self.messages.setdefault(topic, [])
+        self.node.create_subscription(
+            msg_type, topic, lambda m: got.append((self.now(), keep(m) if keep else m)), 100
+        )
+        return got
+
+    def now(self) -> float:
+        return self.node.get_clock().now().nanoseconds * 1e-9
+
+    def spin_until(self, predicate, timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.02)
+            if predicate():
+                return True
+        return False
+
+    def wait_clock(self, t_s: float, timeout: float = 120.0) -> float:
+        """Spin until ``/clock`` has passed ``t_s`` seconds; return the clock seen."""
+        assert self.spin_until(lambda: self.clock_s >= t_s, timeout), (
+            f"/clock did not reach {t_s} s (last {self.clock_s} s) within {timeout} wall s"
+        )
+        return self.clock_s
+
+    def close(self) -> None:
+        import rclpy
+
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
 def wait_for(predicate, timeout: float, step: float = 0.05) -> bool:
     """Poll ``predicate`` until it is true or ``timeout`` wall seconds have passed."""
     deadline = time.monotonic() + timeout
@@ -98,8 +190,21 @@ def wait_for(predicate, timeout: float, step: float = 0.05) -> bool:
     return bool(predicate())
 
 
+def read_unfinished(path: Path) -> dict[str, list[tuple[int, object]]]:
+    """:func:`read_mcap` of a file that may be unfinished (:mod:`circform.ros.recording`)."""
+    from circform.ros.recording import read_messages
+
+    out: dict[str, list[tuple[int, object]]] = {}
+    for topic_name, log_time, message in read_messages(path):
+        out.setdefault(topic_name, []).append((log_time, message))
+    return out
+
+
 def read_mcap(path: Path) -> dict[str, list[tuple[int, object]]]:
-    """Every message of an MCAP file decoded: ``topic -> [(log_time_ns, message), ...]``."""
+    """Every message of a finished MCAP file decoded: ``topic -> [(log_time_ns, message), ...]``.
+
+    Uses the ``mcap`` package's seeking reader, which needs the file's footer.
+    """
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 

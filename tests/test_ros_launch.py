@@ -33,7 +33,7 @@ EXACT_TOL = 1e-6
 def fig8(tmp_path_factory):
     """Fig. 8 through `circform ros launch` (stops on convergence) and through `circform run`."""
     out = tmp_path_factory.mktemp("fig8")
-    env = isolated_env(out / "roslog")
+    env, claim = isolated_env(out / "roslog")
     ros = start_launch(
         env,
         *(str(FIG8), "--out", str(out / "ros"), "--lockstep-timeout", "5"),
@@ -43,6 +43,7 @@ def fig8(tmp_path_factory):
         stdout, stderr = ros.communicate(timeout=300)
     finally:
         kill_tree(ros)
+        claim.release()
     assert ros.returncode == 0, stderr
     sim = subprocess.run(
         circform_cmd("run", str(FIG8), "--out", str(out / "run"), "--no-plots", "--quiet"),

@@ -1,27 +1,34 @@
-"""Safety of the ROS 2 runtime with real nodes: stale data stops and resumes, a dropout stops.
+"""Safety of the ROS 2 runtime with real nodes: stale data stops and resumes, a dropout stops,
+a dead or hung node is reported.
 
 Times are simulated (the fleet simulator's /clock); the wall-clock waits only bound the test.
+Every fault is triggered on simulated time: an observer in the launch's domain waits until
+``/clock`` passes a time, then sends the signal; where the exact time of the fault matters, the
+fleet simulator (the clock) is frozen with SIGSTOP while the fault is injected.
 """
 # ruff: noqa: F811  (pytest fixtures imported from tests.ros_support)
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import signal
-import time
 
 import numpy as np
-import psutil
 import pytest
 
 from circform.config import RunConfig
 from circform.ros.launch import LaunchOptions, node_parameters, start_child, write_params_yaml
 from circform.ros.messages import stamp_seconds
+from circform.trajectory import Trajectory
 from tests.ros_support import (  # noqa: F401
     ROOT,
+    Observer,
+    is_gone,
     kill_tree,
+    launch_processes,
     processes,
     read_mcap,
     ros_env,
@@ -35,23 +42,13 @@ STALE = 0.5
 PERIOD = 0.1
 
 
-class Observer:
-    """An in-process node on simulated time that keeps every robot's commands and measurements."""
+class CommandObserver(Observer):
+    """An :class:`Observer` of every robot's commands, measurements and acknowledgements."""
 
-    def __init__(self) -> None:
-        import rclpy
+    def __init__(self, domain_id: int | None = None) -> None:
         from geometry_msgs.msg import PoseArray, Twist, TwistStamped
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.node import Node
-        from rclpy.parameter import Parameter
 
-        self.context = rclpy.Context()
-        rclpy.init(args=[], context=self.context)
-        self.node = Node(
-            "test_observer",
-            context=self.context,
-            parameter_overrides=[Parameter("use_sim_time", Parameter.Type.BOOL, True)],
-        )
+        super().__init__(domain_id)
         self.cmds = {r: [] for r in ROBOTS}  # (sim time received, v, omega)
         self.tracked = {r: [] for r in ROBOTS}  # stamps
         self.acks = {r: [] for r in ROBOTS}  # cmd_vel_stamped: what each answered
@@ -74,30 +71,11 @@ class Observer:
                 lambda m, r=r: self.acks[r].append(stamp_seconds(m.header.stamp)),
                 100,
             )
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-
-    def now(self) -> float:
-        return self.node.get_clock().now().nanoseconds * 1e-9
-
-    def spin_until(self, predicate, timeout: float) -> bool:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.02)
-            if predicate():
-                return True
-        return False
-
-    def close(self) -> None:
-        import rclpy
-
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
 
 
 @pytest.fixture
 def observer(ros_env):
-    obs = Observer()
+    obs = CommandObserver()
     try:
         yield obs
     finally:
@@ -180,31 +158,65 @@ def test_stale_measurements_stop_every_robot_and_fresh_ones_resume(
         assert all(math.isfinite(w) and abs(w) <= 1.5 for _, _, w in observer.cmds[r])
 
 
-def test_killed_controller_stops_its_robot_others_go_on(ros_env, processes, tmp_path):
+@contextlib.contextmanager
+def frozen(pid: int):
+    """Simulated time stands still inside: the fleet simulator (the clock) is stopped."""
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        yield
+    finally:
+        os.kill(pid, signal.SIGCONT)
+
+
+@pytest.fixture
+def launch_observer():
+    """``watch(out)``: an Observer in the domain of the launch writing into ``out``."""
+    made = []
+
+    def watch(out):
+        procs = launch_processes(out)
+        made.append(Observer(procs["domain_id"]))
+        return made[-1], procs["nodes"]
+
+    try:
+        yield watch
+    finally:
+        for obs in made:
+            obs.close()
+
+
+def test_killed_controller_stops_its_robot_others_go_on(processes, launch_observer, tmp_path):
     out = tmp_path / "out"
+    t_final, t_fault = 20.0, 5.0
     proc = start_launch(
-        ros_env,
-        *(str(FIG8), "--out", str(out), "--set", "sim.t_final=25"),
+        dict(os.environ),
+        *(str(FIG8), "--out", str(out), "--set", f"sim.t_final={t_final}"),
         *("--no-stop-on-convergence", "--lockstep-timeout", "0.2"),
     )
     processes.append(proc)
-    log = out / "logs" / "circform_fleet_sim.log"
-    assert wait_for(lambda: log.exists() and "starting: 5/5" in log.read_text(), 60)
-    time.sleep(2.0)
-    pids = json.loads((out / "processes.json").read_text())
-    os.kill(pids["robot2_controller"], signal.SIGKILL)
+    observer, pids = launch_observer(out)
+    observer.wait_clock(t_fault)
+    with frozen(pids["circform_fleet_sim"]):
+        os.kill(pids["robot2_controller"], signal.SIGKILL)
+        assert wait_for(lambda: is_gone(pids["robot2_controller"]), 10)
     try:
         stdout, stderr = proc.communicate(timeout=180)
     finally:
         kill_tree(proc)
-    assert proc.returncode == 0, stderr
+    assert proc.returncode == 1, stderr  # complete, but degraded
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["ros"]["exit_codes"]["robot2_controller"] == -signal.SIGKILL
-    assert summary["ros"]["stopped_because"] == "t_final"
+    ros = summary["ros"]
+    assert ros["exit_codes"]["robot2_controller"] == -signal.SIGKILL
+    assert ros["dead_nodes"] == {
+        "robot2_controller": {"exit_status": -signal.SIGKILL, "how": "killed by SIGKILL"}
+    }
+    assert ros["stopped_because"] == "t_final" and ros["verdict"] == "degraded"
     messages = read_mcap(out / "recording.mcap")
     t_kill = max(t for t, _ in messages["/robot2/cmd_vel"]) * 1e-9
     t_end = max(t for t, _ in messages["/robot0/cmd_vel"]) * 1e-9
-    assert t_end - t_kill > 5.0, "the run went on after the kill"
+    # the clock stood still while it was killed (log times: the recorder's clock, a step behind)
+    assert t_fault - 2 * PERIOD <= t_kill <= t_fault + 2 * PERIOD
+    assert t_end >= t_final - 0.2
     # the robot without a controller stops (cmd_vel timeout of the fleet simulator, 0.5 s)
     odom = [(stamp_seconds(m.header.stamp), m) for _, m in messages["/robot2/odom"]]
     after = [m for t, m in odom if t > t_kill + 0.5 + 2 * PERIOD]
@@ -212,6 +224,13 @@ def test_killed_controller_stops_its_robot_others_go_on(ros_env, processes, tmp_
     xy = np.array([[m.pose.pose.position.x, m.pose.pose.position.y] for m in after])
     assert np.ptp(xy, axis=0).max() < 1e-12
     assert all(m.twist.twist.linear.x == 0.0 == m.twist.twist.angular.z for m in after)
+    # ... and the summary says for how long: from the timeout to the end, within a step or two
+    expected = t_final - (t_kill + 0.5)
+    assert ros["stopped_s"][2] == pytest.approx(expected, abs=2 * PERIOD + 1e-9)
+    assert ros["stopped_s"][:2] + ros["stopped_s"][3:] == [0.0] * 4
+    assert "degraded: robots stood still" in stderr and "robot2 " in stderr
+    assert "node robot2_controller killed by SIGKILL" in stderr
+    assert "verdict=degraded" in stdout
     # every other robot keeps publishing valid commands at the control rate and keeps moving
     for r in ("robot0", "robot1", "robot3", "robot4"):
         cmds = [m for t, m in messages[f"/{r}/cmd_vel"] if t * 1e-9 > t_kill + 1.0]
@@ -226,22 +245,22 @@ def test_killed_controller_stops_its_robot_others_go_on(ros_env, processes, tmp_
         assert np.ptp(moved) > 0.05, r
 
 
-def test_ctrl_c_stops_every_process_cleanly(ros_env, processes, tmp_path):
+def test_ctrl_c_stops_every_process_cleanly(processes, launch_observer, tmp_path):
     out = tmp_path / "out"
-    proc = start_launch(ros_env, str(FIG8), "--out", str(out))
+    proc = start_launch(dict(os.environ), str(FIG8), "--out", str(out))
     processes.append(proc)
-    log = out / "logs" / "circform_fleet_sim.log"
-    assert wait_for(lambda: log.exists() and "starting: 5/5" in log.read_text(), 60)
-    time.sleep(1.0)
-    pids = json.loads((out / "processes.json").read_text())
+    observer, pids = launch_observer(out)
+    observer.wait_clock(2.0)
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 1, stderr  # stopped before convergence: not a finished run
     assert "stopped=interrupted" in stdout
     summary = json.loads((out / "summary.json").read_text())
     assert summary["ros"]["stopped_because"] == "interrupted"
+    assert summary["ros"]["verdict"] == "incomplete"
     assert summary["ros"]["exit_codes"] == {name: 0 for name in pids}  # each node ended cleanly
-    assert not any(psutil.pid_exists(pid) for pid in pids.values())
+    assert summary["ros"]["dead_nodes"] == {}
+    assert all(is_gone(pid) for pid in pids.values())
     assert len(read_mcap(out / "recording.mcap")["/robot0/cmd_vel"]) > 10
 
 
@@ -287,3 +306,94 @@ def test_real_mode_drives_robots_that_publish_odometry(ros_env, processes, tmp_p
         assert all(abs(m.angular.z) <= 1.5 for _, m in cmds)
     traj_t = np.load(out / "trajectory.npz")["t"]
     assert traj_t[-1] >= 6.0 and np.all(np.diff(traj_t) > 0)
+
+
+@pytest.mark.parametrize("node", ["circform_tracker", "circform_fleet_sim"])
+def test_dead_required_node_still_writes_the_run_and_names_the_node(
+    node, processes, launch_observer, tmp_path
+):
+    """A required node killed at t >= 4 s: the run so far is written, the node and status named."""
+    out = tmp_path / "out"
+    proc = start_launch(
+        dict(os.environ),
+        *(str(FIG8), "--out", str(out), "--set", "sim.t_final=60", "--no-stop-on-convergence"),
+    )
+    processes.append(proc)
+    observer, pids = launch_observer(out)
+    t_fault = observer.wait_clock(4.0)
+    os.kill(pids[node], signal.SIGKILL)
+    try:
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        kill_tree(proc)
+    assert proc.returncode == 1, stderr
+    assert "Traceback" not in stderr
+    summary = json.loads((out / "summary.json").read_text())
+    ros = summary["ros"]
+    assert ros["stopped_because"] == f"{node} killed by SIGKILL"
+    assert ros["dead_nodes"] == {node: {"exit_status": -9, "how": "killed by SIGKILL"}}
+    assert ros["verdict"] == "failed"
+    assert f"node {node} killed by SIGKILL during the run" in stderr
+    assert "[INFO]" not in stderr
+    assert "verdict=failed" in stdout
+    # what was recorded is written: every step from 0 up to (at least) the kill
+    traj = Trajectory.load(out / "trajectory.npz")
+    assert traj.status == f"{node} killed by SIGKILL"
+    steps = np.rint(traj.t / PERIOD).astype(int)
+    assert steps[0] == 0 and np.all(np.diff(steps) == 1)
+    assert traj.t[-1] >= t_fault - PERIOD
+    assert traj.t[-1] < 60.0
+    assert ros["sim_time_s"] == pytest.approx(traj.t[-1])
+
+
+def test_hung_tracker_makes_the_run_degraded_and_says_how_long(
+    processes, launch_observer, tmp_path
+):
+    """The tracker stopped (SIGSTOP) at t ~ 3 s for 5 s of simulated time: robots stand still;
+    the run is degraded and the summary says for how long, per robot."""
+    out = tmp_path / "out"
+    proc = start_launch(
+        dict(os.environ),
+        *(str(FIG8), "--out", str(out), "--set", "sim.t_final=14", "--no-stop-on-convergence"),
+    )
+    processes.append(proc)
+    observer, pids = launch_observer(out)
+    observer.wait_clock(3.0)
+    with frozen(pids["circform_fleet_sim"]):
+        os.kill(pids["circform_tracker"], signal.SIGSTOP)
+        observer.spin_until(lambda: False, 0.2)  # the last /clock before the freeze
+        t_hang = observer.clock_s
+    try:
+        observer.wait_clock(t_hang + 5.0)
+    finally:
+        os.kill(pids["circform_tracker"], signal.SIGCONT)
+    try:
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        kill_tree(proc)
+    assert proc.returncode == 1, stderr
+    ros = json.loads((out / "summary.json").read_text())["ros"]
+    assert ros["stopped_because"] == "t_final"
+    assert ros["verdict"] == "degraded" and ros["degraded"]
+    assert ros["dead_nodes"] == {}
+    messages = read_mcap(out / "recording.mcap")
+    for i, r in enumerate(ROBOTS):
+        # the ground truth: steps whose applied forward speed was zero
+        odom = {
+            round(stamp_seconds(m.header.stamp), 6): m.twist.twist.linear.x
+            for _, m in messages[f"/{r}/odom"]
+        }
+        still = sorted(t for t, v in odom.items() if v == 0.0 and 0.0 < t <= 14.0)
+        # the summary's standstill is that time, counted again (two routes)
+        assert len(still) * PERIOD == pytest.approx(ros["stopped_s"][i], abs=PERIOD + 1e-6), r
+        # never before the safety rule allows: stale_timeout after the last measurement
+        stamps = [stamp_seconds(m.header.stamp) for _, m in messages[f"/{r}/tracked"]]
+        last = max(s for s in stamps if s <= t_hang + 1e-6)
+        assert still[0] > last + STALE - PERIOD - 1e-6, (r, last, still[0])
+        # and all through the hang, once the stop came (within 1 s of simulated time)
+        hang = [t for t in odom if last + STALE + 1.0 <= t <= t_hang + 5.0]
+        assert hang and all(odom[t] == 0.0 for t in hang), r
+        assert ros["stopped_s"][i] >= t_hang + 5.0 - (last + STALE + 1.0), r
+    assert ros["max_stopped_s"] == max(ros["stopped_s"])
+    assert f"{max(ros['stopped_s']):.1f} s" in stderr
+    assert "degraded: robots stood still" in stderr and "verdict=degraded" in stdout

@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from circform.cli.run import add_config_arguments, config_from_args
+from circform.errors import ConfigError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -19,9 +20,11 @@ def register(sub: argparse._SubParsersAction) -> None:
             "robot from CONFIG, record every topic to DIR/recording.mcap, stop on Ctrl-C, on "
             "convergence or at sim.t_final, and write DIR/summary.json (the keys of "
             "`circform run` plus 'ros': message rates, command latency) and DIR/trajectory.npz. "
-            "The ROS environment (RMW, domain, discovery) is set for the children: "
-            "ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE are taken from the environment "
-            "unless given here."
+            "The ROS environment (RMW, domain, discovery) is set for the children. A simulated "
+            "run takes a free ROS domain of its own (or --domain-id, refused when in use); "
+            "--real uses --domain-id, else ROS_DOMAIN_ID. Exit status 0: a complete run that "
+            "no safety stop degraded; 1: stopped early, a node died or robots stood still; "
+            "2: bad input."
         ),
     )
     add_config_arguments(p)
@@ -35,7 +38,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="with --real: an external tracker publishes /<robot>/tracked",
     )
-    p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (0..232)")
+    p.add_argument(
+        "--domain-id",
+        type=int,
+        default=None,
+        help="ROS_DOMAIN_ID (0..232); default: a free domain (simulation), ROS_DOMAIN_ID (--real)",
+    )
     p.add_argument(
         "--discovery",
         default=None,
@@ -101,6 +109,13 @@ def handle(args: argparse.Namespace) -> int:
     from circform.ros.launch import LaunchOptions, launch
 
     cfg = config_from_args(args)
+    if args.no_tracker and not args.real:
+        raise ConfigError(
+            "--no-tracker",
+            True,
+            "only with --real (an external tracker publishes /<robot>/tracked); a simulated "
+            "run needs the tracker for its measurements",
+        )
     models = (cfg.section("sensing")["kind"], cfg.section("actuation")["kind"])
     if models != ("ideal", "unicycle"):
         print(
@@ -132,6 +147,22 @@ def handle(args: argparse.Namespace) -> int:
         f"t_conv={'-' if t_conv is None else f'{t_conv:.1f} s'} "
         f"|p|={s['final_order_parameter']:.2e} spread={s['final_center_spread_m']:.3f} m "
         f"sim={ros['sim_time_s']:.1f} s wall={ros['wall_time_s']:.1f} s "
-        f"latency={'-' if lat is None else f'{lat:.2f} ms'} -> {args.out}"
+        f"latency={'-' if lat is None else f'{lat:.2f} ms'} verdict={ros['verdict']} "
+        f"-> {args.out}"
     )
-    return 0 if ros["stopped_because"] in ("converged", "t_final") else 1
+    for line in problems(ros):
+        print(f"circform ros launch: {line}", file=sys.stderr)
+    return 0 if ros["verdict"] == "ok" else 1
+
+
+def problems(ros: dict) -> list[str]:
+    """One line per thing that went wrong in a ROS run (dead nodes, robots that stood still)."""
+    lines = [
+        f"node {name} {dead['how']} during the run; the outputs hold what was recorded "
+        f"up to t = {ros['sim_time_s']:.1f} s"
+        for name, dead in ros["dead_nodes"].items()
+    ]
+    if ros["degraded"]:
+        still = ", ".join(f"robot{i} {s:.1f} s" for i, s in enumerate(ros["stopped_s"]) if s > 0)
+        lines.append(f"degraded: robots stood still, stopped by a safety timeout: {still}")
+    return lines

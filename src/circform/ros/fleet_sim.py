@@ -11,12 +11,20 @@ Simulated time advances as fast as the robots are commanded:
 
 - ``lockstep = true``: at every ``lockstep_every``-th step the simulator waits (at most
   ``lockstep_timeout`` seconds of wall time) until every live robot (one whose command is not
-  stale) has answered the odometry just published: a ``cmd_vel_stamped``
+  stale, or whose controller was heard within ``alive_timeout`` wall seconds: a controller that
+  is slow, not dead, is waited for even once simulated time has made its command stale) has
+  answered the odometry just published: a ``cmd_vel_stamped``
   (``geometry_msgs/TwistStamped``) stamped at or after the current time. The stamped command is
   the one applied (it pairs the command with the step it answers); a robot that only ever sends
   ``cmd_vel`` (a third-party controller) is driven by that and not waited for. With a perfect
   tracker this is the sampled-data loop of ``circform run``, step for step.
 - ``real_time_factor > 0`` caps the speed at that multiple of wall time (0: no cap).
+- While a robot whose commands are live is held stopped by its controller (a zero command: the
+  controller's stale-measurement stop), simulated time runs no faster than wall time: the
+  robots stand still in real time, and a node that fell behind (a tracker that hung, then
+  resumed) can catch up instead of being outrun by a clock that nothing paces any more.
+- ``t_final`` (seconds, default no end): the simulator stops stepping there and holds the last
+  state, so that a recorder that lags behind never sees the run go past its end.
 - ``wall_clock = true`` makes it a stand-in for real robots: stamps are wall-clock time, there
   is no ``/clock``, no lock-step, and it runs in real time (``circform ros launch --real``).
 
@@ -50,6 +58,8 @@ PARAMETERS = {
     "startup_timeout": ("float", 60.0),
     "odom_subscribers": ("int", 1),
     "wall_clock": ("bool", False),
+    "t_final": ("float", math.inf),
+    "alive_timeout": ("float", 2.0),
     "omega_max": ("float", math.inf),
     "v_max": ("float", math.inf),
 }
@@ -106,6 +116,10 @@ def make_node():
             self.lockstep_timeout = require_positive("lockstep_timeout", p["lockstep_timeout"])
             self.startup_timeout = require_positive("startup_timeout", p["startup_timeout"])
             self.odom_subscribers = p["odom_subscribers"]
+            self.alive_timeout = require_positive("alive_timeout", p["alive_timeout"])
+            if not p["t_final"] > 0:
+                raise ConfigError("t_final", p["t_final"], "must be > 0 (or .inf for no end)")
+            self.t_final_ns = math.inf if math.isinf(p["t_final"]) else int(p["t_final"] * 1e9)
             self.omega_max = p["omega_max"]
             self.v_max = p["v_max"]
             for name in ("omega_max", "v_max"):
@@ -116,6 +130,7 @@ def make_node():
             self.stamped = np.zeros(n, dtype=bool)
             self.acked_ns = np.full(n, -1, dtype=np.int64)
             self.ever = np.zeros(n, dtype=bool)
+            self.heard_wall = np.full(n, -math.inf)
             self.wall_clock = p["wall_clock"]
             if self.wall_clock:  # stand-in for real robots: wall-clock stamps, no /clock
                 self.lockstep, self.rtf = False, 1.0
@@ -147,6 +162,7 @@ def make_node():
 
         def on_stamped(self, i: int, msg: TwistStamped) -> None:
             self.stamped[i] = True
+            self.heard_wall[i] = time.monotonic()
             if self.hold(i, msg.twist):
                 stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
                 self.acked_ns[i] = max(self.acked_ns[i], stamp)
@@ -190,6 +206,16 @@ def make_node():
             w = saturate(np.where(live, self.cmd[:, 1], 0.0), self.omega_max)
             return v, w
 
+        def live(self) -> np.ndarray:
+            """Robots to wait for: a fresh command, or a controller heard from lately (wall)."""
+            fresh = self.t_ns - self.cmd_ns <= self.cmd_timeout_ns
+            return fresh | (time.monotonic() - self.heard_wall <= self.alive_timeout)
+
+        def safety_stopped(self) -> bool:
+            """Whether a robot whose controller is alive is held stopped (zero command) by it."""
+            zero = (self.cmd[:, 0] == 0.0) & (self.cmd[:, 1] == 0.0)
+            return bool(np.any(self.live() & zero))
+
         def wait_for(self, done, timeout_s: float) -> bool:
             deadline = time.monotonic() + timeout_s
             while not done():
@@ -217,10 +243,15 @@ def make_node():
             self.publish_state()  # once more, now that every subscriber is matched
             wall_next, step = time.monotonic(), 0
             while self.context.ok():
+                if self.t_ns >= self.t_final_ns - self.dt_ns // 2:
+                    self.get_logger().info(f"reached t_final = {self.t_ns * 1e-9:.3f} s")
+                    while self.context.ok():  # hold the last state until stopped
+                        self.executor_.spin_once(timeout_sec=0.1)
+                    return
                 if step == 0:
                     pass  # every robot's first command answered the state at t = 0
                 elif self.lockstep and step % self.lockstep_every == 0:
-                    live = self.t_ns - self.cmd_ns <= self.cmd_timeout_ns
+                    live = self.live()
                     if not self.wait_for(
                         lambda live=live: bool(np.all(self.answered() | ~live)),
                         self.lockstep_timeout,
@@ -228,9 +259,14 @@ def make_node():
                         self.lockstep_misses += 1
                 else:
                     self.executor_.spin_once(timeout_sec=0.0)
-                if self.rtf > 0:  # no faster than rtf, and no catching up after a wait
-                    wall_next = max(wall_next + self.dt / self.rtf, time.monotonic())
+                rtf = self.rtf
+                if self.safety_stopped():  # robots stand still in real time
+                    rtf = min(rtf, 1.0) if rtf > 0 else 1.0
+                if rtf > 0:  # no faster than rtf, and no catching up after a wait
+                    wall_next = max(wall_next + self.dt / rtf, time.monotonic())
                     self.wait_for(lambda: False, wall_next - time.monotonic())
+                else:
+                    wall_next = time.monotonic()
                 v, w = self.applied()
                 self.x = arc_step(self.x, w[None], v[None], self.dt)
                 self.t_ns = time.time_ns() if self.wall_clock else self.t_ns + self.dt_ns

@@ -8,6 +8,19 @@ everything on Ctrl-C, on convergence (the config's ``[convergence]`` criteria,
 ``summary.json`` (the keys of ``circform run`` plus ``ros``: message rates, command latency),
 ``trajectory.npz``, ``params.yaml``, ``processes.json`` and one log per process under ``logs/``.
 
+Robustness:
+
+- A simulated-time launch runs in a ROS domain of its own (:mod:`circform.ros.domain`): the first
+  free one, or ``--domain-id`` if that one is free (else refused); the claim lasts as long as any
+  process of the launch.
+- Every node dies with the launcher, whatever ends it (:mod:`circform.ros.lifeline`).
+- The recording is flushed in small chunks every :data:`FLUSH_EVERY_S`: after a SIGKILL it can be
+  read up to its last complete chunk (:mod:`circform.ros.recording`).
+- A required node (fleet simulator, tracker) that dies ends the run: the summary and the
+  trajectory are still written from what was recorded, naming the node and its exit status.
+- Time the robots stood still (a controller's stale-measurement stop, the simulator's
+  ``cmd_timeout``) makes the run *degraded*, with how long per robot.
+
 With ``real = True`` only the controllers (and optionally the tracker) start, on wall-clock time,
 for robots that already publish ``/<robot>/odom`` and take ``/<robot>/cmd_vel``.
 
@@ -33,6 +46,8 @@ from circform.analysis.metrics import convergence
 from circform.errors import ConfigError, StateError
 from circform.io import write_json
 from circform.ros import require_ros, robot_names, topic
+from circform.ros.domain import DomainClaim, check_domain_id, claim_domain
+from circform.ros.lifeline import child_environment
 from circform.ros.tracker import neighbor_names
 
 RMW = "rmw_fastrtps_cpp"
@@ -44,6 +59,12 @@ STARTUP_TIMEOUT_S = 60.0
 
 CHECK_EVERY_S = 0.5
 """Wall seconds between two checks of convergence and of the children."""
+
+FLUSH_EVERY_S = 1.0
+"""Wall seconds between two flushes of the recording (each flush closes an MCAP chunk)."""
+
+STOPPED_FRACTION = 0.01
+"""A robot whose applied forward speed is below this fraction of ``robots.v`` stands still."""
 
 
 def ros_environment(
@@ -62,10 +83,12 @@ def ros_environment(
         "RCUTILS_LOGGING_BUFFERED_STREAM": "0",
     }
     if domain_id is None:
-        domain_id = int(os.environ.get("ROS_DOMAIN_ID", "0"))
-    if not 0 <= domain_id <= 232:
-        raise ConfigError("domain_id", domain_id, "must be an integer in 0..232")
-    env["ROS_DOMAIN_ID"] = str(domain_id)
+        text = os.environ.get("ROS_DOMAIN_ID", "0") or "0"
+        try:
+            domain_id = int(text)
+        except ValueError:
+            raise ConfigError("ROS_DOMAIN_ID", text, "expected an integer in 0..232") from None
+    env["ROS_DOMAIN_ID"] = str(check_domain_id(domain_id))
     discovery = discovery or os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     allowed = ("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT", "OFF")
     if discovery not in allowed:
@@ -148,6 +171,7 @@ def node_parameters(cfg: Any, opts: LaunchOptions) -> dict[str, dict[str, Any]]:
             "lockstep_every": int(round(control_dt / sim["dt"])),
             "lockstep_timeout": opts.lockstep_timeout,
             "odom_subscribers": 2 if opts.tracker else 1,
+            "t_final": float(sim["t_final"]),
         }
         if robots_cfg["omega_max"] is not None:
             fleet["omega_max"] = float(robots_cfg["omega_max"])
@@ -179,10 +203,37 @@ class Child:
     proc: subprocess.Popen
     log: Path
     required: bool
+    stopped_by_launcher: bool = False
+
+    @property
+    def died(self) -> bool:
+        """Whether it ended on its own (not stopped by the launcher)."""
+        return self.proc.poll() is not None and not self.stopped_by_launcher
 
     def last_line(self) -> str:
         lines = [ln for ln in self.log.read_text(errors="replace").splitlines() if ln.strip()]
-        return lines[-1] if lines else f"{self.name} exited with status {self.proc.returncode}"
+        return lines[-1] if lines else ""
+
+    def failure(self) -> str:
+        """``"<name> <how it ended>"``; with its error line when it refused its parameters."""
+        text = f"{self.name} {describe_exit(self.proc.returncode)}"
+        line = self.last_line()
+        if self.proc.returncode == 2 and "error:" in line:
+            text += f" ({line[line.index('error:') :]})"
+        return text
+
+
+def describe_exit(code: int | None) -> str:
+    """How a process ended, from its ``returncode``: ``killed by SIGKILL``, ``exited with 1``."""
+    if code is None:
+        return "is running"
+    if code < 0:
+        try:
+            name = signal.Signals(-code).name
+        except ValueError:
+            name = f"signal {-code}"
+        return f"killed by {name}"
+    return f"exited with status {code}"
 
 
 class _StopRequest:
@@ -197,14 +248,33 @@ class _StopRequest:
         self.requested = True
 
 
-def start_child(name: str, module: str, params: Path, logs: Path, env: dict, required: bool):
-    """Start ``python -m module`` as node ``name`` with the parameter file."""
+def start_child(
+    name: str,
+    module: str,
+    params: Path,
+    logs: Path,
+    env: dict,
+    required: bool,
+    *,
+    keep_fds: tuple[int, ...] = (),
+) -> Child:
+    """Start ``python -m module`` as node ``name`` with the parameter file.
+
+    The node dies with this process (:func:`circform.ros.lifeline.child_environment`) and runs
+    in its own session (a Ctrl-C in the terminal reaches the launcher only, which stops the
+    nodes in order). ``keep_fds`` are inherited (the domain claim).
+    """
     log = logs / f"{name}.log"
     cmd = [sys.executable, "-m", module, "--ros-args", "-r", f"__node:={name}"]
     cmd += ["--params-file", str(params)]
     with open(log, "wb") as fh:
         proc = subprocess.Popen(
-            cmd, stdout=fh, stderr=subprocess.STDOUT, env=env, start_new_session=True
+            cmd,
+            stdout=fh,
+            stderr=subprocess.STDOUT,
+            env=child_environment(env),
+            start_new_session=True,
+            pass_fds=keep_fds,
         )
     return Child(name, module, proc, log, required)
 
@@ -213,6 +283,7 @@ def stop_children(children: list[Child]) -> None:
     """SIGINT every running child, wait up to :data:`STOP_GRACE_S`, then kill what is left."""
     for c in children:
         if c.proc.poll() is None:
+            c.stopped_by_launcher = True
             c.proc.send_signal(signal.SIGINT)
     deadline = time.monotonic() + STOP_GRACE_S
     for c in children:
@@ -229,10 +300,42 @@ def launch(cfg: Any, out: Path, opts: LaunchOptions | None = None) -> dict[str, 
     opts = opts or LaunchOptions()
     if cfg.section("init")["batch"] != 1:
         raise ConfigError("init.batch", cfg.section("init")["batch"], "ROS runs one trial: use 1")
+    if not opts.tracker and not opts.real:
+        raise ConfigError(
+            "--no-tracker",
+            True,
+            "only with --real (an external tracker); a simulated run needs the tracker: "
+            "without it the controllers get no measurements",
+        )
     out = Path(out)
     logs = out / "logs"
     logs.mkdir(parents=True, exist_ok=True)
-    env_ros = ros_environment(opts.domain_id, discovery=opts.discovery, log_dir=logs)
+    claim = launch_domain(opts)
+    try:
+        return _launch(cfg, out, opts, claim)
+    finally:
+        claim.release()
+
+
+def launch_domain(opts: LaunchOptions) -> DomainClaim:
+    """The domain of a launch: its own free one on simulated time, the robots' one with ``real``.
+
+    Simulated time: ``opts.domain_id`` when it is free, else the first free domain (the
+    environment's ``ROS_DOMAIN_ID`` is not used: a simulated run is a world of its own). Real
+    robots: ``opts.domain_id``, else ``ROS_DOMAIN_ID``, else 0, not claimed (the robots' drivers
+    are there; simulated launches see their participants and keep away).
+    """
+    if not opts.real:
+        return claim_domain(opts.domain_id)
+    domain = opts.domain_id
+    if domain is None:
+        domain = int(ros_environment()["ROS_DOMAIN_ID"])
+    return DomainClaim(check_domain_id(domain, "--domain-id"), -1, None)
+
+
+def _launch(cfg: Any, out: Path, opts: LaunchOptions, claim: DomainClaim) -> dict[str, Any]:
+    logs = out / "logs"
+    env_ros = ros_environment(claim.domain_id, discovery=opts.discovery, log_dir=logs)
     os.environ.update(env_ros)
     env = {**os.environ, **env_ros}
     params = node_parameters(cfg, opts)
@@ -260,7 +363,8 @@ def launch(cfg: Any, out: Path, opts: LaunchOptions | None = None) -> dict[str, 
     children: list[Child] = []
     recorder = None
     stop = _StopRequest()
-    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    stop_signals = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+    previous = {sig: signal.signal(sig, stop) for sig in stop_signals}
     reason = "interrupted"
     wall0 = time.monotonic()
     try:
@@ -274,9 +378,12 @@ def launch(cfg: Any, out: Path, opts: LaunchOptions | None = None) -> dict[str, 
         for name, module, required in plan:
             if name == "circform_fleet_sim":
                 wait_for_publishers(executor, recorder, robots, children, opts, stop)
-            children.append(start_child(name, module, params_file, logs, env, required))
-            write_json(out / "processes.json", {c.name: c.proc.pid for c in children})
-        reason = supervise(cfg, opts, executor, record, children, wall0, stop)
+            child = start_child(
+                name, module, params_file, logs, env, required, keep_fds=claim.inherit()
+            )
+            children.append(child)
+            write_processes(out, claim.domain_id, children)
+        reason = supervise(cfg, opts, executor, recorder, children, wall0, stop)
     except KeyboardInterrupt:
         reason = "interrupted"
     finally:
@@ -293,6 +400,18 @@ def launch(cfg: Any, out: Path, opts: LaunchOptions | None = None) -> dict[str, 
             signal.signal(sig, handler)
     wall = time.monotonic() - wall0
     return write_summary(cfg, opts, record, out, reason, wall, children)
+
+
+def write_processes(out: Path, domain_id: int, children: list[Child]) -> None:
+    """``processes.json``: the launch's domain, the launcher's pid and every node's pid."""
+    write_json(
+        out / "processes.json",
+        {
+            "domain_id": domain_id,
+            "launcher": os.getpid(),
+            "nodes": {c.name: c.proc.pid for c in children},
+        },
+    )
 
 
 def drain(executor: Any, record: Any, quiet_s: float = 0.3, limit_s: float = 10.0) -> None:
@@ -317,18 +436,24 @@ def wait_for_publishers(executor, node, robots, children, opts, stop) -> None:
             return
         for c in children:
             if c.proc.poll() is not None:
-                raise StateError(f"{c.name}: {c.last_line()}")
+                raise StateError(f"at start-up: {c.failure()}; see {c.log}")
         executor.spin_once(timeout_sec=0.05)
     missing = [t for t in topics if node.count_publishers(t) == 0]
     raise StateError(f"no publisher on {', '.join(missing)} after {STARTUP_TIMEOUT_S} s")
 
 
-def supervise(cfg, opts, executor, record, children, wall0, stop: _StopRequest) -> str:
-    """Spin the recorder until a stop condition; return why the run stopped."""
+def supervise(cfg, opts, executor, recorder, children, wall0, stop: _StopRequest) -> str:
+    """Spin the recorder until a stop condition; return why the run stopped.
+
+    A required node that ends, or any node that refused its parameters (exit status 2), ends
+    the run: the reason is :meth:`Child.failure`. A controller that dies otherwise does not:
+    its robot stops (the simulator's ``cmd_timeout``) and the run goes on, degraded.
+    """
+    record = recorder.record
     sim, robots_cfg, law = cfg.section("sim"), cfg.section("robots"), cfg.section("law")
     criteria = cfg.criteria()
     control_dt = sim["control_dt"] or sim["dt"]
-    next_check = next_snapshot = time.monotonic()
+    next_check = next_snapshot = next_flush = time.monotonic()
     while True:
         executor.spin_once(timeout_sec=0.02)
         if stop.requested:
@@ -337,17 +462,16 @@ def supervise(cfg, opts, executor, record, children, wall0, stop: _StopRequest) 
         if opts.real and now >= next_snapshot:
             record.snapshot(int((now - wall0) * 1e9))
             next_snapshot += control_dt
+        if now >= next_flush:
+            recorder.flush()
+            next_flush = now + FLUSH_EVERY_S
         if now < next_check:
             continue
         next_check = now + CHECK_EVERY_S
         for c in children:
             code = c.proc.poll()
-            if code is None:
-                continue
-            if code == 2 or (c.required and code != 0):
-                raise StateError(f"{c.name}: {c.last_line()}")
-            if c.required:
-                return f"{c.name} exited"
+            if code is not None and (c.required or code == 2):
+                return c.failure()
         if now - wall0 > opts.wall_timeout:
             return f"wall timeout ({opts.wall_timeout} s)"
         t, x, _, _ = record.samples()
@@ -361,6 +485,48 @@ def supervise(cfg, opts, executor, record, children, wall0, stop: _StopRequest) 
             )
             if conv["converged"][0]:
                 return "converged"
+
+
+FINISHED = ("converged", "t_final")
+"""Reasons to stop that end a complete run."""
+
+
+def dead_nodes(children: list[Child]) -> dict[str, dict[str, Any]]:
+    """Nodes that ended on their own (not stopped by the launcher): exit status and how."""
+    return {
+        c.name: {"exit_status": c.proc.returncode, "how": describe_exit(c.proc.returncode)}
+        for c in children
+        if c.died
+    }
+
+
+def standstill(t: np.ndarray, v: np.ndarray, v_nominal: float) -> dict[str, Any]:
+    """How long each robot stood still: applied speed below :data:`STOPPED_FRACTION` of ``v``.
+
+    ``t (T,)`` sample times, ``v (T, N)`` forward speed applied from each sample on. A robot
+    commanded to drive stands still only when a safety rule stopped it (a controller's
+    stale-measurement stop, the simulator's ``cmd_timeout``); any such time makes the run
+    degraded.
+    """
+    if v_nominal <= 0 or len(t) < 2:
+        per = [0.0] * v.shape[1]
+    else:
+        still = v[:-1] < STOPPED_FRACTION * v_nominal
+        per = [float(x) for x in np.diff(t) @ still]
+    return {
+        "degraded": any(s > 0 for s in per),
+        "stopped_s": per,
+        "max_stopped_s": max(per) if per else 0.0,
+        "what": "simulated (or wall, --real) seconds each robot stood still, stopped by a "
+        "safety timeout (stale measurements, cmd_vel timeout, dead controller)",
+    }
+
+
+def verdict(ros: dict[str, Any]) -> str:
+    """``ok`` (complete, nobody stopped, no node died), ``degraded`` or ``failed``."""
+    if ros["stopped_because"] not in FINISHED:
+        return "failed" if ros["dead_nodes"] else "incomplete"
+    return "degraded" if ros["degraded"] or ros["dead_nodes"] else "ok"
 
 
 def rates(record: Any, sim_s: float, wall_s: float) -> dict[str, Any]:
@@ -388,8 +554,9 @@ def write_summary(cfg, opts, record, out: Path, reason: str, wall_s: float, chil
     from circform.trajectory import Trajectory
 
     t, x, omega, vis = record.samples()
+    speed = record.speeds()
     keep = t <= cfg.section("sim")["t_final"] + 1e-9 if not opts.real else slice(None)
-    t, x, omega, vis = t[keep], x[keep], omega[keep], vis[keep]
+    t, x, omega, vis, speed = t[keep], x[keep], omega[keep], vis[keep], speed[keep]
     if len(t) < 2:
         raise StateError(
             f"ROS run stopped ({reason}) before two complete steps were recorded; "
@@ -407,7 +574,7 @@ def write_summary(cfg, opts, record, out: Path, reason: str, wall_s: float, chil
         n_visible=vis[None],
         coincident_events=np.zeros(1, dtype=np.int64),
         config=config,
-        status="ok" if reason in ("converged", "t_final") else reason,
+        status="ok" if reason in FINISHED else reason,
         wall_time_s=wall_s,
     )
     traj.save(out / "trajectory.npz")
@@ -449,6 +616,10 @@ def write_summary(cfg, opts, record, out: Path, reason: str, wall_s: float, chil
         "stops": [int(s[3]) if s else None for s in stats],
         "lockstep_misses": int(record.fleet_stats[1]) if len(record.fleet_stats) > 1 else None,
         "exit_codes": {c.name: c.proc.returncode for c in children},
+        "dead_nodes": dead_nodes(children),
+        "domain_id": int(os.environ.get("ROS_DOMAIN_ID", "0")),
+        **standstill(t, speed, float(cfg.section("robots")["v"])),
     }
+    summary["ros"]["verdict"] = verdict(summary["ros"])
     write_json(out / "summary.json", summary)
     return summary

@@ -9,15 +9,23 @@ each node (:func:`run_node`) turns that into one line on stderr and exit status 
 
 from __future__ import annotations
 
+import difflib
 import math
+import os
+import re
 import sys
+import tempfile
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 from circform.errors import ConfigError, MissingExtraError, StateError
 
 REQUIRED = object()
 """Default of a parameter that has none: leaving it unset is an error."""
+
+_node_args: list[str] = []
+"""The command line of this node process (set by :func:`run_node`), for the params-file check."""
 
 KINDS = ("str", "str_list", "float", "float_list", "int", "int_list", "bool")
 
@@ -61,11 +69,40 @@ def coerce(name: str, kind: str, value: Any) -> Any:
     raise ValueError(f"unknown parameter kind {kind!r}")
 
 
+ROS_PARAMETERS = ("use_sim_time", "start_type_description_service")
+"""Parameters rclpy declares on every node: allowed besides a node's own."""
+
+
+def check_known(node: Any, spec: dict[str, tuple[str, Any]]) -> None:
+    """Refuse a parameter given to ``node`` (``-p``, ``--params-file``) that it does not have.
+
+    rclpy keeps an override of an undeclared parameter without a word (``-p kapa:=0.5`` or
+    ``-p law.kappa:=0.5`` would leave kappa at its default), so every override must name a
+    parameter of ``spec`` or of rclpy itself (:data:`ROS_PARAMETERS`, ``qos_overrides.*``).
+    """
+    # rclpy has no public accessor of the overrides (params files and -p) a node received
+    given = getattr(node, "_parameter_overrides", {}) or {}
+    known = set(spec) | set(ROS_PARAMETERS)
+    for name in sorted(given):
+        if name in known or name.startswith("qos_overrides."):
+            continue
+        close = difflib.get_close_matches(name.rsplit(".", 1)[-1], sorted(spec), n=1)
+        hint = f"did you mean {close[0]!r}? " if close else ""
+        raise ConfigError(
+            name,
+            given[name].value,
+            f"unknown parameter of node {node.get_name()}; {hint}allowed: {', '.join(spec)}",
+        )
+
+
 def declare(node: Any, spec: dict[str, tuple[str, Any]]) -> dict[str, Any]:
     """Declare the parameters of ``spec`` (``name -> (kind, default)``) on ``node``; return values.
 
-    Raises ConfigError for a missing required parameter or a value of the wrong kind.
+    Raises ConfigError for an unknown parameter (:func:`check_known`), a missing required one or
+    a value of the wrong kind.
     """
+    check_known(node, spec)
+    check_params_sections(_node_args, node)
     from rcl_interfaces.msg import ParameterDescriptor
 
     out = {}
@@ -88,24 +125,113 @@ def require_limit(name: str, value: float) -> float:
     return value
 
 
+def check_params_files(args: Sequence[str]) -> None:
+    """Every ``--params-file FILE`` of ``args`` names a readable regular file, else ConfigError."""
+    for flag, value in zip(args, list(args[1:]) + [None], strict=True):
+        if flag != "--params-file":
+            continue
+        if value is None:
+            raise ConfigError("--params-file", None, "expected a YAML file after --params-file")
+        path = Path(value)
+        if not path.exists():
+            raise ConfigError("--params-file", value, "no such file")
+        if not path.is_file():
+            raise ConfigError("--params-file", value, "not a regular file")
+        try:
+            with open(path, "rb"):
+                pass
+        except OSError as exc:
+            raise ConfigError("--params-file", value, f"cannot be read ({exc.strerror})") from None
+
+
+def _node_pattern(key: str) -> re.Pattern:
+    """A params-file section name (``/**``, ``/*``, ``/ns/node``, ``node``) as a regex."""
+    parts = [
+        ".*" if p == "**" else "[^/]*" if p == "*" else re.escape(p)
+        for p in key.strip("/").split("/")
+    ]
+    return re.compile("/".join(parts).replace(".*/", "(.*/)?"))
+
+
+def check_params_sections(args: Sequence[str], node: Any) -> None:
+    """Every ``--params-file`` of ``args`` has a section for ``node``, else ConfigError.
+
+    rcl applies the sections whose name matches the node (``/**:``, ``/<node>:``) and ignores the
+    rest without a word: a file whose sections all miss the node (a misspelt node name, a file
+    of another node) would leave every parameter at its default.
+    """
+    try:
+        import yaml
+    except ImportError:  # the parse itself was checked by rcl
+        return
+    name = node.get_fully_qualified_name().strip("/")
+    for flag, value in zip(args, list(args[1:]) + [None], strict=True):
+        if flag != "--params-file" or value is None:
+            continue
+        try:
+            content = yaml.safe_load(Path(value).read_text())
+        except (OSError, yaml.YAMLError, UnicodeDecodeError):
+            continue  # rcl accepted it; leave the verdict to rcl
+        sections = list(content) if isinstance(content, dict) else []
+        if not any(_node_pattern(str(k)).fullmatch(name) for k in sections):
+            listed = ", ".join(map(str, sections)) or "none"
+            raise ConfigError(
+                "--params-file",
+                value,
+                f"no section for node /{name} (sections: {listed}); "
+                f"expected '/{name}:' or '/**:' with 'ros__parameters:'",
+            )
+
+
+def rcl_error_line(exc: BaseException) -> str:
+    """rcl's message of a failed ``rclpy.init`` as one line, without its C source locations."""
+    text = " ".join(str(exc).split())
+    text = re.sub(r"(, at /\S+:\d+)+", "", text)
+    return text.removeprefix("failed to initialize rcl: ")
+
+
 def run_node(prog: str, make_node: Callable[[], Any], args: list[str] | None = None) -> int:
     """``main`` of a circform node: init, build, spin, shut down; one-line errors, exit 2.
 
     ``make_node`` is called after ``rclpy.init`` and must build the node (reading and validating
     its parameters); a node with a ``run()`` method runs its own loop instead of ``rclpy.spin``.
-    Ctrl-C (SIGINT) or SIGTERM (rclpy's handlers) end the node cleanly with exit status 0.
+    Ctrl-C (SIGINT) or SIGTERM (rclpy's handlers) end the node cleanly with exit status 0. A node
+    started by the launcher dies with it (:func:`circform.ros.lifeline.die_with_parent`).
     """
+    from circform.ros.lifeline import die_with_parent
+
+    die_with_parent()
+    args = sys.argv if args is None else args
+    _node_args[:] = args
     try:
         from circform.ros import require_ros
 
         require_ros(prog)
-    except MissingExtraError as exc:
+        check_params_files(args)
+    except (MissingExtraError, ConfigError) as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
-    rclpy.init(args=sys.argv if args is None else args)
+    # rcl also logs a failed parse on stderr itself: hold its stderr until init has succeeded
+    with tempfile.TemporaryFile() as held:
+        sys.stderr.flush()
+        saved = os.dup(2)
+        os.dup2(held.fileno(), 2)
+        try:
+            rclpy.init(args=args)
+            failure = None
+        except Exception as exc:  # rclpy's RCLError: bad --ros-args (a -p rule, a params file)
+            failure = rcl_error_line(exc)
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        if failure is not None:
+            print(f"{prog}: error: {failure}", file=sys.stderr)
+            return 2
+        held.seek(0)
+        sys.stderr.write(held.read().decode(errors="replace"))
     node = None
     try:
         node = make_node()

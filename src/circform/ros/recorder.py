@@ -23,6 +23,11 @@ from circform.ros import topic
 from circform.ros.fleet_sim import STATS_TOPIC
 from circform.ros.messages import message_definition, pose_xyt, type_name
 
+RECORDING_CHUNK_BYTES = 256 * 1024
+"""MCAP chunk size of the recording. Small chunks, and a flush every second by the launcher,
+bound what a SIGKILL loses: the file stays readable up to its last complete chunk
+(:func:`circform.ros.recording.read_messages`)."""
+
 RECORDER_DEPTH = 100_000
 """History of each recorder subscription: the recorder may fall behind a fast simulation (rclpy
 costs about a millisecond per message) but must not lose messages; it catches up at the end."""
@@ -37,6 +42,7 @@ class RunRecord:
     """True: a step is the set of odometry messages with one stamp (simulation)."""
     states: dict[int, np.ndarray] = field(default_factory=dict)
     applied_omega: dict[int, np.ndarray] = field(default_factory=dict)
+    applied_v: dict[int, np.ndarray] = field(default_factory=dict)
     visible: dict[int, np.ndarray] = field(default_factory=dict)
     counts: dict[str, int] = field(default_factory=dict)
     cmd_counts: dict[int, int] = field(default_factory=dict)
@@ -48,12 +54,16 @@ class RunRecord:
 
     latest: np.ndarray | None = None
     latest_omega: np.ndarray | None = None
+    latest_v: np.ndarray | None = None
 
     first_step: tuple[int, float] | None = None
     """``(stamp_ns, wall)`` of the first odometry after the start (simulated time > 0)."""
     last_step: tuple[int, float] | None = None
 
-    def add_odom(self, i: int, stamp_ns: int, xyt: np.ndarray, omega: float, wall: float) -> None:
+    def add_odom(
+        self, i: int, stamp_ns: int, xyt: np.ndarray, omega: float, wall: float, v: float = np.nan
+    ) -> None:
+        """Robot ``i``'s odometry: pose ``xyt``, reported forward speed ``v`` and turn rate."""
         self.pending_odom_wall.setdefault(i, wall)
         if stamp_ns > 0 or not self.by_stamp:
             self.first_step = self.first_step or (stamp_ns, wall)
@@ -61,17 +71,20 @@ class RunRecord:
         if not self.by_stamp:
             if self.latest is None:
                 self.latest, self.latest_omega = np.full((self.n, 3), np.nan), np.zeros(self.n)
-            self.latest[i], self.latest_omega[i] = xyt, omega
+                self.latest_v = np.full(self.n, np.nan)
+            self.latest[i], self.latest_omega[i], self.latest_v[i] = xyt, omega, v
             return
         row = self.states.setdefault(stamp_ns, np.full((self.n, 3), np.nan))
         row[i] = xyt
         self.applied_omega.setdefault(stamp_ns, np.full(self.n, np.nan))[i] = omega
+        self.applied_v.setdefault(stamp_ns, np.full(self.n, np.nan))[i] = v
 
     def snapshot(self, t_ns: int) -> None:
         """Take the latest odometry of every robot as the step at ``t_ns`` (real robots)."""
         if self.latest is not None and np.all(np.isfinite(self.latest)):
             self.states[t_ns] = self.latest.copy()
             self.applied_omega[t_ns] = self.latest_omega.copy()
+            self.applied_v[t_ns] = self.latest_v.copy()
 
     def running(self) -> tuple[float, float]:
         """``(simulated, wall)`` seconds between the first and the last step after the start."""
@@ -95,13 +108,26 @@ class RunRecord:
         if log_time_ns > 0:
             self.counts[kind] = self.counts.get(kind, 0) + 1
 
+    def complete_stamps(self) -> list[int]:
+        """Stamps (ns) of the steps with every robot's pose, in order."""
+        return sorted(s for s, x in self.states.items() if np.all(np.isfinite(x)))
+
+    def speeds(self) -> np.ndarray:
+        """``(T, N)`` forward speed applied from each complete step on (as :meth:`samples`)."""
+        stamps = self.complete_stamps()
+        if not stamps:
+            return np.zeros((0, self.n))
+        nan = np.full(self.n, np.nan)
+        reported = np.stack([self.applied_v.get(s, nan) for s in stamps])
+        return np.concatenate([reported[1:], reported[-1:]]) if len(stamps) > 1 else reported
+
     def samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``t (T,)``, ``x (T, N, 3)``, ``omega (T, N)``, ``n_visible (T, N)`` of complete steps.
 
         ``omega[k]`` is the turn rate applied from sample ``k`` on (what the odometry of the next
         step reports); the last sample repeats the one before.
         """
-        stamps = sorted(s for s, x in self.states.items() if np.all(np.isfinite(x)))
+        stamps = self.complete_stamps()
         if not stamps:
             empty = np.zeros((0, self.n))
             return np.zeros(0), np.zeros((0, self.n, 3)), empty, empty.astype(np.int64)
@@ -141,7 +167,7 @@ def make_recorder(robots: list[str], path: Path, *, use_sim_time: bool, context:
             )
             self.record = RunRecord(len(robots), by_stamp=use_sim_time)
             self.file = open(path, "wb")
-            self.writer = Writer(self.file)
+            self.writer = Writer(self.file, chunk_size=RECORDING_CHUNK_BYTES)
             self.writer.start(profile="ros2", library="circform")
             self.schemas: dict[str, int] = {}
             qos = QoSProfile(depth=RECORDER_DEPTH)
@@ -183,7 +209,8 @@ def make_recorder(robots: list[str], path: Path, *, use_sim_time: bool, context:
         def on_odom(self, i: int, msg: Any) -> None:
             stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             xyt = pose_xyt(msg.pose.pose)
-            self.record.add_odom(i, stamp, xyt, msg.twist.twist.angular.z, time.monotonic())
+            twist = msg.twist.twist
+            self.record.add_odom(i, stamp, xyt, twist.angular.z, time.monotonic(), v=twist.linear.x)
 
         def on_cmd(self, i: int, msg: Any) -> None:
             self.record.add_cmd(i, time.monotonic())
@@ -200,6 +227,11 @@ def make_recorder(robots: list[str], path: Path, *, use_sim_time: bool, context:
 
         def on_fleet_stats(self, msg: Any) -> None:
             self.record.fleet_stats = list(msg.data)
+
+        def flush(self) -> None:
+            """Close the chunk in progress and hand it to the OS (survives a SIGKILL)."""
+            if not self.file.closed:
+                self.writer.flush()
 
         def close(self) -> None:
             if self.file.closed:

@@ -1,0 +1,62 @@
+"""Nodes die with the process that started them, whatever ends it (SIGKILL included).
+
+The launcher (or a test) starts each node with :data:`PARENT_PID_ENV` set to its own pid
+(:func:`child_environment`). The node calls :func:`die_with_parent` first thing: on Linux it asks
+the kernel for SIGKILL when its parent ends (``prctl(PR_SET_PDEATHSIG)``), elsewhere a daemon
+thread watches the parent pid; and if the parent is already gone (it died while the node was
+starting) the node exits at once. A SIGKILL needs no cooperation from the node, so a hung or
+stopped node dies too.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import sys
+import threading
+
+PARENT_PID_ENV = "CIRCFORM_PARENT_PID"
+"""Environment variable with the pid of the process a node must not outlive."""
+
+PR_SET_PDEATHSIG = 1
+WATCH_EVERY_S = 0.2
+"""Period of the parent watchdog where ``prctl`` is not available (seconds)."""
+
+ORPHAN_EXIT_STATUS = 3
+"""Exit status of a node that found its parent gone at start."""
+
+
+def child_environment(env: dict[str, str]) -> dict[str, str]:
+    """``env`` plus this process's pid as the parent a child must not outlive."""
+    return {**env, PARENT_PID_ENV: str(os.getpid())}
+
+
+def _watch(parent: int) -> None:
+    while True:
+        threading.Event().wait(WATCH_EVERY_S)
+        if os.getppid() != parent:
+            os.kill(os.getpid(), signal.SIGKILL)
+
+
+def die_with_parent() -> bool:
+    """Arrange to be killed when the parent named by :data:`PARENT_PID_ENV` ends.
+
+    Returns False when the variable is not set (a node started by hand: nothing to do).
+    """
+    text = os.environ.get(PARENT_PID_ENV, "")
+    if not text.isdigit():
+        return False
+    parent = int(text)
+    armed = False
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            armed = False
+    if not armed:
+        threading.Thread(target=_watch, args=(parent,), daemon=True, name="parent-watch").start()
+    if os.getppid() != parent:  # the parent ended before the death signal was armed
+        os._exit(ORPHAN_EXIT_STATUS)
+    return True

@@ -1,0 +1,224 @@
+"""Launches do not cross-talk, and nothing of a launch outlives it.
+
+- Two `circform ros launch` at once, each in the domain it claimed, each equal to its solo run
+  (`circform run` of the same config: the ROS run is that sampled-data loop step for step).
+- An explicit `--domain-id` that another launch holds, or where another ROS 2 participant
+  lives, is refused with one line.
+- SIGKILL of the launcher: every node is gone within 2 s (the kernel's parent-death signal),
+  the domain is free again, and the recording reads up to its last complete chunk and recovers
+  into a finished MCAP file.
+
+Faults are triggered on events: what the recording holds, what `/clock` says.
+"""
+# ruff: noqa: F811  (pytest fixtures imported from tests.ros_support)
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import time
+
+import numpy as np
+import pytest
+
+from circform.angles import wrap
+from circform.ros.domain import busy_port, claim_domain, domain_ports
+from circform.ros.recording import read_messages, recover, scan
+from circform.trajectory import Trajectory
+from tests.ros_support import (  # noqa: F401
+    ROOT,
+    Observer,
+    circform_cmd,
+    is_gone,
+    kill_tree,
+    launch_processes,
+    processes,
+    read_mcap,
+    read_unfinished,
+    ros_env,
+    start_launch,
+    wait_for,
+)
+
+FIG8 = ROOT / "examples" / "paper" / "fig8.toml"
+EXACT_TOL = 1e-6
+MISS_TOL_M = 0.05
+"""With lock-step misses (a command later than --lockstep-timeout: the robot held its previous
+command one step longer) a run differs from its solo run by millimetres; cross-talk by metres."""
+
+
+def run_reference(out, *sets: str) -> Trajectory:
+    done = subprocess.run(
+        circform_cmd("run", str(FIG8), "--out", str(out), "--no-plots", "--quiet", *sets),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 0, done.stderr
+    return Trajectory.load(out / "trajectory.npz")
+
+
+def test_two_launches_at_once_each_equal_the_solo_run(processes, tmp_path):
+    runs = {
+        "a": ["--set", "sim.t_final=8", "--set", "init.seed=2026"],
+        "b": ["--set", "sim.t_final=8", "--set", "init.seed=7"],
+    }
+    procs = {}
+    for name, sets in runs.items():
+        out = tmp_path / name
+        procs[name] = start_launch(
+            dict(os.environ),
+            *(str(FIG8), "--out", str(out), *sets, "--no-stop-on-convergence"),
+            *("--lockstep-timeout", "5"),
+        )
+        processes.append(procs[name])
+    domains = {}
+    for name, proc in procs.items():
+        stdout, stderr = proc.communicate(timeout=300)
+        assert proc.returncode == 0, stderr
+        summary = json.loads((tmp_path / name / "summary.json").read_text())
+        assert summary["ros"]["stopped_because"] == "t_final", name
+        domains[name] = summary["ros"]["domain_id"]
+        ros = Trajectory.load(tmp_path / name / "trajectory.npz")
+        ref = run_reference(tmp_path / f"{name}_solo", *runs[name])
+        steps = np.rint(ros.t / 0.1).astype(int)
+        assert steps[0] == 0 and np.all(np.diff(steps) == 1) and ros.t[-1] == pytest.approx(8.0)
+        diff = ros.x[0] - ref.x[0, steps]
+        diff[..., 2] = wrap(diff[..., 2])
+        worst = float(np.abs(diff).max())
+        misses = summary["ros"]["lockstep_misses"]
+        tol = EXACT_TOL if misses == 0 else MISS_TOL_M
+        assert worst < tol, f"run {name}: max deviation from its solo run {worst} ({misses} misses)"
+        # one clock in the recording, its own: one /clock per step, strictly increasing
+        clocks = [
+            m.clock.sec + 1e-9 * m.clock.nanosec
+            for _, m in read_mcap(tmp_path / name / "recording.mcap")["/clock"]
+        ]
+        after = [c for c in clocks if c > 0]
+        assert np.all(np.diff(after) > 0) and len(after) == 80, name
+    assert domains["a"] != domains["b"]
+
+
+def test_explicit_domain_held_by_another_launch_is_refused(tmp_path):
+    with claim_domain() as held:  # what a running launch holds
+        done = subprocess.run(
+            circform_cmd(
+                "ros",
+                "launch",
+                str(FIG8),
+                "--out",
+                str(tmp_path / "o2"),
+                "--domain-id",
+                str(held.domain_id),
+            ),
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines() == [
+        f"circform: error: --domain-id: got {held.domain_id}; in use by another circform launch "
+        "on this host; leave it out to get a free domain"
+    ]
+    assert not (tmp_path / "o2" / "processes.json").exists()
+
+
+def test_explicit_domain_with_a_foreign_participant_is_refused(tmp_path):
+    with claim_domain() as free:
+        domain = free.domain_id
+    observer = Observer(domain)  # a ROS 2 participant that no launch started
+    try:
+        assert wait_for(lambda: busy_port(domain) is not None, 10)
+        done = subprocess.run(
+            circform_cmd(
+                "ros",
+                "launch",
+                str(FIG8),
+                "--out",
+                str(tmp_path / "o"),
+                "--domain-id",
+                str(domain),
+            ),
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+    finally:
+        observer.close()
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"circform: error: --domain-id: got {domain}; ")
+    assert "in use" in lines[0]
+
+
+def test_domain_claims_exclude_each_other_and_see_foreign_sockets():
+    with claim_domain() as first, claim_domain() as second:
+        assert first.domain_id != second.domain_id
+        with pytest.raises(ValueError, match="in use by another circform launch"):
+            claim_domain(first.domain_id)
+    # a socket on one of a domain's RTPS ports is a participant we did not start
+    with claim_domain() as free:
+        domain = free.domain_id
+    port = domain_ports(domain)[3]
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("0.0.0.0", port))
+        assert busy_port(domain) == port
+        with pytest.raises(ValueError, match=f"holds its UDP port {port}"):
+            claim_domain(domain)
+        with claim_domain() as other:
+            assert other.domain_id != domain
+    with pytest.raises(ValueError, match="0..232"):
+        claim_domain(233)
+
+
+def test_sigkill_of_the_launcher_ends_every_node_and_keeps_the_recording(processes, tmp_path):
+    out = tmp_path / "out"
+    proc = start_launch(
+        dict(os.environ),
+        *(str(FIG8), "--out", str(out), "--set", "sim.t_final=120", "--no-stop-on-convergence"),
+    )
+    processes.append(proc)
+    procs = launch_processes(out)
+    recording = out / "recording.mcap"
+
+    def recorded_clock() -> float:
+        try:
+            got = [m.clock.sec + 1e-9 * m.clock.nanosec for t, _, m in _clocks(recording)]
+        except (OSError, ValueError):
+            return -1.0
+        return max(got, default=-1.0)
+
+    # the event: the recording on disk holds /clock past 3 s of simulated time
+    assert wait_for(lambda: recorded_clock() >= 3.0, 120), "the recording never reached 3 s"
+    before = read_unfinished(recording)
+    proc.send_signal(signal.SIGKILL)
+    killed = time.monotonic()
+    proc.wait(timeout=10)
+    nodes = procs["nodes"]
+    assert wait_for(lambda: all(is_gone(pid) for pid in nodes.values()), 10)
+    gone_after = time.monotonic() - killed
+    assert gone_after < 2.0, f"nodes outlived the launcher by {gone_after:.2f} s"
+    # the domain is free again once the last process of the launch has ended
+    with claim_domain(procs["domain_id"]) as again:
+        assert again.domain_id == procs["domain_id"]
+    # the file has no footer; it reads up to its last complete chunk, which holds all we saw
+    extent = scan(recording)
+    assert not extent.finished
+    after = read_unfinished(recording)
+    for name, messages in before.items():
+        assert len(after[name]) >= len(messages), name
+        assert [t for t, _ in after[name][: len(messages)]] == [t for t, _ in messages], name
+    assert max(m.clock.sec + 1e-9 * m.clock.nanosec for _, m in after["/clock"]) >= 3.0
+    # recovery makes it a finished file that the seeking reader takes, with every message
+    result = recover(recording)
+    assert not result.was_finished and result.messages == sum(len(m) for m in after.values())
+    assert scan(recording).finished
+    finished = read_mcap(recording)
+    assert {k: len(v) for k, v in finished.items()} == {k: len(v) for k, v in after.items()}
+
+
+def _clocks(path):
+    return ((t, topic, m) for topic, t, m in read_messages(path) if topic == "/clock")
