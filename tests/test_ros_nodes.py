@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from tests.ros_support import circform_cmd, ros_env  # noqa: F401
+from tests.ros_support import ROOT, circform_cmd, ros_env  # noqa: F401
 
 GOOD = ["-p", "robot:=robot0", "-p", "neighbors:=[robot1, robot2]"]
 
@@ -44,6 +44,120 @@ def test_bad_parameter_exits_2_with_one_line(ros_env, module, args, expected):
     )
     assert lines[0].startswith(f"{prog}: error: ") and expected in lines[0], lines[0]
     assert "Traceback" not in done.stdout + done.stderr
+
+
+def _one_error_line(done: subprocess.CompletedProcess, prog: str) -> str:
+    assert done.returncode == 2, done.stderr
+    assert "Traceback" not in done.stdout + done.stderr
+    lines = [ln for ln in done.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, done.stderr
+    assert lines[0].startswith(f"{prog}: error: "), lines[0]
+    return lines[0]
+
+
+@pytest.mark.parametrize(
+    "args, expected",
+    [
+        # the name the error messages use: not a parameter of the node, so not silently ignored
+        (["-p", "law.kappa:=-0.5"], "law.kappa: got -0.5; unknown parameter of node "),
+        (["-p", "kapa:=0.1"], "kapa: got 0.1; unknown parameter of node circform_controller; "),
+        (["-p", "stale_timout:=1.0"], "did you mean 'stale_timeout'?"),
+        (["-p", "kappa"], "Couldn't parse parameter override rule: '-p kappa'"),
+    ],
+)
+def test_unknown_or_misspelt_parameter_exits_2_with_one_line(ros_env, args, expected):
+    line = _one_error_line(run_node("controller", ros_env, *GOOD, *args), "circform-controller")
+    assert expected in line, line
+    if "unknown parameter" in line:
+        assert "allowed: robot, neighbors, law, omega0, kappa" in line
+
+
+def test_kappa_parameter_takes_effect(ros_env, tmp_path):
+    """The right name is applied: -p kappa:=-0.5 is refused by the law, 0.3 is used."""
+    line = _one_error_line(
+        run_node("controller", ros_env, *GOOD, "-p", "kappa:=-0.5"), "circform-controller"
+    )
+    assert "law.kappa: got -0.5" in line
+    params = tmp_path / "p.yaml"
+    params.write_text("/circform_controller:\n  ros__parameters:\n    kappa: 0.3\n")
+    import rclpy
+
+    from circform.ros.controller import make_node
+
+    rclpy.init(args=["--ros-args", *GOOD, "--params-file", str(params)])
+    try:
+        node = make_node()
+        assert node.core.settings.law.describe()["kappa"] == 0.3
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+
+
+@pytest.mark.parametrize(
+    "content, expected",
+    [
+        (None, "--params-file: got '{path}'; no such file"),
+        ("dir", "--params-file: got '{path}'; not a regular file"),
+        ("a: [1, 2\n", "Couldn't parse params file: '--params-file {path}'"),
+        ("/circform_controler:\n  ros__parameters:\n    kappa: 0.1\n", "no section for node"),
+        ("", "no section for node /{node} (sections: none)"),
+    ],
+)
+def test_missing_or_malformed_params_file_exits_2_with_one_line(
+    ros_env, tmp_path, content, expected
+):
+    path = tmp_path / "params.yaml"
+    if content == "dir":
+        path.mkdir()
+    elif content is not None:
+        path.write_text(content)
+    nodes = {
+        "controller": ("circform-controller", GOOD),
+        "tracker": ("circform-tracker", ["-p", "robots:=[a, b]"]),
+    }
+    for module, (prog, good) in nodes.items():
+        done = run_node(module, ros_env, *good, "--params-file", str(path))
+        line = _one_error_line(done, prog)
+        assert expected.format(path=path, node=f"circform_{module}") in line, line
+
+
+def test_no_tracker_without_real_is_refused(tmp_path):
+    done = subprocess.run(
+        circform_cmd(
+            "ros",
+            "launch",
+            str(ROOT / "examples" / "paper" / "fig8.toml"),
+            "--out",
+            str(tmp_path / "o"),
+            "--no-tracker",
+        ),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    line = _one_error_line(done, "circform")
+    assert line.startswith("circform: error: --no-tracker: got True; only with --real"), line
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("domain", ["-1", "233"])
+def test_launch_domain_out_of_range_is_one_line(tmp_path, domain):
+    done = subprocess.run(
+        circform_cmd(
+            "ros",
+            "launch",
+            str(ROOT / "examples" / "paper" / "fig8.toml"),
+            "--out",
+            str(tmp_path / "o"),
+            "--domain-id",
+            domain,
+        ),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    line = _one_error_line(done, "circform")
+    assert f"--domain-id: got {domain}; must be an integer in 0..232" in line
 
 
 def test_launch_with_bad_config_is_one_line(ros_env, tmp_path):

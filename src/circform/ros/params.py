@@ -125,11 +125,19 @@ def require_limit(name: str, value: float) -> float:
     return value
 
 
+def _params_files(args: Sequence[str]) -> list[str | None]:
+    """The value after each ``--params-file`` of ``args`` (None when it is the last word)."""
+    args = list(args)
+    return [
+        args[k + 1] if k + 1 < len(args) else None
+        for k, a in enumerate(args)
+        if a == "--params-file"
+    ]
+
+
 def check_params_files(args: Sequence[str]) -> None:
     """Every ``--params-file FILE`` of ``args`` names a readable regular file, else ConfigError."""
-    for flag, value in zip(args, list(args[1:]) + [None], strict=True):
-        if flag != "--params-file":
-            continue
+    for value in _params_files(args):
         if value is None:
             raise ConfigError("--params-file", None, "expected a YAML file after --params-file")
         path = Path(value)
@@ -165,8 +173,8 @@ def check_params_sections(args: Sequence[str], node: Any) -> None:
     except ImportError:  # the parse itself was checked by rcl
         return
     name = node.get_fully_qualified_name().strip("/")
-    for flag, value in zip(args, list(args[1:]) + [None], strict=True):
-        if flag != "--params-file" or value is None:
+    for value in _params_files(args):
+        if value is None:
             continue
         try:
             content = yaml.safe_load(Path(value).read_text())
