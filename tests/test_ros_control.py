@@ -188,3 +188,17 @@ def test_message_definitions_parse_with_mcap_ros2():
     odom = message_definition("nav_msgs/Odometry")
     for dep in ("std_msgs/Header", "builtin_interfaces/Time", "geometry_msgs/Quaternion"):
         assert f"MSG: {dep}" in odom
+
+
+def test_standstill_counts_time_stopped_after_the_first_move():
+    from circform.ros.launch import standstill
+
+    t = np.arange(11) * 0.1
+    v = np.full((11, 3), 0.2)
+    v[:3, 1] = 0.0  # robot 1 waits for its first command: not a stop
+    v[4:7, 2] = 0.0  # robot 2 stopped for three steps
+    v[5, 0] = 0.001  # robot 0 below 1% of v: stopped one step
+    got = standstill(t, v, 0.2)
+    assert got["stopped_s"] == pytest.approx([0.1, 0.0, 0.3])
+    assert got["degraded"] and got["max_stopped_s"] == pytest.approx(0.3)
+    assert not standstill(t, np.full((11, 3), 0.2), 0.2)["degraded"]

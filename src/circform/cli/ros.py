@@ -103,6 +103,18 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="stop after this many wall seconds (default 600)",
     )
     p.set_defaults(func=handle)
+    r = ros_sub.add_parser(
+        "recover",
+        help="make an unfinished recording.mcap (launcher killed) readable",
+        description=(
+            "Rewrite MCAP as a finished file (summary, footer) holding every message up to its "
+            "last complete chunk: what a launcher killed by SIGKILL leaves is rejected by "
+            "seeking readers (Foxglove, mcap's make_reader). A finished file is left alone."
+        ),
+    )
+    r.add_argument("mcap", metavar="MCAP", help="the recording (e.g. OUT/recording.mcap)")
+    r.add_argument("--out", default=None, help="write the recovered file here instead")
+    r.set_defaults(func=handle_recover)
 
 
 def handle(args: argparse.Namespace) -> int:
@@ -166,3 +178,18 @@ def problems(ros: dict) -> list[str]:
         still = ", ".join(f"robot{i} {s:.1f} s" for i, s in enumerate(ros["stopped_s"]) if s > 0)
         lines.append(f"degraded: robots stood still, stopped by a safety timeout: {still}")
     return lines
+
+
+def handle_recover(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from circform.ros.recording import recover
+
+    path = Path(args.mcap)
+    if not path.is_file():
+        raise ConfigError("MCAP", str(path), "no such file")
+    done = recover(path, None if args.out is None else Path(args.out))
+    last = "-" if done.last_log_time_ns is None else f"{done.last_log_time_ns * 1e-9:.1f} s"
+    state = "was finished" if done.was_finished else f"recovered, {done.lost_bytes} bytes lost"
+    print(f"{done.path}: {state}; {done.messages} messages up to log time {last}")
+    return 0

@@ -24,7 +24,8 @@ Simulated time advances as fast as the robots are commanded:
   robots stand still in real time, and a node that fell behind (a tracker that hung, then
   resumed) can catch up instead of being outrun by a clock that nothing paces any more.
 - ``t_final`` (seconds, default no end): the simulator stops stepping there and holds the last
-  state, so that a recorder that lags behind never sees the run go past its end.
+  state, so that a recorder that lags behind never sees the run go past its end (not with
+  ``wall_clock``).
 - ``wall_clock = true`` makes it a stand-in for real robots: stamps are wall-clock time, there
   is no ``/clock``, no lock-step, and it runs in real time (``circform ros launch --real``).
 
@@ -132,8 +133,8 @@ def make_node():
             self.ever = np.zeros(n, dtype=bool)
             self.heard_wall = np.full(n, -math.inf)
             self.wall_clock = p["wall_clock"]
-            if self.wall_clock:  # stand-in for real robots: wall-clock stamps, no /clock
-                self.lockstep, self.rtf = False, 1.0
+            if self.wall_clock:  # stand-in for real robots: wall-clock stamps, no /clock, no end
+                self.lockstep, self.rtf, self.t_final_ns = False, 1.0, math.inf
             self.t_ns = time.time_ns() if self.wall_clock else 0
             self.lockstep_misses = 0
             qos = QoSProfile(depth=10)

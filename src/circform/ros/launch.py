@@ -503,15 +503,19 @@ def dead_nodes(children: list[Child]) -> dict[str, dict[str, Any]]:
 def standstill(t: np.ndarray, v: np.ndarray, v_nominal: float) -> dict[str, Any]:
     """How long each robot stood still: applied speed below :data:`STOPPED_FRACTION` of ``v``.
 
-    ``t (T,)`` sample times, ``v (T, N)`` forward speed applied from each sample on. A robot
-    commanded to drive stands still only when a safety rule stopped it (a controller's
+    ``t (T,)`` sample times, ``v (T, N)`` forward speed applied from each sample on, counted from
+    each robot's first move. A robot commanded to drive stands still only when a safety rule
+    stopped it (a controller's
     stale-measurement stop, the simulator's ``cmd_timeout``); any such time makes the run
     degraded.
     """
     if v_nominal <= 0 or len(t) < 2:
         per = [0.0] * v.shape[1]
     else:
-        still = v[:-1] < STOPPED_FRACTION * v_nominal
+        # counted from a robot's first move on (real robots wait for their first command)
+        moving = v[:-1] >= STOPPED_FRACTION * v_nominal
+        started = np.maximum.accumulate(moving, axis=0)
+        still = started & ~moving & np.isfinite(v[:-1])
         per = [float(x) for x in np.diff(t) @ still]
     return {
         "degraded": any(s > 0 for s in per),
