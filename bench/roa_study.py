@@ -21,7 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from circform.analysis.roa import ROA_BASE, default_horizon, roa_config, run_trials, trial_seed
+from circform.studies.roa import ROA_BASE, default_horizon, roa_config, run_trials, trial_seed
 from circform.sweep import read_table, run_sweep, sweep_from_dict
 
 CHECK_FIELDS = ("outcome", "polygon_d", "convergence_time_s", "min_neighbor_distance_m")

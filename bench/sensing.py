@@ -15,11 +15,10 @@ import time
 
 import numpy as np
 
-from circform.actuation import DifferentialDrive
+from circform.dynamics.actuation import DifferentialDrive
 from circform.graphs import complete
 from circform.laws import BearingAvoidanceLaw, balanced_d0
-from circform.sensing import IdealSensor
-from circform.sensors import BearingSensor, DelayedSensor, TrackingSensor
+from circform.sensing import BearingSensor, DelayedSensor, IdealSensor, TrackingSensor
 from circform.sim import random_initial_states, simulate
 
 MODELS = {

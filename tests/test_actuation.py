@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from circform.actuation import DifferentialDrive, body_speeds, wheel_speeds
 from circform.config import RunConfig
+from circform.dynamics.actuation import DifferentialDrive, body_speeds, wheel_speeds
 from circform.errors import ConfigError
 from circform.graphs import complete
 from circform.laws import BearingOnlyLaw

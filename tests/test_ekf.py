@@ -11,7 +11,7 @@ from scipy.stats import chi2
 from circform.angles import wrap
 from circform.dynamics import arc_step
 from circform.graphs import complete
-from circform.sensors import TrackingSensor, ekf
+from circform.sensing import TrackingSensor, ekf
 
 B, N, DT = 4, 5, 0.1
 

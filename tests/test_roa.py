@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 from circform.analysis.ring_theory import balanced_circle_state
-from circform.analysis.roa import (
+from circform.errors import ConfigError
+from circform.sim import simulate
+from circform.studies.roa import (
     classify_trajectory,
     initial_states_for_seeds,
     roa_config,
@@ -16,8 +18,6 @@ from circform.analysis.roa import (
     trial_seed,
     wilson_interval,
 )
-from circform.errors import ConfigError
-from circform.sim import simulate
 
 
 @pytest.fixture(scope="module")

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from circform.analysis.metrics import ConvergenceCriteria, convergence
-from circform.analysis.robustness import breaking_points, circular_convergence, robustness_study
 from circform.cli.main import main
 from circform.config import RunConfig
 from circform.errors import ConfigError
+from circform.studies.robustness import breaking_points, circular_convergence, robustness_study
 
 from .conftest import PAPER
 

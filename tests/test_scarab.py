@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from circform.actuation import DifferentialDrive, wheel_speeds
 from circform.analysis.metrics import ConvergenceCriteria, convergence
 from circform.analysis.summary import summarize_all
 from circform.config import RunConfig, run_config
+from circform.dynamics.actuation import DifferentialDrive, wheel_speeds
 from circform.errors import ConfigError
-from circform.sensors import TrackingSensor
+from circform.sensing import TrackingSensor
 
 from .conftest import PAPER, ROOT
 

@@ -9,8 +9,8 @@ from circform.laws import (
     balanced_d0,
     potential,
     potential_gradient_norm,
-    rotating_frame_law,
 )
+from circform.rotating import rotating_frame_law
 from circform.sensing import bearings_from_positions, ideal_measurements
 
 

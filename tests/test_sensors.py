@@ -7,12 +7,18 @@ import math
 import numpy as np
 import pytest
 
-from circform.config import SENSORS, RunConfig
+from circform.config import RunConfig
 from circform.errors import ConfigError
 from circform.graphs import complete, ring
 from circform.laws import BearingAvoidanceLaw, BearingOnlyLaw, balanced_d0
-from circform.sensing import IdealSensor, relative_geometry
-from circform.sensors import BearingSensor, DelayedSensor, TrackingSensor
+from circform.sensing import (
+    SENSORS,
+    BearingSensor,
+    DelayedSensor,
+    IdealSensor,
+    TrackingSensor,
+    relative_geometry,
+)
 from circform.sim import random_initial_states, simulate
 
 N = 5
@@ -204,6 +210,7 @@ def test_config_errors_name_the_key(sensing, field):
 
 def test_every_registered_sensor_rejects_unknown_keys():
     cfg = RunConfig.from_dict(BASE)
-    for factory in SENSORS.values():
+    assert SENSORS.names() == ("ideal", "bearing", "tracking")
+    for kind in SENSORS.names():
         with pytest.raises(ConfigError, match="sensing.bogus"):
-            factory({"bogus": 1}, cfg)
+            SENSORS.build({"kind": kind, "bogus": 1}, cfg)

@@ -12,8 +12,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from circform.analysis.roa import ROA_BASE, trial_seed
 from circform.errors import ConfigError, MissingExtraError
+from circform.studies.roa import ROA_BASE, trial_seed
 from circform.sweep import load_sweep, read_table, run_sweep, sweep_from_dict
 
 BASE = {

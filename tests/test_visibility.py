@@ -9,9 +9,8 @@ import pytest
 
 from circform.errors import ConfigError
 from circform.graphs import complete, from_edges
-from circform.sensing import relative_geometry
-from circform.sensors import BearingSensor
-from circform.sensors.visibility import BOUNDARY_TOL, dropout_mask, visible_mask
+from circform.sensing import BearingSensor, relative_geometry
+from circform.sensing.visibility import BOUNDARY_TOL, dropout_mask, visible_mask
 
 # robot 0 at the origin heading along +x; the others around it at known bearings and ranges
 STAR = np.array(

@@ -6,7 +6,8 @@ dynamics -> sim -> analysis -> viz, with config/io, cli, sweep and ros around th
 """
 
 from circform.graphs import Graph, complete, directed_ring, from_adjacency, from_edges, ring
-from circform.laws import BearingAvoidanceLaw, BearingOnlyLaw, balanced_d0, rotating_frame_law
+from circform.laws import BearingAvoidanceLaw, BearingOnlyLaw, balanced_d0
+from circform.rotating import rotating_frame_law
 from circform.sensing import IdealSensor, Measurements
 from circform.sim import random_initial_states, simulate
 from circform.trajectory import Trajectory

@@ -4,9 +4,11 @@ The schema is documented in docs/DESIGN.md ("Config files"). A config may name a
 (``[robots] profile = "../robots/scarab.toml"``, relative to the config file): a partial config
 whose sections lie underneath this one's (keys given here win).
 
-Sensing and actuation models are looked up in the registries :data:`SENSORS` and
-:data:`ACTUATORS` by their ``kind``; each factory gets the section's other keys and the whole
-config and must reject unknown keys.
+The sections ``[graph]``, ``[law]``, ``[sensing]``, ``[actuation]`` and ``[plant]`` name a kind
+of their layer's registry (:data:`KIND_SECTIONS`): a registered name or a
+``"package.module:Class"`` of your own. The kind is built from the section's other keys by its
+``from_config(params, ctx)`` (``ctx`` is this :class:`RunConfig`), which rejects keys it does not
+know; a config is valid only if every kind builds.
 """
 
 from __future__ import annotations
@@ -22,12 +24,13 @@ from typing import Any
 import numpy as np
 
 from circform.analysis.metrics import ConvergenceCriteria
-from circform.dynamics import OmegaLimit
+from circform.dynamics import ACTUATORS, Actuator
 from circform.errors import ConfigError
-from circform.graphs import Graph, make_graph
-from circform.laws import BearingAvoidanceLaw, BearingOnlyLaw, balanced_d0
-from circform.sensing import IdealSensor
-from circform.sensors.factories import register as _register_robot_models
+from circform.graphs import GRAPHS, Graph
+from circform.laws import LAWS, Law
+from circform.plants import PLANTS, Plant
+from circform.registry import Registry
+from circform.sensing import SENSORS, Sensor
 from circform.sim import INTEGRATORS, check_states, random_initial_states
 
 _REQUIRED = object()
@@ -63,28 +66,9 @@ def _string(field: str, value: Any) -> str:
     return value
 
 
-def _boolean(field: str, value: Any) -> bool:
-    if not isinstance(value, bool):
-        raise ConfigError(field, value, "expected true or false")
-    return value
-
-
 def _list(field: str, value: Any) -> list:
     if not isinstance(value, list):
         raise ConfigError(field, value, "expected a list")
-    return value
-
-
-def _d0(field: str, value: Any) -> Any:
-    if value == "balanced":
-        return value
-    return _number(0.0)(field, value)
-
-
-def _nonzero(field: str, value: Any) -> float:
-    value = _number()(field, value)
-    if value == 0:
-        raise ConfigError(field, value, "must be non-zero (circle radius is v/|omega0|)")
     return value
 
 
@@ -98,19 +82,6 @@ SCHEMA: dict[str, dict[str, tuple[Callable[[str, Any], Any], Any]]] = {
         "v": (_number(0.0), _REQUIRED),
         "omega_max": (_optional_positive, None),
         "profile": (_string, None),
-    },
-    "graph": {
-        "kind": (_choice("complete", "ring", "directed_ring", "edges"), "complete"),
-        "edges": (_list, None),
-        "directed": (_boolean, False),
-    },
-    "law": {
-        "kind": (_choice("bearing_only", "bearing_avoidance"), _REQUIRED),
-        "omega0": (_nonzero, _REQUIRED),
-        "kappa": (_number(0.0), _REQUIRED),
-        "kappa_s": (_number(0.0), None),
-        "d0": (_d0, None),
-        "polygon_d": (_number(0, integer=True), 1),
     },
     "sim": {
         "integrator": (_choice(*INTEGRATORS), "sampled"),
@@ -141,38 +112,22 @@ SCHEMA: dict[str, dict[str, tuple[Callable[[str, Any], Any], Any]]] = {
 }
 """section -> key -> (validator(field, value) -> value, default)."""
 
-OPEN_SECTIONS = ("sensing", "actuation")
-"""Sections whose keys belong to the model named by their ``kind`` (see the registries)."""
+KIND_SECTIONS: dict[str, Registry] = {
+    "graph": GRAPHS,
+    "law": LAWS,
+    "sensing": SENSORS,
+    "actuation": ACTUATORS,
+    "plant": PLANTS,
+}
+"""Sections that name a kind of a layer's registry; their other keys belong to that kind."""
+
+FRESH_ON_NEW_KIND = ("sensing", "actuation", "plant")
+"""Sections that start afresh when an override or a config names another kind than the profile
+(their keys belong to the old model); ``[law]`` and ``[graph]`` keep theirs."""
+
+OPEN_SECTIONS = tuple(KIND_SECTIONS)
 
 TOP_LEVEL_KEYS = ("name", "description")
-
-SENSORS: dict[str, Callable[[dict, RunConfig], Any]] = {}
-"""Sensing models: ``kind -> factory(params, cfg) -> Sensor``."""
-
-ACTUATORS: dict[str, Callable[[dict, RunConfig], Any]] = {}
-"""Actuators: ``kind -> factory(params, cfg) -> Actuator``."""
-
-
-def _no_params(kind: str, section: str, params: dict) -> None:
-    if params:
-        key = next(iter(params))
-        raise ConfigError(f"{section}.{key}", params[key], f"unknown key for kind '{kind}'")
-
-
-def _ideal_sensor(params: dict, cfg: RunConfig) -> IdealSensor:
-    _no_params("ideal", "sensing", params)
-    return IdealSensor()
-
-
-def _unicycle_actuator(params: dict, cfg: RunConfig) -> OmegaLimit:
-    _no_params("unicycle", "actuation", params)
-    omega_max = cfg.data["robots"]["omega_max"]
-    return OmegaLimit(math.inf if omega_max is None else omega_max)
-
-
-SENSORS["ideal"] = _ideal_sensor
-ACTUATORS["unicycle"] = _unicycle_actuator
-_register_robot_models(SENSORS, ACTUATORS)  # bearing, tracking, delay_s; differential drive
 
 
 def _deep_merge(base: dict, top: dict) -> dict:
@@ -219,38 +174,35 @@ def _validate(raw: dict) -> dict:
             else:
                 out[key] = default
         data[section] = out
-    for section, registry_default in (("sensing", "ideal"), ("actuation", "unicycle")):
-        given = dict(raw.get(section, {}))
-        if not isinstance(raw.get(section, {}), dict):
-            raise ConfigError(section, raw[section], "expected a table")
-        given.setdefault("kind", registry_default)
+    for section, registry in KIND_SECTIONS.items():
+        given = raw.get(section, {})
+        if not isinstance(given, dict):
+            raise ConfigError(section, given, "expected a table")
+        given = dict(given)
+        if given.get("kind") is None:
+            if registry.default is None:
+                raise ConfigError(
+                    f"{section}.kind", None, f"required; allowed: {_allowed(registry)}"
+                )
+            given["kind"] = registry.default
+        if not isinstance(given["kind"], str):
+            raise ConfigError(f"{section}.kind", given["kind"], f"allowed: {_allowed(registry)}")
         data[section] = given
     _cross_check(data)
     return data
 
 
+def _allowed(registry: Registry) -> str:
+    return ", ".join(registry.names()) + ", or a 'package.module:Class' of your own"
+
+
 def _cross_check(data: dict) -> None:
-    law, graph, robots = data["law"], data["graph"], data["robots"]
+    robots = data["robots"]
     if robots["n"] < 2:
         raise ConfigError("robots.n", robots["n"], "need at least 2 robots")
-    if law["kind"] == "bearing_avoidance":
-        for key in ("kappa_s", "d0"):
-            if law[key] is None:
-                raise ConfigError(f"law.{key}", None, "required by kind 'bearing_avoidance'")
-    elif law["kappa_s"] is not None or law["d0"] is not None:
-        key = "kappa_s" if law["kappa_s"] is not None else "d0"
-        raise ConfigError(f"law.{key}", law[key], "only kind 'bearing_avoidance' takes it")
-    if graph["kind"] == "edges" and graph["edges"] is None:
-        raise ConfigError("graph.edges", None, "required by kind 'edges'")
     sim = data["sim"]
     if sim["integrator"] == "rk4" and sim["control_dt"] not in (None, sim["dt"]):
         raise ConfigError("sim.control_dt", sim["control_dt"], "rk4 is continuous; use sampled")
-    for kind, registry, section in (
-        (data["sensing"]["kind"], SENSORS, "sensing"),
-        (data["actuation"]["kind"], ACTUATORS, "actuation"),
-    ):
-        if kind not in registry:
-            raise ConfigError(f"{section}.kind", kind, f"allowed: {', '.join(sorted(registry))}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -259,6 +211,18 @@ class RunConfig:
 
     data: dict[str, Any]
     source: str | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_graph", None)
+
+    def check_kinds(self) -> RunConfig:
+        """Build every kind once (each validates its own keys); returns ``self``."""
+        self.make_graph()
+        self.make_law()
+        self.make_actuator()
+        self.make_sensor()
+        self.make_plant()
+        return self
 
     # -- construction -----------------------------------------------------------------------
 
@@ -276,14 +240,14 @@ class RunConfig:
             if not path.is_file():
                 raise ConfigError("robots.profile", profile, f"no such file: {path}")
             base = _read_toml(path)
-            for section in OPEN_SECTIONS:  # a model of another kind replaces the profile's
+            for section in FRESH_ON_NEW_KIND:  # a model of another kind replaces the profile's
                 mine, theirs = raw.get(section), base.get(section)
                 if isinstance(mine, dict) and isinstance(theirs, dict):
                     if mine.get("kind", theirs.get("kind")) != theirs.get("kind"):
                         del base[section]
             raw = _deep_merge(base, raw)
             raw["robots"]["profile"] = str(path)
-        return cls(_validate(raw), source)
+        return cls(_validate(raw), source).check_kinds()
 
     @classmethod
     def from_toml(cls, path: str | Path) -> RunConfig:
@@ -301,7 +265,7 @@ class RunConfig:
         # a new model kind starts its section afresh (its old keys belong to the old kind)
         for dotted, value in overrides.items():
             section, _, key = dotted.partition(".")
-            if section in OPEN_SECTIONS and key == "kind" and raw[section].get("kind") != value:
+            if section in FRESH_ON_NEW_KIND and key == "kind" and raw[section].get("kind") != value:
                 raw[section] = {"kind": value}
         for dotted, value in overrides.items():
             parts = dotted.split(".")
@@ -312,7 +276,7 @@ class RunConfig:
                 raise ConfigError(dotted, value, "unknown section")
             raw.setdefault(section, {})[key] = value
         raw["robots"].pop("profile", None)
-        return RunConfig(_validate(raw), self.source)
+        return RunConfig(_validate(raw), self.source).check_kinds()
 
     # -- the objects the simulator needs ---------------------------------------------------
 
@@ -320,34 +284,47 @@ class RunConfig:
         return self.data[name]
 
     @property
+    def n(self) -> int:
+        """Number of robots (``[robots] n``)."""
+        return self.data["robots"]["n"]
+
+    @property
+    def v(self) -> float:
+        """Forward speed, m/s (``[robots] v``)."""
+        return self.data["robots"]["v"]
+
+    @property
     def radius(self) -> float:
-        """Nominal circle radius ``v/|omega0|`` in metres."""
-        return self.data["robots"]["v"] / abs(self.data["law"]["omega0"])
+        """Nominal circle radius ``v/|omega0|`` in metres (the law's ``omega0``)."""
+        return self.v / abs(self.make_law().omega0)
 
     def make_graph(self) -> Graph:
-        g, n = self.data["graph"], self.data["robots"]["n"]
-        return make_graph(g["kind"], n, g["edges"], directed=g["directed"])
+        """The ``[graph]`` of :data:`~circform.graphs.GRAPHS` for ``robots.n`` (built once)."""
+        graph = getattr(self, "_graph", None)
+        if graph is None:
+            graph = GRAPHS.build(self.data["graph"], self)
+            object.__setattr__(self, "_graph", graph)
+        return graph
 
     def resolved_d0(self) -> float | None:
-        """``law.d0`` in metres (``"balanced"`` resolved by :func:`circform.laws.balanced_d0`)."""
-        d0 = self.data["law"]["d0"]
-        if d0 == "balanced":
-            return balanced_d0(self.make_graph(), self.radius, self.data["law"]["polygon_d"])
-        return d0
+        """The law's ``d0`` in metres (``"balanced"`` resolved), None for a law without one."""
+        return getattr(self.make_law(), "d0", None)
 
-    def make_law(self) -> BearingOnlyLaw | BearingAvoidanceLaw:
-        law = self.data["law"]
-        if law["kind"] == "bearing_only":
-            return BearingOnlyLaw(law["omega0"], law["kappa"])
-        return BearingAvoidanceLaw(law["omega0"], law["kappa"], law["kappa_s"], self.resolved_d0())
+    def make_law(self) -> Law:
+        """The ``[law]`` of :data:`~circform.laws.LAWS`."""
+        return LAWS.build(self.data["law"], self)
 
-    def make_sensor(self) -> Any:
-        params = dict(self.data["sensing"])
-        return SENSORS[params.pop("kind")](params, self)
+    def make_sensor(self) -> Sensor:
+        """A fresh ``[sensing]`` model of :data:`~circform.sensing.SENSORS`."""
+        return SENSORS.build(self.data["sensing"], self)
 
-    def make_actuator(self) -> Any:
-        params = dict(self.data["actuation"])
-        return ACTUATORS[params.pop("kind")](params, self)
+    def make_actuator(self) -> Actuator:
+        """The ``[actuation]`` of :data:`~circform.dynamics.ACTUATORS`."""
+        return ACTUATORS.build(self.data["actuation"], self)
+
+    def make_plant(self) -> Plant:
+        """A fresh ``[plant]`` of :data:`~circform.plants.PLANTS`."""
+        return PLANTS.build(self.data["plant"], self)
 
     def criteria(self) -> ConvergenceCriteria:
         return ConvergenceCriteria(**self.data["convergence"])
@@ -379,6 +356,7 @@ class RunConfig:
             "omega_max": math.inf if robots["omega_max"] is None else robots["omega_max"],
             "actuator": self.make_actuator(),
             "sensor": self.make_sensor(),
+            "plant": self.make_plant(),
             "record_every": sim["record_every"],
             "rng": np.random.default_rng([self.data["init"]["seed"], 1]),
             "backend": sim["backend"],

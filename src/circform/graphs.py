@@ -17,8 +17,11 @@ from typing import Any
 import numpy as np
 
 from circform.errors import ConfigError
+from circform.registry import Registry, take_params
 
 GRAPH_KINDS = ("complete", "ring", "directed_ring", "custom")
+"""How a :class:`Graph` is stored (by structure, or a neighbour table); the kinds a config names
+are the entries of :data:`GRAPHS`."""
 DENSE_LIMIT = 20_000
 
 
@@ -165,12 +168,20 @@ class Graph:
         count, _ = connected_components(m, directed=True, connection="weak")
         return count == 1
 
+    @property
+    def is_cycle(self) -> bool:
+        """Whether this is a ring (undirected or directed): the polygons ``{N/d}`` are defined."""
+        return self.kind in ("ring", "directed_ring")
+
     def describe(self) -> dict[str, Any]:
-        """A JSON-able description that :func:`make_graph` turns back into this graph."""
+        """A JSON-able description that :func:`graph_from_description` turns back into this graph.
+
+        An undirected edge list is described by its undirected edges and stays undirected.
+        """
         out: dict[str, Any] = {"kind": self.kind, "n": self.n}
         if self.kind == "custom":
-            out["edges"] = self.edges().tolist()
-            out["directed"] = True
+            pairs = self.edges() if self.directed else self.undirected_edges()
+            out = {"kind": "edges", "n": self.n, "edges": pairs.tolist(), "directed": self.directed}
         return out
 
     def warn_lost_guarantees(self, law_name: str) -> None:
@@ -289,23 +300,92 @@ def _canonical(graph: Graph) -> Graph:
     return graph
 
 
+class _Size:
+    """The part of a run config a graph kind needs: the number of robots."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+
+
+def _n_of(ctx: Any) -> int:
+    n = getattr(ctx, "n", None)
+    if n is None:
+        raise ConfigError("robots.n", None, "a graph needs the number of robots")
+    return n
+
+
+class CompleteGraph:
+    """``[graph] kind = "complete"``: every robot sees every other (no keys)."""
+
+    @staticmethod
+    def from_config(params: dict[str, Any], ctx: Any) -> Graph:
+        take_params(params, "graph", "complete", ())
+        return complete(_n_of(ctx))
+
+
+class RingGraph:
+    """``[graph] kind = "ring"``: robot ``i`` sees ``i - 1`` and ``i + 1`` (no keys)."""
+
+    @staticmethod
+    def from_config(params: dict[str, Any], ctx: Any) -> Graph:
+        take_params(params, "graph", "ring", ())
+        return ring(_n_of(ctx))
+
+
+class DirectedRingGraph:
+    """``[graph] kind = "directed_ring"``: robot ``i`` sees ``i + 1`` only (no keys)."""
+
+    @staticmethod
+    def from_config(params: dict[str, Any], ctx: Any) -> Graph:
+        take_params(params, "graph", "directed_ring", ())
+        return directed_ring(_n_of(ctx))
+
+
+class EdgeListGraph:
+    """``[graph] kind = "edges"``: ``edges = [[i, j], ...]`` (required), ``directed`` (false)."""
+
+    @staticmethod
+    def from_config(params: dict[str, Any], ctx: Any) -> Graph:
+        p = take_params(params, "graph", "edges", ("edges", "directed"), required=("edges",))
+        directed = p.get("directed", False)
+        if not isinstance(directed, bool | np.bool_):
+            raise ConfigError("graph.directed", directed, "expected true or false")
+        return from_edges(_n_of(ctx), p["edges"], directed=bool(directed))
+
+
+GRAPHS = Registry("graph", default="complete")
+"""Graph kinds by ``[graph] kind``: each builds a :class:`Graph` by ``from_config(params, ctx)``
+(``ctx.n`` robots). A new kind is one class (or function with a ``from_config``) and one line."""
+GRAPHS.register("complete", CompleteGraph)
+GRAPHS.register("ring", RingGraph)
+GRAPHS.register("directed_ring", DirectedRingGraph)
+GRAPHS.register("edges", EdgeListGraph, required=("edges",))
+
+
+def parameterless_kinds() -> tuple[str, ...]:
+    """The registered kinds a robot count alone determines (e.g. for ``--graph`` choices)."""
+    return tuple(k for k in GRAPHS.names() if not GRAPHS.meta(k).get("required"))
+
+
 def make_graph(kind: str, n: int, edges: Any = None, *, directed: bool = False) -> Graph:
-    """Build a graph by name, as config files name it.
+    """Build a graph by its config name (a kind of :data:`GRAPHS`) for ``n`` robots.
 
     Args:
-        kind: ``"complete"``, ``"ring"``, ``"directed_ring"`` or ``"edges"``/``"custom"``.
+        kind: a name registered in :data:`GRAPHS` (``"custom"`` is read as ``"edges"``).
         n: number of robots.
         edges: the edge list when ``kind`` is ``"edges"``.
         directed: whether the edge list is directed.
     """
-    if kind == "complete":
-        return complete(n)
-    if kind == "ring":
-        return ring(n)
-    if kind == "directed_ring":
-        return directed_ring(n)
-    if kind in ("edges", "custom"):
-        if edges is None:
-            raise ConfigError("graph.edges", None, "kind 'edges' needs an edge list")
-        return from_edges(n, edges, directed=directed)
-    raise ConfigError("graph.kind", kind, "allowed: complete, ring, directed_ring, edges")
+    kind = "edges" if kind == "custom" else kind
+    params: dict[str, Any] = {"kind": kind}
+    if kind == "edges":
+        params.update(edges=edges, directed=directed)
+    return GRAPHS.build(params, _Size(n))
+
+
+def graph_from_description(description: dict[str, Any]) -> Graph:
+    """The graph a :meth:`Graph.describe` dict describes (saved runs keep one)."""
+    params = {k: v for k, v in description.items() if k != "n"}
+    if params.get("kind") == "custom":  # files written before the registry
+        params["kind"] = "edges"
+    return GRAPHS.build(params, _Size(description["n"]))

@@ -3,7 +3,7 @@
 In the frame rotating at ``omega0`` each robot is a unit vector ``z_i = (cos psi_i, sin psi_i)``
 with velocity direction ``v_i = J z_i``; (2) reads ``z_i' = v_i u_i``, i.e. ``psi_i' = u_i``, and
 (3) is ``u_i = -kappa sum_j <v_i, q_ij>``, ``q_ij = (z_j - z_i)/|z_j - z_i|``
-(:func:`circform.laws.rotating_frame_law`). This module integrates ``psi`` by RK4 (phase wrapped
+(:func:`rotating_frame_law`). This module integrates ``psi`` by RK4 (phase wrapped
 to ``(-pi, pi]`` after each step). ``backend="numpy"`` is the reference; ``"auto"`` (default) and
 ``"numba"`` use :mod:`circform.fast.rotating`, which agrees with it to 1e-12.
 """
@@ -20,7 +20,34 @@ from circform.angles import wrap
 from circform.dynamics import rk4_step
 from circform.errors import ConfigError, StateError, require_positive
 from circform.graphs import Graph
-from circform.laws import rotating_frame_law
+from circform.sensing.base import COINCIDENT_DISTANCE
+
+
+def rotating_frame_law(z: np.ndarray, kappa: float, graph: Graph) -> np.ndarray:
+    """Eq. (3) in the rotating frame: ``u_i = -kappa sum_{j in N_i} <v_i, q_ij>``.
+
+    ``z_i = omega0 (r_i - c_i) = -v_i_perp`` are unit vectors, ``v_i = J z_i`` (rotation by +90
+    degrees), ``q_ij = (z_j - z_i)/|z_j - z_i|``. Coincident ``z`` give no term.
+
+    Args:
+        z: ``(B, N, 2)`` unit vectors.
+        kappa: gain ``> 0``.
+        graph: connectivity graph.
+
+    Returns:
+        ``u``: ``(B, N)``.
+    """
+    kappa = require_positive("law.kappa", kappa)
+    z = np.asarray(z, dtype=float)
+    table = graph.neighbor_table()
+    slot = table >= 0
+    safe = np.where(slot, table, np.arange(graph.n)[:, None])
+    diff = z[:, safe, :] - z[:, :, None, :]
+    dist = np.linalg.norm(diff, axis=-1)
+    ok = slot[None] & (dist > COINCIDENT_DISTANCE)
+    v = np.stack([-z[..., 1], z[..., 0]], axis=-1)
+    inner = np.einsum("bnkc,bnc->bnk", diff, v) / np.where(ok, dist, 1.0)
+    return -kappa * np.where(ok, inner, 0.0).sum(axis=-1)
 
 
 @dataclass(frozen=True, eq=False)

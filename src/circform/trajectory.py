@@ -8,6 +8,8 @@ File schema ``circform.trajectory/1`` (NumPy ``.npz``, no pickles):
 | ``t`` | (T,) | sample times, seconds |
 | ``x`` | (B, T, N, 3) | states ``[px, py, theta]``, metres and radians |
 | ``omega`` | (B, T, N) | turn rate applied from each sample on, rad/s |
+| ``speed`` | (B, T, N) | forward speed applied from each sample on, m/s (optional) |
+| ``contacts`` | (C,) | contact rows ``(t, trial, i, j, impulse)`` (optional) |
 | ``n_visible`` | (B, T, N) | neighbours each robot saw at each sample |
 | ``coincident_events`` | (B,) | measurements skipped because two robots were at one point |
 | ``config`` | () str | the run's config as JSON |
@@ -41,6 +43,11 @@ class Trajectory:
     config: dict[str, Any] = field(default_factory=dict)
     status: str = "ok"
     wall_time_s: float = 0.0
+    speed: np.ndarray | None = None
+    """``(B, T, N)`` applied forward speed from each sample on, m/s (None: not recorded)."""
+    contacts: np.ndarray | None = None
+    """Contacts the plant reported: rows of :data:`circform.plants.CONTACT_DTYPE` (None: no
+    record)."""
 
     @property
     def batch(self) -> int:
@@ -67,6 +74,8 @@ class Trajectory:
             dict(self.config),
             self.status,
             self.wall_time_s,
+            None if self.speed is None else self.speed[sl],
+            None if self.contacts is None else _trial_contacts(self.contacts, b),
         )
 
     # -- persistence ------------------------------------------------------------------------
@@ -75,9 +84,15 @@ class Trajectory:
         """Write the trajectory to ``path`` (``.npz``, schema ``circform.trajectory/1``)."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
+        optional = {}
+        if self.speed is not None:
+            optional["speed"] = self.speed
+        if self.contacts is not None:
+            optional["contacts"] = self.contacts
         with open(path, "wb") as fh:
             np.savez_compressed(
                 fh,
+                **optional,
                 schema=np.array(SCHEMA),
                 t=self.t,
                 x=self.x,
@@ -106,6 +121,8 @@ class Trajectory:
                 config=json.loads(str(data["config"])),
                 status=str(data["status"]),
                 wall_time_s=float(data["wall_time_s"]),
+                speed=data["speed"] if "speed" in data else None,
+                contacts=data["contacts"] if "contacts" in data else None,
             )
 
     def equals(self, other: Trajectory) -> bool:
@@ -116,6 +133,8 @@ class Trajectory:
             and np.array_equal(self.omega, other.omega)
             and np.array_equal(self.n_visible, other.n_visible)
             and np.array_equal(self.coincident_events, other.coincident_events)
+            and _optional_equal(self.speed, other.speed)
+            and _optional_equal(self.contacts, other.contacts)
             and self.config == other.config
             and self.status == other.status
         )
@@ -167,3 +186,16 @@ class Trajectory:
         from circform import viz
 
         return viz.plot_energy(self, trial=trial, ax=ax, label=label)
+
+
+def _optional_equal(a: np.ndarray | None, b: np.ndarray | None) -> bool:
+    if a is None or b is None:
+        return a is None and b is None
+    return a.dtype == b.dtype and np.array_equal(a, b)
+
+
+def _trial_contacts(contacts: np.ndarray, b: int) -> np.ndarray:
+    """The contacts of trial ``b``, renumbered as trial 0."""
+    mine = contacts[contacts["trial"] == b].copy()
+    mine["trial"] = 0
+    return mine

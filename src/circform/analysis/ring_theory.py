@@ -9,13 +9,13 @@ robots sit on one circle with relative phase ``phi0 = 2 pi d / N`` between ring 
    ``phi0 in (pi/2, 3 pi/2)``, i.e. ``d in (N/4, 3N/4)``. Computed from the formula *and* by
    central finite differences of :func:`phase_model_rhs`; the two agree to round-off.
 2. **The exact rotating-frame law (3)**, ``theta_i' = u_i`` with ``u`` from
-   :func:`circform.laws.rotating_frame_law` (the ``1/|z_ij|`` weights kept). Its Jacobian is
+   :func:`circform.rotating.rotating_frame_law` (the ``1/|z_ij|`` weights kept). Its Jacobian is
    ``-(kappa/2) |sin(phi0/2)| L_ring``: negative semidefinite for *every* ``d``, so under (3) every
    splay is locally stable. The paper's ``J`` is the phase model's, not this one.
 3. **The bearing law (17) on real unicycles** (positions and headings, eq. 15), linearised in a
    frame that co-rotates with the formation. Three modes are neutral by symmetry (rotation: 0;
    translation of the circle: ``+-i omega0``); its stable set is Theorem 3.5's set, which is also
-   what Monte Carlo runs of (17) select (:mod:`circform.analysis.roa`).
+   what Monte Carlo runs of (17) select (:mod:`circform.studies.roa`).
 """
 
 from __future__ import annotations
@@ -28,7 +28,8 @@ import numpy as np
 
 from circform.errors import ConfigError, require_positive
 from circform.graphs import Graph, ring
-from circform.laws import BearingOnlyLaw, rotating_frame_law
+from circform.laws import BearingOnlyLaw
+from circform.rotating import rotating_frame_law
 from circform.sensing import ideal_measurements
 
 FD_STEP = 1e-6

@@ -13,7 +13,7 @@ from circform.analysis.metrics import (
     potential_energy,
     ring_polygon,
 )
-from circform.graphs import Graph, make_graph
+from circform.graphs import Graph, graph_from_description
 from circform.laws import balanced_d0
 
 SUMMARY_KEYS = (
@@ -40,13 +40,8 @@ energy wobbles by a fraction of a percent around a decreasing envelope (see READ
 
 
 def graph_of(traj: Any) -> Graph:
-    g = traj.config["graph"]
-    return make_graph(
-        "edges" if g["kind"] == "custom" else g["kind"],
-        g["n"],
-        g.get("edges"),
-        directed=g.get("directed", False),
-    )
+    """The graph a trajectory ran on, rebuilt from its description."""
+    return graph_from_description(traj.config["graph"])
 
 
 def criteria_of(traj: Any) -> ConvergenceCriteria:
@@ -93,10 +88,10 @@ def summarize_all(traj: Any, *, criteria: ConvergenceCriteria | None = None) -> 
     out = []
     for b in range(traj.batch):
         polygon_d = None
-        if graph.kind in ("ring", "directed_ring") and conv["converged"][b]:
+        if graph.is_cycle and conv["converged"][b]:
             polygon_d, _ = ring_polygon(final[b, :, 2])
         monotone = None
-        if law["kind"] == "bearing_avoidance":
+        if law.get("d0") is not None:  # a law with a spacing potential (eq. 18)
             energy = potential_energy(traj.x[b], graph, d0)
             monotone = energy_monotone(energy, traj.t)
         t_conv = conv["convergence_time_s"][b]

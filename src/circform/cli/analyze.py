@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from circform.cli.main import CLIError
+from circform.graphs import parameterless_kinds
 
 N_MAX = 200
 
@@ -61,7 +62,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     ring.set_defaults(func=handle_ring)
 
     roa = kinds.add_parser("roa", help="regions of attraction by Monte Carlo (law 17)")
-    roa.add_argument("--graph", default="ring", choices=["ring", "complete", "directed_ring"])
+    roa.add_argument("--graph", default="ring", choices=parameterless_kinds())
     roa.add_argument("--n", default="3..8", help="robot counts, e.g. 3..12 (default 3..8)")
     roa.add_argument("--trials", type=int, default=200, help="trials per N (default 200)")
     roa.add_argument("--seed", type=int, default=0, help="study seed (default 0)")
@@ -151,8 +152,8 @@ def _roa_shares(rows: list[Any]) -> tuple[dict, dict]:
 
 
 def handle_roa(args: argparse.Namespace) -> int:
-    from circform.analysis.roa import default_horizon, roa_study
     from circform.progress import Progress
+    from circform.studies.roa import default_horizon, roa_study
     from circform.sweep.executors import process_executor
 
     ns = parse_n_range(args.n)

@@ -1,5 +1,5 @@
 """`circform robustness CONFIG... --out DIR`: success rate and convergence time against bearing
-noise, delay, field of view and dropout (see :mod:`circform.analysis.robustness`).
+noise, delay, field of view and dropout (see :mod:`circform.studies.robustness`).
 
 Prints one table per scenario and writes ``DIR/robustness.csv``, ``DIR/robustness.json`` and
 ``DIR/robustness_<scenario>.png``.
@@ -16,9 +16,9 @@ from pathlib import Path
 from typing import Any
 
 from circform.analysis.metrics import ConvergenceCriteria
-from circform.analysis.robustness import AXES, COLUMNS, breaking_points, robustness_study
 from circform.config import RunConfig
 from circform.errors import ConfigError
+from circform.studies.robustness import AXES, COLUMNS, breaking_points, robustness_study
 
 AXIS_LABELS = {
     "noise_deg": "bearing noise (deg)",

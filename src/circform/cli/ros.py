@@ -98,11 +98,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
+    from circform.dynamics import ACTUATORS
     from circform.ros.launch import LaunchOptions, launch
+    from circform.sensing import SENSORS
 
     cfg = config_from_args(args)
     models = (cfg.section("sensing")["kind"], cfg.section("actuation")["kind"])
-    if models != ("ideal", "unicycle"):
+    if models != (SENSORS.default, ACTUATORS.default):
         print(
             f"circform ros launch: note: sensing '{models[0]}' and actuation '{models[1]}' of the "
             "config are not modelled by the ROS nodes (tracker noise: --position-noise, "

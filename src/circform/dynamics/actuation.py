@@ -1,4 +1,9 @@
-"""Differential drive: commanded ``(v, omega)`` to wheel speeds, with wheel-speed limits.
+"""Actuation: commanded ``(v, omega)`` to what the robot executes.
+
+The :class:`Actuator` protocol, the unicycle's :class:`OmegaLimit` (``[actuation] kind =
+"unicycle"``, the default) and the :class:`DifferentialDrive` (``kind = "differential_drive"``).
+
+Differential drive: commanded ``(v, omega)`` to wheel speeds, with wheel-speed limits.
 
 A robot with two wheels of radius ``r`` on an axle of length ``b`` (the wheel base) turns its
 wheels at angular speeds (rad/s)::
@@ -21,10 +26,60 @@ wheel speeds it got: the simulator integrates the returned per-robot ``v``.
 from __future__ import annotations
 
 import math
+from typing import Any, Protocol
 
 import numpy as np
 
-from circform.errors import require_positive
+from circform.errors import ConfigError, require_positive
+from circform.registry import take_params
+
+
+class Actuator(Protocol):
+    """Maps the commanded ``(v, omega)`` to the executed one (the plant is then driven by it)."""
+
+    def apply(self, v: float | np.ndarray, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(v_applied, omega_applied)``, each ``(B, N)``, for commanded ``v`` (m/s, a float or
+        ``(B, N)``) and ``omega`` ``(B, N)`` (rad/s)."""
+        ...
+
+    def describe(self) -> dict: ...
+
+
+def saturate(omega: np.ndarray, omega_max: float) -> np.ndarray:
+    """Actuator limit ``|omega| <= omega_max`` (rad/s); ``inf`` leaves ``omega`` unchanged."""
+    if np.isinf(omega_max):
+        return omega
+    return np.clip(omega, -omega_max, omega_max)
+
+
+def _robots_omega_max(ctx: Any) -> float:
+    """``[robots] omega_max`` of the run config (``inf`` when unset)."""
+    omega_max = ctx.section("robots").get("omega_max") if ctx is not None else None
+    return math.inf if omega_max is None else omega_max
+
+
+class OmegaLimit:
+    """The unicycle's actuator: ``|omega| <= omega_max``, forward speed as commanded."""
+
+    def __init__(self, omega_max: float = np.inf) -> None:
+        self.omega_max = _positive_or_inf("omega_max", omega_max)
+
+    @classmethod
+    def from_config(cls, params: dict, ctx: Any) -> OmegaLimit:
+        """``[actuation] kind = "unicycle"``: no keys; the limit is ``[robots] omega_max``."""
+        take_params(params, "actuation", "unicycle", ())
+        return cls(_robots_omega_max(ctx))
+
+    def apply(self, v: float | np.ndarray, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return ``(v, omega)`` as the robots execute them, ``(B, N)`` each."""
+        omega = saturate(omega, self.omega_max)
+        return np.broadcast_to(np.asarray(v, dtype=float), omega.shape), omega
+
+    def describe(self) -> dict:
+        return {
+            "kind": "unicycle",
+            "omega_max": self.omega_max if np.isfinite(self.omega_max) else None,
+        }
 
 
 def wheel_speeds(
@@ -66,6 +121,24 @@ class DifferentialDrive:
         self.wheel_speed_max = _positive_or_inf("actuation.wheel_speed_max_radps", wheel_speed_max)
         self.omega_max = _positive_or_inf("actuation.omega_max", omega_max)
 
+    @classmethod
+    def from_config(cls, params: dict, ctx: Any) -> DifferentialDrive:
+        """``[actuation] kind = "differential_drive"``: ``wheel_base_m``, ``wheel_radius_m``
+        (required), ``wheel_speed_max_radps`` (inf); the body limit is ``[robots] omega_max``."""
+        p = take_params(
+            params,
+            "actuation",
+            "differential_drive",
+            ("wheel_base_m", "wheel_radius_m", "wheel_speed_max_radps"),
+            required=("wheel_base_m", "wheel_radius_m"),
+        )
+        return cls(
+            p["wheel_base_m"],
+            p["wheel_radius_m"],
+            p.get("wheel_speed_max_radps", math.inf),
+            _robots_omega_max(ctx),
+        )
+
     @property
     def rim_speed_max(self) -> float:
         """Largest wheel rim speed ``r w_max``, m/s."""
@@ -96,8 +169,11 @@ class DifferentialDrive:
 
 
 def _positive_or_inf(field: str, value: float) -> float:
-    if value == math.inf:
-        return math.inf
+    try:
+        if float(value) == math.inf:
+            return math.inf
+    except (TypeError, ValueError):
+        raise ConfigError(field, value, "expected a number > 0 (inf for no limit)") from None
     return require_positive(field, value)
 
 

@@ -58,32 +58,3 @@ def arc_step(x: np.ndarray, omega: np.ndarray, v: float | np.ndarray, dt: float)
     out[..., 1] = x[..., 1] + chord * np.sin(heading)
     out[..., 2] = wrap(theta + a)
     return out
-
-
-def saturate(omega: np.ndarray, omega_max: float) -> np.ndarray:
-    """Actuator limit ``|omega| <= omega_max`` (rad/s); ``inf`` leaves ``omega`` unchanged."""
-    if np.isinf(omega_max):
-        return omega
-    return np.clip(omega, -omega_max, omega_max)
-
-
-class OmegaLimit:
-    """The unicycle's actuator: ``|omega| <= omega_max``, forward speed as commanded."""
-
-    def __init__(self, omega_max: float = np.inf) -> None:
-        if not omega_max > 0:
-            from circform.errors import ConfigError
-
-            raise ConfigError("omega_max", omega_max, "must be > 0 (inf for no limit)")
-        self.omega_max = float(omega_max)
-
-    def apply(self, v: float | np.ndarray, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Return ``(v, omega)`` as the robots execute them, ``(B, N)`` each."""
-        omega = saturate(omega, self.omega_max)
-        return np.broadcast_to(np.asarray(v, dtype=float), omega.shape), omega
-
-    def describe(self) -> dict:
-        return {
-            "kind": "unicycle",
-            "omega_max": self.omega_max if np.isfinite(self.omega_max) else None,
-        }

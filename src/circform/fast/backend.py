@@ -28,13 +28,16 @@ import time
 import numpy as np
 
 from circform.dynamics import OmegaLimit
+from circform.fast.cache import ensure_fresh_cache
 from circform.fast.drive_parallel import run_parallel
 from circform.fast.kernels_complete import TilePlan
 from circform.fast.kernels_lanes import LANES
 from circform.fast.loops import COMPLETE, RING, TABLE, run_chunk, run_chunks
 from circform.laws import BearingAvoidanceLaw, BearingOnlyLaw
+from circform.plants import no_contacts
 from circform.progress import Progress
 from circform.sensing import IdealSensor
+from circform.sim.problem import Problem
 from circform.trajectory import Trajectory
 
 PARALLEL_MIN_ROBOTS_COMPLETE = 512
@@ -65,8 +68,11 @@ def threads_allowed() -> bool:
     return not _FORKED
 
 
-def unsupported(problem) -> str | None:
+def unsupported(problem: Problem) -> str | None:
     """Why the compiled path cannot run ``problem`` (None: it can)."""
+    plant = problem.plant
+    if not getattr(plant, "stateless_kinematic", False):
+        return f"plant {type(plant).__name__} (only the kinematic unicycle is compiled)"
     if type(problem.sensor) is not IdealSensor:
         return f"sensor {type(problem.sensor).__name__} (only IdealSensor is compiled)"
     if type(problem.law) not in (BearingOnlyLaw, BearingAvoidanceLaw):
@@ -142,8 +148,8 @@ def _run_chunks(chunks, graph, common, out, status) -> None:
         status[b, lanes] = failed
 
 
-def run(problem, *, parallel: bool | None = None) -> Trajectory | None:
-    """Run ``problem`` (a :class:`circform.sim.Problem`) compiled; None when not handled.
+def run(problem: Problem, *, parallel: bool | None = None) -> Trajectory | None:
+    """Run ``problem`` (a :class:`circform.sim.problem.Problem`) compiled; None when not handled.
 
     Args:
         parallel: force splitting each evaluation over threads (True) or not (False); default by
@@ -151,6 +157,7 @@ def run(problem, *, parallel: bool | None = None) -> Trajectory | None:
     """
     if unsupported(problem) is not None:
         return None
+    ensure_fresh_cache()
     started = time.perf_counter()
     p = problem
     law = p.law
@@ -213,7 +220,7 @@ def run(problem, *, parallel: bool | None = None) -> Trajectory | None:
     progress.close()
     if failed:
         # a state went non-finite: the reference path defines where and how the run stops
-        from circform.sim import run_numpy
+        from circform.sim.reference import run_numpy
 
         return run_numpy(p)
     return Trajectory(
@@ -225,4 +232,6 @@ def run(problem, *, parallel: bool | None = None) -> Trajectory | None:
         config=p.config,
         status="ok",
         wall_time_s=time.perf_counter() - started,
+        speed=np.full(oms.shape, p.v),
+        contacts=no_contacts(),
     )

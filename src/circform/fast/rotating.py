@@ -11,6 +11,7 @@ import numpy as np
 from numba import njit, prange
 
 from circform.fast.backend import graph_arrays
+from circform.fast.cache import ensure_fresh_cache
 from circform.fast.kernels_complete import complete_terms
 from circform.fast.kernels_sparse import table_terms
 from circform.fast.loops import COMPLETE
@@ -88,6 +89,7 @@ def run_rotating(psi: np.ndarray, graph: Graph, kappa: float, dt: float, n_steps
     """Run ``(B, N)`` phases; returns a :class:`circform.rotating.PhaseRun`."""
     from circform.rotating import PhaseRun
 
+    ensure_fresh_cache()
     packed, _ = graph_arrays(graph)
     rec = np.asarray(rec, dtype=np.int64)
     psis = np.empty((psi.shape[0], len(rec), graph.n))

@@ -24,7 +24,8 @@ import numpy as np
 
 from circform.dynamics import saturate
 from circform.errors import ConfigError, require_finite, require_positive
-from circform.laws import Law, make_law
+from circform.laws import LAWS, Law
+from circform.registry import signature_params
 from circform.sensing import bearings_from_positions
 
 STALE_ROUNDOFF_S = 1e-9
@@ -67,10 +68,7 @@ def make_settings(p: dict) -> ControllerSettings:
         raise ConfigError("neighbors", [], "need at least one neighbour name")
     if robot in neighbors or len(set(neighbors)) != len(neighbors):
         raise ConfigError("neighbors", list(neighbors), "must be distinct and not the robot itself")
-    params = {"omega0": p["omega0"], "kappa": p["kappa"]}
-    if p["law"] == "bearing_avoidance":
-        params.update(kappa_s=p["kappa_s"], d0=p["d0"])
-    law = make_law(p["law"], **params)
+    law = law_from_parameters(p)
     v = require_positive("v", p["v"], allow_zero=True)
     omega_max = _limit("omega_max", p["omega_max"])
     v_max = _limit("v_max", p["v_max"])
@@ -86,6 +84,19 @@ def make_settings(p: dict) -> ControllerSettings:
         control_rate_hz=require_positive("control_rate", p["control_rate"]),
         stale_timeout_s=require_positive("stale_timeout", p["stale_timeout"]),
     )
+
+
+LAW_PARAMETERS = ("omega0", "kappa", "kappa_s", "d0")
+"""Node parameters handed to the law when its constructor takes them."""
+
+
+def law_from_parameters(p: dict) -> Law:
+    """The law named by the ``law`` parameter (a kind of :data:`circform.laws.LAWS` or a
+    ``"package.module:Class"``), given those of :data:`LAW_PARAMETERS` its constructor takes."""
+    cls = LAWS.resolve(p["law"])
+    allowed, _ = signature_params(cls)
+    params = {k: p[k] for k in LAW_PARAMETERS if k in allowed and k in p}
+    return LAWS.build({"kind": p["law"], **params})
 
 
 def _limit(name: str, value: float) -> float:

@@ -104,7 +104,8 @@ def node_parameters(cfg: Any, opts: LaunchOptions) -> dict[str, dict[str, Any]]:
     n = robots_cfg["n"]
     robots = robot_names(n)
     edges = [int(v) for pair in (graph_cfg.get("edges") or []) for v in pair]
-    graph = {"graph": graph_cfg["kind"], "edges": edges, "directed": graph_cfg["directed"]}
+    directed = bool(graph_cfg.get("directed", False))
+    graph = {"graph": graph_cfg["kind"], "edges": edges, "directed": directed}
     neighbors = neighbor_names(robots, **graph)
     control_dt = sim["control_dt"] or sim["dt"]
     law = cfg.make_law()

@@ -4,7 +4,7 @@ For every neighbour slot of the graph, robot ``i`` measures::
 
     beta_ij_measured = wrap(beta_ij + n),   n ~ N(0, sigma_beta^2)        (eq. 16 plus noise)
 
-when ``j`` is visible (:mod:`circform.sensors.visibility`: inside the field of view, within the
+when ``j`` is visible (:mod:`circform.sensing.visibility`: inside the field of view, within the
 maximum range) and the measurement is not dropped (each slot independently with probability
 ``dropout`` at every measurement). The neighbour set is therefore state-dependent and directed.
 Ranges, where the law needs them (eq. 21), get Gaussian noise of ``range_noise_m`` too.
@@ -21,9 +21,8 @@ import numpy as np
 
 from circform.angles import wrap
 from circform.errors import require_positive
-from circform.sensing import Measurements, relative_geometry
-from circform.sensors.base import SlotSensor
-from circform.sensors.visibility import (
+from circform.sensing.base import Measurements, SlotSensor, relative_geometry
+from circform.sensing.visibility import (
     FULL_CIRCLE_DEG,
     check_fov_deg,
     check_max_range,

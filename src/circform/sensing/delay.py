@@ -19,7 +19,7 @@ import numpy as np
 
 from circform.errors import require_positive
 from circform.graphs import Graph
-from circform.sensing import Measurements, Sensor
+from circform.sensing.base import Measurements, Sensor
 
 TIME_TOL = 1e-9
 """Slack (s) when comparing a measurement's age with the delay."""
@@ -68,6 +68,11 @@ class DelayedSensor:
         out = dict(describe() if describe else {"kind": type(self.inner).__name__})
         out["delay_s"] = self.delay_s
         return out
+
+
+def with_delay(sensor: Sensor, delay_s: float) -> Sensor:
+    """``sensor`` itself when ``delay_s`` is 0, else a :class:`DelayedSensor` around it."""
+    return sensor if delay_s == 0 else DelayedSensor(sensor, delay_s)
 
 
 def nothing_seen(like: Measurements) -> Measurements:

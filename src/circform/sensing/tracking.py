@@ -2,7 +2,7 @@
 
 The overhead cameras locate every robot with Gaussian errors (defaults 2 cm in position, 5 deg in
 heading) at the tracking rate. Each robot fuses the tracker's report of its own pose with its wheel
-odometry in an EKF (:mod:`circform.sensors.ekf`) and receives the tracked positions of its graph
+odometry in an EKF (:mod:`circform.sensing.ekf`) and receives the tracked positions of its graph
 neighbours. From its *own estimate* and the neighbours' *tracked* positions it computes::
 
     beta_ij = atan2(y_j^track - y_i^est, x_j^track - x_i^est) - theta_i^est      (eq. 16)
@@ -13,7 +13,7 @@ Timing: the sensor is called at every control update. A tracker frame is taken a
 least one tracking period has passed since the previous frame, so the effective tracking rate is
 the tracking rate rounded down to the control rate; between frames the EKF predicts with odometry
 and the neighbours' positions are those of the last frame. Odometry is the applied ``(v, omega)``
-plus wheel-encoder noise drawn once per call (see :func:`circform.sensors.ekf.odometry_covariance`).
+plus wheel-encoder noise drawn once per call (see :func:`circform.sensing.ekf.odometry_covariance`).
 
 With every noise at zero the estimate equals the tracked pose equals the true pose, and the
 bearings are the ideal sensor's bit for bit.
@@ -22,14 +22,17 @@ bearings are the ideal sensor's bit for bit.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
 from circform.angles import wrap
 from circform.errors import ConfigError, require_positive
-from circform.sensing import Measurements, relative_geometry
-from circform.sensors import ekf
-from circform.sensors.base import SlotSensor
+from circform.sensing import ekf
+from circform.sensing.base import Measurements, SlotSensor, relative_geometry
+
+SCARAB_WHEEL_BASE_M = 0.21
+"""The Scarab's wheel base (Section V), the default of the odometry model."""
 
 TIME_TOL = 1e-9
 """Slack (s) when deciding whether a tracking period has passed."""
@@ -49,6 +52,22 @@ class TrackingSensor(SlotSensor):
 
     streams = 2  # tracker frames, odometry
 
+    @classmethod
+    def config_keys(cls, arguments: tuple[str, ...]) -> tuple[str, ...]:
+        """``[sensing] kind = "tracking"`` names ``use_ekf`` ``ekf``."""
+        return tuple("ekf" if a == "use_ekf" else a for a in arguments)
+
+    @classmethod
+    def config_kwargs(cls, params: dict, ctx: Any) -> dict:
+        """``ekf`` -> ``use_ekf``; ``wheel_base_m`` defaults to the actuator's, else Scarab's."""
+        p = dict(params)
+        if "ekf" in p:
+            p["use_ekf"] = p.pop("ekf")
+        if "wheel_base_m" not in p:
+            actuation = ctx.section("actuation") if ctx is not None else {}
+            p["wheel_base_m"] = actuation.get("wheel_base_m", SCARAB_WHEEL_BASE_M)
+        return p
+
     def __init__(
         self,
         *,
@@ -56,7 +75,7 @@ class TrackingSensor(SlotSensor):
         heading_std_deg: float = 5.0,
         tracking_rate_hz: float = 10.0,
         odometry_std_mps: float = 0.005,
-        wheel_base_m: float = 0.21,
+        wheel_base_m: float = SCARAB_WHEEL_BASE_M,
         use_ekf: bool = True,
     ) -> None:
         self.position_std_m = require_positive(

@@ -1,39 +1,28 @@
-"""The simulation loop: sensing, law, actuation, step, record; batched over trials.
+"""A validated simulation request: the initial states, who sees whom and every model of the loop.
 
-One front door, :func:`simulate`. Two integrators:
-
-- ``"rk4"``: the continuous-time closed loop ``x' = F(x, sat(law(sense(x))))`` by classical RK4
-  with step ``dt``; the law is evaluated at every stage. This is the system of the theorems.
-- ``"sampled"``: sampled-data control as a robot runs it. Every ``control_dt`` seconds the robot
-  measures, computes ``omega`` and holds it (zero-order hold); between updates it drives the exact
-  circular arc of a unicycle (:func:`circform.dynamics.arc_step`).
-
-Backends: ``"numpy"`` is the reference path. Compiled backends register themselves in
-:data:`BACKENDS` under a name and must agree with the reference to 1e-12.
+:func:`make_problem` checks the arguments of :func:`circform.sim.simulate` (keyword-only, each
+named: a misspelled keyword is a ``TypeError``) into a frozen :class:`Problem` that the reference
+loop (:mod:`circform.sim.reference`) and the compiled backends (:mod:`circform.fast`) run.
 """
 
 from __future__ import annotations
 
 import math
-import time
-from collections.abc import Callable
+import numbers
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from circform.angles import wrap
-from circform.dynamics import OmegaLimit, arc_step, rk4_step, unicycle_rhs
+from circform.dynamics import Actuator, OmegaLimit
 from circform.errors import ConfigError, StateError, require_positive
 from circform.graphs import Graph
 from circform.laws import Law
-from circform.progress import Progress
+from circform.plants import KinematicUnicycle, Plant
 from circform.sensing import COINCIDENT_DISTANCE, IdealSensor, Sensor
-from circform.trajectory import Trajectory
 
 INTEGRATORS = ("rk4", "sampled")
-
-BACKENDS: dict[str, Callable[..., Trajectory | None]] = {}
-"""Extra simulation backends: ``name -> run(problem) -> Trajectory | None`` (None: not handled)."""
 
 
 def check_states(x0: Any, graph: Graph | None = None, *, field: str = "x0") -> np.ndarray:
@@ -146,42 +135,45 @@ def _min_distance(xy: np.ndarray) -> float:
     return float(d.min())
 
 
+@dataclass(frozen=True, eq=False, kw_only=True)
 class Problem:
-    """A validated simulation request, handed to a backend."""
+    """A validated simulation request, handed to a backend (see :func:`make_problem`).
 
-    def __init__(
-        self,
-        x0: np.ndarray,
-        graph: Graph,
-        law: Law,
-        v: float,
-        dt: float,
-        n_steps: int,
-        integrator: str,
-        control_every: int,
-        omega_max: float,
-        actuator: Any,
-        sensor: Sensor,
-        record_every: int,
-        rng: np.random.Generator,
-        progress: bool,
-        config: dict[str, Any],
-    ) -> None:
-        self.x0 = x0
-        self.graph = graph
-        self.law = law
-        self.v = v
-        self.dt = dt
-        self.n_steps = n_steps
-        self.integrator = integrator
-        self.control_every = control_every
-        self.omega_max = omega_max
-        self.actuator = actuator
-        self.sensor = sensor
-        self.record_every = record_every
-        self.rng = rng
-        self.progress = progress
-        self.config = config
+    Attributes:
+        x0: ``(B, N, 3)`` initial states, theta wrapped.
+        graph: who sees whom.
+        law: the control law.
+        v: commanded forward speed, m/s.
+        dt: step, s.
+        n_steps: number of steps (``t_final`` rounded up).
+        integrator: ``"rk4"`` or ``"sampled"``.
+        control_every: control period in steps (``"sampled"``).
+        omega_max: the default actuator's limit, rad/s (``inf``: none).
+        actuator: commanded to executed ``(v, omega)``.
+        sensor: the sensing model.
+        plant: what moves the robots.
+        record_every: keep every ``record_every``-th step (and the last).
+        rng: generator for stochastic sensors (and plants).
+        progress: print progress to stderr.
+        config: the JSON-able description stored in the trajectory.
+    """
+
+    x0: np.ndarray
+    graph: Graph
+    law: Law
+    v: float
+    dt: float
+    n_steps: int
+    integrator: str
+    control_every: int
+    omega_max: float
+    actuator: Actuator
+    sensor: Sensor
+    plant: Plant
+    record_every: int
+    rng: np.random.Generator
+    progress: bool
+    config: dict[str, Any]
 
     def record_steps(self) -> np.ndarray:
         """Step indices that are recorded: every ``record_every``-th and the last."""
@@ -191,7 +183,7 @@ class Problem:
         return steps
 
 
-def simulate(
+def make_problem(
     x0: Any,
     *,
     graph: Graph,
@@ -202,101 +194,30 @@ def simulate(
     integrator: str = "rk4",
     control_dt: float | None = None,
     omega_max: float = math.inf,
-    actuator: Any = None,
+    actuator: Actuator | None = None,
     sensor: Sensor | None = None,
+    plant: Plant | None = None,
     record_every: int = 1,
     rng: np.random.Generator | None = None,
-    backend: str = "auto",
     progress: bool = False,
     config: dict[str, Any] | None = None,
-) -> Trajectory:
-    """Simulate ``B`` independent trials of ``N`` unicycles under a bearing law.
-
-    Args:
-        x0: ``(B, N, 3)`` (or ``(N, 3)``) initial states ``[px, py, theta]``.
-        graph: who sees whom.
-        law: the control law (:class:`~circform.laws.BearingOnlyLaw`, ...).
-        v: constant forward speed, m/s.
-        dt: integration step, s.
-        t_final: duration, s (rounded up to a whole number of steps).
-        integrator: ``"rk4"`` (continuous loop) or ``"sampled"`` (ZOH + exact arc).
-        control_dt: control period for ``"sampled"`` (a multiple of ``dt``; default ``dt``).
-        omega_max: actuator limit ``|omega| <= omega_max``, rad/s (for the default actuator).
-        actuator: maps commanded ``(v, omega)`` to executed ones (default
-            :class:`~circform.dynamics.OmegaLimit` of ``omega_max``; a differential drive may
-            lower ``v`` per robot).
-        sensor: sensing model (default :class:`~circform.sensing.IdealSensor`).
-        record_every: keep every ``record_every``-th step (and the last).
-        rng: generator for stochastic sensors (default ``default_rng(0)``).
-        backend: ``"auto"`` (the compiled path when it handles the problem, else the
-            reference), ``"numpy"`` (reference) or a registered compiled backend (``"numba"``).
-        progress: print progress to stderr.
-        config: JSON-able description stored in the trajectory.
-
-    Returns:
-        A :class:`~circform.trajectory.Trajectory`.
-    """
-    problem = make_problem(
-        x0,
-        graph=graph,
-        law=law,
-        v=v,
-        dt=dt,
-        t_final=t_final,
-        integrator=integrator,
-        control_dt=control_dt,
-        omega_max=omega_max,
-        actuator=actuator,
-        sensor=sensor,
-        record_every=record_every,
-        rng=rng,
-        progress=progress,
-        config=config,
-    )
-    if backend == "numpy":
-        return run_numpy(problem)
-    _load_compiled_backends()
-    if backend == "auto":
-        for run in BACKENDS.values():
-            result = run(problem)
-            if result is not None:
-                return result
-        return run_numpy(problem)
-    if backend not in BACKENDS:
-        allowed = ", ".join(["numpy", "auto", *BACKENDS])
-        raise ConfigError("backend", backend, f"allowed: {allowed}")
-    result = BACKENDS[backend](problem)
-    if result is None:
-        raise ConfigError("backend", backend, "this backend cannot run this configuration")
-    return result
-
-
-def _load_compiled_backends() -> None:
-    """Import :mod:`circform.fast` (registers ``"numba"`` in :data:`BACKENDS`) on first need."""
-    import circform.fast  # noqa: F401
-
-
-def make_problem(x0: Any, **kw: Any) -> Problem:
-    """Validate the arguments of :func:`simulate` into a :class:`Problem`."""
-    graph = kw["graph"]
+) -> Problem:
+    """Validate the arguments of :func:`circform.sim.simulate` into a :class:`Problem`."""
     if not isinstance(graph, Graph):
         raise ConfigError("graph", type(graph).__name__, "expected a circform.graphs.Graph")
     x = check_states(x0, graph)
-    v = require_positive("v", kw["v"])
-    dt = require_positive("dt", kw["dt"])
-    t_final = require_positive("t_final", kw["t_final"])
-    integrator = kw["integrator"]
+    v = require_positive("v", v)
+    dt = require_positive("dt", dt)
+    t_final = require_positive("t_final", t_final)
     if integrator not in INTEGRATORS:
         raise ConfigError("integrator", integrator, f"allowed: {', '.join(INTEGRATORS)}")
-    omega_max = kw["omega_max"]
-    if not (isinstance(omega_max, int | float) and omega_max > 0):  # NaN fails too
-        raise ConfigError("omega_max", omega_max, "must be > 0 rad/s (inf for no limit)")
-    omega_max = float(omega_max)
-    record_every = kw["record_every"]
-    if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
+    omega_max = _limit("omega_max", omega_max)
+    if isinstance(record_every, bool) or not isinstance(record_every, numbers.Integral):
         raise ConfigError("record_every", record_every, "must be an integer >= 1")
+    if record_every < 1:
+        raise ConfigError("record_every", record_every, "must be an integer >= 1")
+    record_every = int(record_every)
     n_steps = max(1, math.ceil(t_final / dt - 1e-9))
-    control_dt = kw["control_dt"]
     control_every = 1
     if control_dt is not None:
         control_dt = require_positive("control_dt", control_dt)
@@ -307,17 +228,24 @@ def make_problem(x0: Any, **kw: Any) -> Problem:
             raise ConfigError(
                 "control_dt", control_dt, "the rk4 integrator is continuous; use 'sampled'"
             )
-    actuator = kw["actuator"] if kw["actuator"] is not None else OmegaLimit(omega_max)
-    sensor = kw["sensor"] if kw["sensor"] is not None else IdealSensor()
+    actuator = actuator if actuator is not None else OmegaLimit(omega_max)
+    sensor = sensor if sensor is not None else IdealSensor()
+    plant = plant if plant is not None else KinematicUnicycle()
     if integrator == "rk4" and not getattr(sensor, "stateless", False):
         raise ConfigError(
             "sensor", type(sensor).__name__, "a stateful sensor needs integrator = 'sampled'"
         )
-    rng = kw["rng"] if kw["rng"] is not None else np.random.default_rng(0)
-    law = kw["law"]
+    if integrator == "rk4" and not getattr(plant, "stateless_kinematic", False):
+        raise ConfigError(
+            "plant",
+            type(plant).__name__,
+            "a plant other than the kinematic unicycle needs "
+            "integrator = 'sampled' (it steps under a held command)",
+        )
+    rng = rng if rng is not None else np.random.default_rng(0)
     graph.warn_lost_guarantees(type(law).__name__)
-    config = run_description(graph, law, sensor, actuator, kw["config"])
-    config["sim"] = {
+    description = run_description(graph, law, sensor, actuator, config, plant=plant)
+    description["sim"] = {
         "v": v,
         "dt": dt,
         "t_final": n_steps * dt,
@@ -327,33 +255,55 @@ def make_problem(x0: Any, **kw: Any) -> Problem:
         "record_every": record_every,
     }
     return Problem(
-        x,
-        graph,
-        law,
-        v,
-        dt,
-        n_steps,
-        integrator,
-        control_every,
-        omega_max,
-        actuator,
-        sensor,
-        record_every,
-        rng,
-        bool(kw["progress"]),
-        config,
+        x0=x,
+        graph=graph,
+        law=law,
+        v=v,
+        dt=dt,
+        n_steps=n_steps,
+        integrator=integrator,
+        control_every=control_every,
+        omega_max=omega_max,
+        actuator=actuator,
+        sensor=sensor,
+        plant=plant,
+        record_every=record_every,
+        rng=rng,
+        progress=bool(progress),
+        config=description,
     )
 
 
+def _limit(field: str, value: Any) -> float:
+    """A limit ``> 0`` or ``inf`` (no limit), as float."""
+    try:
+        if float(value) == math.inf:
+            return math.inf
+    except (TypeError, ValueError):
+        pass
+    if isinstance(value, bool):
+        raise ConfigError(field, value, "must be > 0 rad/s (inf for no limit)")
+    try:
+        return require_positive(field, value)
+    except ConfigError:
+        raise ConfigError(field, value, "must be > 0 rad/s (inf for no limit)") from None
+
+
 def run_description(
-    graph: Graph, law: Law, sensor: Any, actuator: Any, user_config: dict[str, Any] | None
+    graph: Graph,
+    law: Law,
+    sensor: Any,
+    actuator: Any,
+    user_config: dict[str, Any] | None,
+    *,
+    plant: Any = None,
 ) -> dict[str, Any]:
     """The JSON-able record of what was run, embedded in every Trajectory.
 
-    ``graph``, ``law``, ``sensor``, ``actuation`` and ``sim`` are the resolved parameters; the
-    user's config (e.g. a :class:`~circform.config.RunConfig` as a dict) is kept whole under
-    ``user_config`` and its ``convergence``, ``analysis``, ``output`` and ``name`` entries are
-    copied to the top level, where the analysis reads them.
+    ``graph``, ``law``, ``sensor``, ``actuation``, ``plant`` and ``sim`` are the resolved
+    parameters; the user's config (e.g. a :class:`~circform.config.RunConfig` as a dict) is kept
+    whole under ``user_config`` and its ``convergence``, ``analysis``, ``output`` and ``name``
+    entries are copied to the top level, where the analysis reads them.
     """
     describe = getattr(sensor, "describe", None)
     config: dict[str, Any] = {
@@ -362,6 +312,7 @@ def run_description(
         "law": law.describe(),
         "sensor": describe() if describe else {"kind": type(sensor).__name__},
         "actuation": actuator.describe(),
+        "plant": (plant if plant is not None else KinematicUnicycle()).describe(),
     }
     if user_config:
         config["user_config"] = user_config
@@ -369,71 +320,3 @@ def run_description(
             if key in user_config:
                 config[key] = user_config[key]
     return config
-
-
-def run_numpy(p: Problem) -> Trajectory:
-    """The reference loop in plain NumPy."""
-    started = time.perf_counter()
-    x = p.x0.copy()
-    batch, n = x.shape[0], x.shape[1]
-    p.sensor.reset(x, p.graph, p.rng, with_range=p.law.needs_range)
-    record = p.record_steps()
-    t_out = record * p.dt
-    xs = np.empty((batch, len(record), n, 3))
-    omegas = np.empty((batch, len(record), n))
-    visible = np.zeros((batch, len(record), n), dtype=np.int32)
-    coincident = np.zeros(batch, dtype=np.int64)
-    status = "ok"
-    slot = 0
-    omega = np.zeros((batch, n))
-    speed = np.full((batch, n), p.v)
-    u_applied: np.ndarray | None = None
-    progress = Progress(p.n_steps, enabled=p.progress, label="simulate")
-
-    def command(t: float, state: np.ndarray, u_prev: np.ndarray | None):
-        meas = p.sensor.measure(t, state, u_prev)
-        if meas.coincident is not None:
-            np.add(coincident, meas.coincident, out=coincident)
-        v_act, om = p.actuator.apply(p.v, p.law(meas))
-        return v_act, om, meas.n_visible
-
-    def rhs(t: float, state: np.ndarray) -> np.ndarray:
-        v_act, om, _ = command(t, state, None)
-        return unicycle_rhs(state, om, v_act)
-
-    for k in range(p.n_steps + 1):
-        t = k * p.dt
-        if p.integrator == "sampled" and k % p.control_every == 0:
-            speed, omega, n_vis = command(t, x, u_applied)
-        elif p.integrator == "rk4" and k == record[slot]:
-            speed, omega, n_vis = command(t, x, None)
-        if k == record[slot]:
-            xs[:, slot] = x
-            omegas[:, slot] = omega
-            visible[:, slot] = n_vis
-            slot += 1
-        if k == p.n_steps:
-            break
-        if p.integrator == "rk4":
-            x = rk4_step(rhs, t, x, p.dt)
-            x[..., 2] = wrap(x[..., 2])
-        else:
-            x = arc_step(x, omega, speed, p.dt)
-            u_applied = np.stack([speed, omega], axis=-1)
-        if not np.all(np.isfinite(x)):
-            status = f"stopped: non-finite state at t = {t + p.dt:.6g} s"
-            break
-        progress.update(k + 1)
-    progress.close()
-    if slot < len(record):
-        xs, omegas, visible, t_out = xs[:, :slot], omegas[:, :slot], visible[:, :slot], t_out[:slot]
-    return Trajectory(
-        t=t_out,
-        x=xs,
-        omega=omegas,
-        n_visible=visible,
-        coincident_events=coincident,
-        config=p.config,
-        status=status,
-        wall_time_s=time.perf_counter() - started,
-    )

@@ -95,13 +95,12 @@ def classify_trajectory(
 ) -> list[dict[str, Any]]:
     """One outcome record per trial of a batched run of ``cfg`` (see the module docstring)."""
     graph = cfg.make_graph()
-    law = cfg.section("law")
-    v = cfg.section("robots")["v"]
-    conv = convergence(traj.t, traj.x, v=v, omega0=law["omega0"], criteria=cfg.criteria())
+    omega0 = cfg.make_law().omega0
+    conv = convergence(traj.t, traj.x, v=cfg.v, omega0=omega0, criteria=cfg.criteria())
     near = neighbor_min_distance(traj.x, graph.neighbor_table()).min(axis=-1)
     all_pairs = min_pairwise_distance(traj.x).min(axis=-1)
     final = traj.x[:, -1]
-    ringlike = graph.kind in ("ring", "directed_ring")
+    ringlike = graph.is_cycle
     out = []
     for b in range(traj.batch):
         d = ring_polygon(final[b, :, 2])[0] if ringlike else None

@@ -1,7 +1,7 @@
 """Robustness of the laws to robots as they are: bearing noise, delay, field of view, dropout.
 
 For a scenario (a run config, e.g. Fig. 8 or Fig. 9) the study replaces ``[sensing]`` by the
-direct bearing sensor (:class:`circform.sensors.BearingSensor`) and varies one impairment at a
+direct bearing sensor (:class:`circform.sensing.BearingSensor`) and varies one impairment at a
 time from the ideal sensor (no noise, no delay, 360 degrees, no dropout), running ``seeds``
 trials per point as one batched simulation. The trials of every point start from the same seeded
 initial poses (common random numbers), so the points differ by the impairment only.
@@ -105,8 +105,8 @@ def run_point(
     point = point_config(cfg, sensing, seeds)
     criteria = criteria or point.criteria()
     traj = run_config(point)
-    robots, law = point.data["robots"], point.data["law"]
-    conv = convergence(traj.t, traj.x, v=robots["v"], omega0=law["omega0"], criteria=criteria)
+    omega0 = point.make_law().omega0
+    conv = convergence(traj.t, traj.x, v=point.v, omega0=omega0, criteria=criteria)
     circular, radius = circular_convergence(traj.t, traj.x, criteria)
     times = conv["convergence_time_s"][conv["converged"]]
     tail = traj.t >= traj.t[-1] - TAIL_FRACTION * (traj.t[-1] - traj.t[0])

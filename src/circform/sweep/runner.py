@@ -8,9 +8,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from circform.analysis.roa import outcome_label as roa_label
-from circform.analysis.roa import wilson_interval
 from circform.progress import Progress
+from circform.studies.roa import outcome_label as roa_label
+from circform.studies.roa import wilson_interval
 from circform.sweep.executors import make_executor
 from circform.sweep.spec import SweepSpec
 from circform.sweep.table import claim_folder, consolidate, done_chunks, read_table, write_part

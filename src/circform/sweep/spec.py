@@ -10,7 +10,7 @@ A sweep TOML::
     seed = 1                          # sweep seed: every trial seed derives from it
     trials = 20                       # trials per point
     chunk = 10                        # trials per task (one batched simulate call)
-    collision_distance_m = 0.001      # see circform.analysis.roa
+    collision_distance_m = 0.001      # see circform.studies.roa
 
     [sweep.grid]                      # cartesian product, in this order
     "robots.n" = [3, 4, 5]
@@ -24,7 +24,7 @@ A sweep TOML::
 
 A point's *coordinates* are its grid indices (one per grid axis, in order) and its random sample
 index; a trial's coordinates are the point's plus the trial index. The trial seed is
-``SeedSequence(entropy=seed, spawn_key=coordinates)`` (:func:`circform.analysis.roa.trial_seed`),
+``SeedSequence(entropy=seed, spawn_key=coordinates)`` (:func:`circform.studies.roa.trial_seed`),
 never the execution order, so any executor gives the same table.
 """
 
@@ -40,9 +40,9 @@ from typing import Any
 
 import numpy as np
 
-from circform.analysis.roa import COLLISION_DISTANCE_M
 from circform.config import RunConfig
 from circform.errors import ConfigError
+from circform.studies.roa import COLLISION_DISTANCE_M
 
 SWEEP_KEYS = ("name", "seed", "trials", "chunk", "collision_distance_m", "grid", "random")
 RANDOM_SPAWN_KEY = 2**32 - 1

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from circform.analysis.roa import run_trials, trial_seed
+from circform.studies.roa import run_trials, trial_seed
 from circform.sweep.spec import Point, SweepSpec
 
 CONFIG_COLUMNS: dict[str, str] = {

@@ -1,0 +1,145 @@
+"""The simulation: one front door, :func:`simulate`, over a validated :class:`Problem`.
+
+| module | holds |
+|---|---|
+| :mod:`~circform.sim.problem` | :class:`Problem`, :func:`make_problem`, initial states |
+| :mod:`~circform.sim.reference` | :func:`run_numpy`, the reference loop (any plant) |
+
+Backends are registered in :data:`BACKENDS` by ``"module:attr"`` and imported on first use:
+``"numpy"`` is the reference; ``"numba"`` (:mod:`circform.fast`) is the compiled path for the
+kinematic plant and must agree with the reference to 1e-12. A backend is
+``run(problem) -> Trajectory | None`` (None: it does not handle this problem); ``meta``
+``auto=True`` makes ``backend="auto"`` try it before the reference.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from circform.dynamics import Actuator
+from circform.errors import ConfigError
+from circform.graphs import Graph
+from circform.laws import Law
+from circform.plants import Plant
+from circform.registry import Registry
+from circform.sensing import Sensor
+from circform.sim.problem import (
+    INTEGRATORS,
+    Problem,
+    check_states,
+    make_problem,
+    random_initial_states,
+    run_description,
+)
+from circform.sim.reference import run_numpy
+from circform.trajectory import Trajectory
+
+BACKENDS = Registry("sim.backend")
+"""Simulation backends by name: ``run(problem) -> Trajectory | None``."""
+BACKENDS.register("numpy", "circform.sim.reference:run_numpy")
+BACKENDS.register("numba", "circform.fast:run", auto=True)
+
+
+def simulate(
+    x0: Any,
+    *,
+    graph: Graph,
+    law: Law,
+    v: float,
+    dt: float,
+    t_final: float,
+    integrator: str = "rk4",
+    control_dt: float | None = None,
+    omega_max: float = math.inf,
+    actuator: Actuator | None = None,
+    sensor: Sensor | None = None,
+    plant: Plant | None = None,
+    record_every: int = 1,
+    rng: np.random.Generator | None = None,
+    backend: str = "auto",
+    progress: bool = False,
+    config: dict[str, Any] | None = None,
+) -> Trajectory:
+    """Simulate ``B`` independent trials of ``N`` unicycles under a bearing law.
+
+    Args:
+        x0: ``(B, N, 3)`` (or ``(N, 3)``) initial states ``[px, py, theta]``.
+        graph: who sees whom.
+        law: the control law (:class:`~circform.laws.BearingOnlyLaw`, ...).
+        v: constant forward speed, m/s.
+        dt: integration step, s.
+        t_final: duration, s (rounded up to a whole number of steps).
+        integrator: ``"rk4"`` (continuous loop) or ``"sampled"`` (ZOH + plant steps).
+        control_dt: control period for ``"sampled"`` (a multiple of ``dt``; default ``dt``).
+        omega_max: actuator limit ``|omega| <= omega_max``, rad/s (for the default actuator).
+        actuator: maps commanded ``(v, omega)`` to executed ones (default
+            :class:`~circform.dynamics.OmegaLimit` of ``omega_max``; a differential drive may
+            lower ``v`` per robot).
+        sensor: sensing model (default :class:`~circform.sensing.IdealSensor`).
+        plant: what moves the robots (default the kinematic unicycle,
+            :class:`~circform.plants.KinematicUnicycle`); any other plant needs ``"sampled"``
+            and runs on the reference path.
+        record_every: keep every ``record_every``-th step (and the last).
+        rng: generator for stochastic sensors and plants (default ``default_rng(0)``).
+        backend: ``"auto"`` (the compiled path when it handles the problem, else the
+            reference), ``"numpy"`` (reference) or a name registered in :data:`BACKENDS`.
+        progress: print progress to stderr.
+        config: JSON-able description stored in the trajectory.
+
+    Returns:
+        A :class:`~circform.trajectory.Trajectory`.
+    """
+    problem = make_problem(
+        x0,
+        graph=graph,
+        law=law,
+        v=v,
+        dt=dt,
+        t_final=t_final,
+        integrator=integrator,
+        control_dt=control_dt,
+        omega_max=omega_max,
+        actuator=actuator,
+        sensor=sensor,
+        plant=plant,
+        record_every=record_every,
+        rng=rng,
+        progress=progress,
+        config=config,
+    )
+    return run_problem(problem, backend=backend)
+
+
+def run_problem(problem: Problem, *, backend: str = "auto") -> Trajectory:
+    """Run a validated :class:`Problem` on ``backend`` (see :func:`simulate`)."""
+    if backend == "auto":
+        for name in BACKENDS:
+            if BACKENDS.meta(name).get("auto"):
+                result = BACKENDS.resolve(name)(problem)
+                if result is not None:
+                    return result
+        return run_numpy(problem)
+    if backend not in BACKENDS:
+        allowed = ", ".join(["auto", *BACKENDS.names()])
+        raise ConfigError("backend", backend, f"allowed: {allowed}")
+    result = BACKENDS.resolve(backend)(problem)
+    if result is None:
+        raise ConfigError("backend", backend, "this backend cannot run this configuration")
+    return result
+
+
+__all__ = [
+    "BACKENDS",
+    "INTEGRATORS",
+    "Problem",
+    "check_states",
+    "make_problem",
+    "random_initial_states",
+    "run_description",
+    "run_numpy",
+    "run_problem",
+    "simulate",
+]

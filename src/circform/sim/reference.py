@@ -1,0 +1,124 @@
+"""The reference loop in plain NumPy: sensor -> law -> actuator -> plant, recorded.
+
+Every model of a :class:`~circform.sim.problem.Problem` runs here, with any plant. Two
+integrators:
+
+- ``"rk4"``: the continuous-time closed loop ``x' = F(x, sat(law(sense(x))))`` by classical RK4
+  with step ``dt``; the law is evaluated at every stage. This is the system of the theorems; it
+  needs the kinematic unicycle (whose vector field is eq. 15).
+- ``"sampled"``: sampled-data control as a robot runs it. Every ``control_dt`` seconds the robot
+  measures, computes ``omega`` and holds it (zero-order hold); the plant steps under the held
+  command for each ``dt`` (the kinematic unicycle drives the exact arc,
+  :func:`circform.dynamics.arc_step`). The sensor is handed the plant's odometry, averaged over
+  the steps since the last control update.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from circform.angles import wrap
+from circform.dynamics import rk4_step, unicycle_rhs
+from circform.plants import CONTACT_DTYPE, no_contacts
+from circform.progress import Progress
+from circform.sim.problem import Problem
+from circform.trajectory import Trajectory
+
+
+def run_numpy(p: Problem) -> Trajectory:
+    """Run ``p`` on the reference path; returns the :class:`~circform.trajectory.Trajectory`."""
+    started = time.perf_counter()
+    x = p.x0.copy()
+    batch, n = x.shape[0], x.shape[1]
+    p.sensor.reset(x, p.graph, p.rng, with_range=p.law.needs_range)
+    sampled = p.integrator == "sampled"
+    if sampled:
+        p.plant.reset(x, rng=p.rng)
+    record = p.record_steps()
+    t_out = record * p.dt
+    xs = np.empty((batch, len(record), n, 3))
+    omegas = np.empty((batch, len(record), n))
+    speeds = np.empty((batch, len(record), n))
+    visible = np.zeros((batch, len(record), n), dtype=np.int32)
+    coincident = np.zeros(batch, dtype=np.int64)
+    contacts: list[np.ndarray] = []
+    status = "ok"
+    slot = 0
+    omega = np.zeros((batch, n))
+    speed = np.full((batch, n), p.v)
+    odometry: np.ndarray | None = None
+    odometry_sum: np.ndarray | None = None
+    odometry_steps = 0
+    progress = Progress(p.n_steps, enabled=p.progress, label="simulate")
+
+    def command(t: float, state: np.ndarray, u_prev: np.ndarray | None):
+        meas = p.sensor.measure(t, state, u_prev)
+        if meas.coincident is not None:
+            np.add(coincident, meas.coincident, out=coincident)
+        v_act, om = p.actuator.apply(p.v, p.law(meas))
+        return v_act, om, meas.n_visible
+
+    def rhs(t: float, state: np.ndarray) -> np.ndarray:
+        v_act, om, _ = command(t, state, None)
+        return unicycle_rhs(state, om, v_act)
+
+    for k in range(p.n_steps + 1):
+        t = k * p.dt
+        if sampled and k % p.control_every == 0:
+            if odometry_steps > 1 and not p.plant.stateless_kinematic:
+                odometry = odometry_sum / odometry_steps  # (a kinematic one's is the command)
+            speed, omega, n_vis = command(t, x, odometry)
+            odometry_sum, odometry_steps = None, 0
+        elif not sampled and k == record[slot]:
+            speed, omega, n_vis = command(t, x, None)
+        if k == record[slot]:
+            xs[:, slot] = x
+            omegas[:, slot] = omega
+            speeds[:, slot] = speed
+            visible[:, slot] = n_vis
+            slot += 1
+        if k == p.n_steps:
+            break
+        if sampled:
+            step = p.plant.step(np.stack([speed, omega], axis=-1), p.dt)
+            x = step.x
+            odometry = step.odometry
+            if not p.plant.stateless_kinematic:
+                odometry_sum = odometry if odometry_sum is None else odometry_sum + odometry
+            odometry_steps += 1
+            if step.contacts is not None and len(step.contacts):
+                contacts.append(_stamp(step.contacts, t + p.dt))
+        else:
+            x = rk4_step(rhs, t, x, p.dt)
+            x[..., 2] = wrap(x[..., 2])
+        if not np.all(np.isfinite(x)):
+            status = f"stopped: non-finite state at t = {t + p.dt:.6g} s"
+            break
+        progress.update(k + 1)
+    progress.close()
+    if slot < len(record):
+        xs, omegas, speeds = xs[:, :slot], omegas[:, :slot], speeds[:, :slot]
+        visible, t_out = visible[:, :slot], t_out[:slot]
+    return Trajectory(
+        t=t_out,
+        x=xs,
+        omega=omegas,
+        n_visible=visible,
+        coincident_events=coincident,
+        config=p.config,
+        status=status,
+        wall_time_s=time.perf_counter() - started,
+        speed=speeds,
+        contacts=np.concatenate(contacts) if contacts else no_contacts(),
+    )
+
+
+def _stamp(rows: np.ndarray, t: float) -> np.ndarray:
+    """Plant contact rows with the time ``t`` their step ended."""
+    out = np.empty(len(rows), dtype=CONTACT_DTYPE)
+    out["t"] = t
+    for name in ("trial", "i", "j", "impulse"):
+        out[name] = rows[name]
+    return out
