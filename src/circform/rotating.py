@@ -109,7 +109,8 @@ def simulate_rotating_frame(
     if backend in ("auto", "numba"):
         from circform.fast.rotating import run_rotating
 
-        return run_rotating(psi, graph, kappa, dt, n_steps, rec)
+        t, psis, us = run_rotating(psi, graph, kappa, dt, n_steps, rec)
+        return PhaseRun(t, psis, us)
     if backend != "numpy":
         raise ConfigError("backend", backend, "allowed: auto, numba, numpy")
     psis = np.empty((psi.shape[0], len(rec), graph.n))

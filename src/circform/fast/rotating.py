@@ -86,9 +86,7 @@ def _run_many(psi0, graph, kappa, dt, n_steps, rec, psis, us) -> None:
 
 
 def run_rotating(psi: np.ndarray, graph: Graph, kappa: float, dt: float, n_steps: int, rec):
-    """Run ``(B, N)`` phases; returns a :class:`circform.rotating.PhaseRun`."""
-    from circform.rotating import PhaseRun
-
+    """Run ``(B, N)`` phases; returns ``(t, psi, u)`` of a :class:`circform.rotating.PhaseRun`."""
     ensure_fresh_cache()
     packed, _ = graph_arrays(graph)
     rec = np.asarray(rec, dtype=np.int64)
@@ -97,4 +95,4 @@ def run_rotating(psi: np.ndarray, graph: Graph, kappa: float, dt: float, n_steps
     _run_many(
         np.ascontiguousarray(psi), packed, float(kappa), float(dt), int(n_steps), rec, psis, us
     )
-    return PhaseRun(rec * dt, psis, us)
+    return rec * dt, psis, us

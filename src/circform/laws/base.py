@@ -16,6 +16,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from circform.errors import ConfigError, require_finite
+from circform.laws.registry import LAWS
+from circform.registry import build_from_signature
 from circform.sensing.base import Measurements
 
 
@@ -36,9 +38,6 @@ class Law(Protocol):
 
 def law_from_signature(cls: Any, params: dict[str, Any]) -> Any:
     """A law built from its ``[law]`` section by its constructor's keyword arguments."""
-    from circform.laws import LAWS
-    from circform.registry import build_from_signature
-
     return build_from_signature(cls, params, section="law", kind=LAWS.name_of(cls))
 
 

@@ -39,7 +39,9 @@ PARAMETERS = {
     "stale_timeout": ("float", 0.5),
     "stats_period": ("float", 1.0),
 }
-"""name -> (kind, default). ``law`` is ``bearing_only`` (17) or ``bearing_avoidance`` (21);
+"""name -> (kind, default). ``law`` is a kind of :data:`circform.laws.LAWS` (``bearing_only``
+(17), ``bearing_avoidance`` (21)) or a ``"package.module:Class"``, given the parameters among
+``omega0, kappa, kappa_s, d0`` its constructor takes;
 ``control_rate`` in Hz, ``stale_timeout`` and ``stats_period`` in seconds of the node's clock."""
 
 

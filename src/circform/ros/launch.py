@@ -397,6 +397,7 @@ def write_summary(cfg, opts, record, out: Path, reason: str, wall_s: float, chil
             f"see the logs in {out / 'logs'}"
         )
     kwargs = cfg.simulate_kwargs()
+    kwargs.pop("backend")  # a backend runs a problem; making one takes none
     problem = make_problem(x[0][None], **kwargs, progress=False)
     config = dict(problem.config)
     params = node_parameters(cfg, opts)

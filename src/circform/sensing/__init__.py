@@ -2,8 +2,9 @@
 
 | module | holds |
 |---|---|
-| :mod:`~circform.sensing.base` | :class:`Measurements`, :class:`Sensor`, the base class |
-|  | :class:`SlotSensor`, eq. (16) |
+| :mod:`~circform.sensing.base` | :class:`Measurements`, the :class:`Sensor` protocol, eq. (16) |
+| :mod:`~circform.sensing.slot` | :class:`SlotSensor`, the one base class of the models |
+| :mod:`~circform.sensing.registry` | :data:`SENSORS`, the registry of models |
 | :mod:`~circform.sensing.ideal` | :class:`IdealSensor` (the paper's Sections III-IV) |
 | :mod:`~circform.sensing.bearing` | :class:`BearingSensor`: noise, field of view, range, dropout |
 | :mod:`~circform.sensing.tracking` | :class:`TrackingSensor`: tracker, odometry, EKF (Sec. V) |
@@ -13,29 +14,24 @@
 
 Config: ``[sensing] kind = NAME`` with ``NAME`` registered in :data:`SENSORS` (or a
 ``"package.module:Class"`` of your own); the section's other keys are the model's constructor
-arguments, and every kind takes ``delay_s``. A new sensor is one module and one line here.
+arguments, and every kind takes ``delay_s``. A new sensor is one module and one line in
+:mod:`~circform.sensing.registry`.
 Stateful or noisy models are valid only with ``integrator = "sampled"``.
 """
 
-from circform.registry import Registry
 from circform.sensing.base import (
     COINCIDENT_DISTANCE,
     Measurements,
     Sensor,
-    SlotSensor,
     bearings_from_positions,
     relative_geometry,
 )
 from circform.sensing.bearing import BearingSensor
 from circform.sensing.delay import DelayedSensor
 from circform.sensing.ideal import IdealSensor, ideal_measurements
+from circform.sensing.registry import SENSORS
+from circform.sensing.slot import SlotSensor
 from circform.sensing.tracking import TrackingSensor
-
-SENSORS = Registry("sensing", default="ideal")
-"""Sensing models by ``[sensing] kind``."""
-SENSORS.register("ideal", "circform.sensing.ideal:IdealSensor")
-SENSORS.register("bearing", "circform.sensing.bearing:BearingSensor")
-SENSORS.register("tracking", "circform.sensing.tracking:TrackingSensor")
 
 __all__ = [
     "COINCIDENT_DISTANCE",

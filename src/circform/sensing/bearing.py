@@ -21,7 +21,8 @@ import numpy as np
 
 from circform.angles import wrap
 from circform.errors import require_positive
-from circform.sensing.base import Measurements, SlotSensor, relative_geometry
+from circform.sensing.base import Measurements, relative_geometry
+from circform.sensing.slot import SlotSensor
 from circform.sensing.visibility import (
     FULL_CIRCLE_DEG,
     check_fov_deg,

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from circform.graphs import Graph
-from circform.sensing.base import Measurements, SlotSensor, relative_geometry
+from circform.sensing.base import Measurements, relative_geometry
+from circform.sensing.slot import SlotSensor
 
 
 class IdealSensor(SlotSensor):

@@ -29,7 +29,8 @@ import numpy as np
 from circform.angles import wrap
 from circform.errors import ConfigError, require_positive
 from circform.sensing import ekf
-from circform.sensing.base import Measurements, SlotSensor, relative_geometry
+from circform.sensing.base import Measurements, relative_geometry
+from circform.sensing.slot import SlotSensor
 
 SCARAB_WHEEL_BASE_M = 0.21
 """The Scarab's wheel base (Section V), the default of the odometry model."""

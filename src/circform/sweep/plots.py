@@ -51,7 +51,7 @@ def outcome_bars(
 
 def plot_sweep(table: Any, spec: Any, out_dir: str | Path) -> list[Path]:
     """One PNG per swept field of a sweep table: outcome shares at each value of the field."""
-    from circform.sweep.runner import outcome_label
+    from circform.sweep.trials import outcome_label
 
     out_dir = Path(out_dir)
     labels = [outcome_label(r) for r in table.to_dict("records")]

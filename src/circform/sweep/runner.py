@@ -9,12 +9,11 @@ from pathlib import Path
 from typing import Any
 
 from circform.progress import Progress
-from circform.studies.roa import outcome_label as roa_label
 from circform.studies.roa import wilson_interval
 from circform.sweep.executors import make_executor
 from circform.sweep.spec import SweepSpec
 from circform.sweep.table import claim_folder, consolidate, done_chunks, read_table, write_part
-from circform.sweep.trials import column_types, run_chunk
+from circform.sweep.trials import column_types, outcome_label, run_chunk
 
 
 @dataclass(frozen=True)
@@ -28,12 +27,6 @@ class SweepResult:
     resumed_trials: int
     wall_time_s: float
     summary: dict[str, Any]
-
-
-def outcome_label(row: dict[str, Any]) -> str:
-    """``{n/d}`` for a converged ring polygon, else ``polygon``, ``not_converged``, ...."""
-    n = row["robots.n"]
-    return roa_label(row, n if n is None or n == n else None)
 
 
 def summarize_table(table: Any, spec: SweepSpec) -> dict[str, Any]:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from circform.studies.roa import outcome_label as roa_label
 from circform.studies.roa import run_trials, trial_seed
 from circform.sweep.spec import Point, SweepSpec
 
@@ -138,3 +139,9 @@ def run_chunk(spec_dict: dict[str, Any], point_index: int, start: int, stop: int
         row.update({name: result.get(name) for name in RESULT_COLUMNS})
         rows.append({name: _coerce(row.get(name), kind) for name, kind in types.items()})
     return rows
+
+
+def outcome_label(row: dict[str, Any]) -> str:
+    """``{n/d}`` for a converged ring polygon, else ``polygon``, ``not_converged``, ...."""
+    n = row["robots.n"]
+    return roa_label(row, n if n is None or n == n else None)
