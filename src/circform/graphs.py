@@ -11,6 +11,7 @@ memory and a complete graph of ten thousand builds no ``N x N`` array unless one
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -314,31 +315,16 @@ def _n_of(ctx: Any) -> int:
     return n
 
 
-class CompleteGraph:
-    """``[graph] kind = "complete"``: every robot sees every other (no keys)."""
+@dataclass(frozen=True)
+class CountedGraph:
+    """A graph kind that the robot count alone determines (its section takes no keys)."""
 
-    @staticmethod
-    def from_config(params: dict[str, Any], ctx: Any) -> Graph:
-        take_params(params, "graph", "complete", ())
-        return complete(_n_of(ctx))
+    kind: str
+    build: Callable[[int], Graph]
 
-
-class RingGraph:
-    """``[graph] kind = "ring"``: robot ``i`` sees ``i - 1`` and ``i + 1`` (no keys)."""
-
-    @staticmethod
-    def from_config(params: dict[str, Any], ctx: Any) -> Graph:
-        take_params(params, "graph", "ring", ())
-        return ring(_n_of(ctx))
-
-
-class DirectedRingGraph:
-    """``[graph] kind = "directed_ring"``: robot ``i`` sees ``i + 1`` only (no keys)."""
-
-    @staticmethod
-    def from_config(params: dict[str, Any], ctx: Any) -> Graph:
-        take_params(params, "graph", "directed_ring", ())
-        return directed_ring(_n_of(ctx))
+    def from_config(self, params: dict[str, Any], ctx: Any) -> Graph:
+        take_params(params, "graph", self.kind, ())
+        return self.build(_n_of(ctx))
 
 
 class EdgeListGraph:
@@ -356,9 +342,9 @@ class EdgeListGraph:
 GRAPHS = Registry("graph", default="complete")
 """Graph kinds by ``[graph] kind``: each builds a :class:`Graph` by ``from_config(params, ctx)``
 (``ctx.n`` robots). A new kind is one class (or function with a ``from_config``) and one line."""
-GRAPHS.register("complete", CompleteGraph)
-GRAPHS.register("ring", RingGraph)
-GRAPHS.register("directed_ring", DirectedRingGraph)
+GRAPHS.register("complete", CountedGraph("complete", complete))
+GRAPHS.register("ring", CountedGraph("ring", ring))
+GRAPHS.register("directed_ring", CountedGraph("directed_ring", directed_ring))
 GRAPHS.register("edges", EdgeListGraph, required=("edges",))
 
 
