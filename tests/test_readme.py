@@ -5,7 +5,7 @@ import re
 from .conftest import ROOT
 
 
-def test_readme_quickstart_runs(tmp_path, monkeypatch):
+def test_readme_quickstart_runs(tmp_path, monkeypatch, capsys):
     text = (ROOT / "README.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
     assert blocks, "README has no python block"
@@ -15,3 +15,7 @@ def test_readme_quickstart_runs(tmp_path, monkeypatch):
     summary = namespace["traj"].summary()
     assert summary["n"] == 5 and summary["converged"] in (True, False)
     assert (tmp_path / "run.npz").exists()
+    printed = capsys.readouterr().out
+    assert "'converged'" in printed and "'convergence_time_s'" in printed  # the summary, printed
+    assert (tmp_path / "paths.png").stat().st_size > 10_000  # the figure, saved
+    assert len(namespace["fig"].axes) == 4

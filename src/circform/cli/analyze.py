@@ -186,7 +186,7 @@ def handle_roa(args: argparse.Namespace) -> int:
     }
     if args.out is not None:
         from circform.io import write_json
-        from circform.sweep.plots import outcome_bars
+        from circform.viz.outcomes import outcome_bars
 
         write_json(args.out / "roa.json", result)
         shares, errors = _roa_shares(rows)

@@ -14,6 +14,7 @@ from collections.abc import Sequence
 
 from circform import __version__
 from circform.errors import CircformError
+from circform.viz.backend import headless_backend
 
 SUBCOMMANDS = ["run", "paper", "analyze", "sweep", "robustness", "ros"]
 
@@ -44,6 +45,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if getattr(args, "func", None) is None:
         parser.print_help()
         return 2
+    headless_backend()  # Agg when no display is set and MPLBACKEND chose none
     try:
         return int(args.func(args) or 0)
     except (CircformError, ValueError) as exc:

@@ -116,9 +116,8 @@ def fig7_row(no_avoid, avoid, out: Path, *, plots: bool) -> dict:
     e_plain = viz.energy_series(no_avoid, d0=d0)
     e_avoid = viz.energy_series(avoid, d0=d0)
     if plots:
-        fig = viz.plot_energy(no_avoid, d0=d0, label="law (17), no avoidance")
-        viz.plot_energy(avoid, d0=d0, ax=fig.axes[0], label="law (21), with avoidance")
-        viz.save(fig, out / "fig7_energy.png")
+        runs = {"law (17), no avoidance": no_avoid, "law (21), with avoidance": avoid}
+        viz.save(viz.plot_energy_panels(runs, d0=d0), out / "fig7_energy.png")
     same_start = bool(np.array_equal(no_avoid.x[:, 0], avoid.x[:, 0]))
     return {
         "experiment": "fig7",

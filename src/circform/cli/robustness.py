@@ -187,9 +187,6 @@ def _close(fig: Any) -> None:
 
 def plot_rows(rows: list[dict[str, Any]], *, title: str):
     """One panel per impairment: success rates (left axis) and median time (right axis)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     axes_names = list(dict.fromkeys(r["axis"] for r in rows))
