@@ -58,13 +58,28 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_config_arguments(p)
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument(
+        "--animate",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="also render the run as a video (.mp4, .webm or .gif; see `circform animate`)",
+    )
     p.set_defaults(func=handle)
 
 
 def handle(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
+    if args.animate is not None:
+        from circform.viz.animation import check_output
+
+        check_output(args.animate)  # before simulating
     traj = run_config(cfg, progress=not args.quiet and sys.stderr.isatty())
     summary = write_run_outputs(traj, args.out, plots=not args.no_plots)
+    if args.animate is not None:
+        from circform.viz.animation import animate
+
+        animate(traj, args.animate, progress=not args.quiet and sys.stderr.isatty())
     t_conv = summary["convergence_time_s"]
     print(
         f"{args.config}: converged={summary['converged']} "
