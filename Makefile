@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 EXTRAS ?= test,sweep,ros,video
 STAMP := $(VENV)/.installed-$(EXTRAS)
 
-.PHONY: run test lint format bench clean
+.PHONY: run test lint format bench clean browser
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -24,8 +24,15 @@ $(STAMP): pyproject.toml | $(BIN)/python
 run: $(VENV)/.installed-base
 	$(BIN)/circform paper --out out/paper
 
-test: $(STAMP)
+test: $(STAMP) browser
 	$(BIN)/python -m pytest -m "not benchmark" -q
+
+# Headless Chromium for the HTML report's browser test (Debian's package; needs root and apt).
+browser:
+	@command -v chromium >/dev/null 2>&1 || command -v chromium-headless-shell >/dev/null 2>&1 || \
+	  (export DEBIAN_FRONTEND=noninteractive; apt-get install -y -qq chromium >/dev/null 2>&1 || \
+	   (apt-get update -qq >/dev/null 2>&1 && apt-get install -y -qq chromium >/dev/null 2>&1)) || \
+	  echo "make: no headless Chromium could be installed; the report's browser tests will skip"
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests bench

@@ -16,7 +16,7 @@ from circform import __version__
 from circform.errors import CircformError
 from circform.viz.backend import headless_backend
 
-SUBCOMMANDS = ["run", "paper", "analyze", "sweep", "robustness", "ros", "animate"]
+SUBCOMMANDS = ["run", "paper", "analyze", "sweep", "robustness", "ros", "animate", "report"]
 
 
 class CLIError(CircformError):
