@@ -153,6 +153,11 @@ def test_paper_command_prints_table(tmp_path, capsys):
     rows = json.loads((tmp_path / "table.json").read_text())
     assert [r["experiment"] for r in rows] == ["fig6", "fig8", "fig9", "fig7"]
     assert all(r["converged"] for r in rows[:3])
-    assert rows[3]["same_initial_poses"] and rows[3]["potential_energy_monotone"]
+    assert rows[3]["same_initial_poses"]
+    # Fig. 7(b)'s claim as measured: the energy of (21) rises, and the table says by how much
+    rise = rows[1]["potential_energy_rise"]
+    assert rows[1]["potential_energy_monotone"] is rise["monotone"] is False
+    assert rows[3]["potential_energy_rise"] == rise
+    assert "does NOT hold" in out and f"{100 * rise['rise_fraction']:.1f}%" in out
     assert rows[3]["peak_energy_no_avoidance"] > rows[3]["peak_energy_avoidance"]
     assert ROOT.exists()

@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 from circform import viz
+from circform.analysis.energy import energy_rise
 from circform.analysis.metrics import min_pairwise_distance
-from circform.analysis.summary import SUMMARY_KEYS, energy_monotone
+from circform.analysis.summary import SUMMARY_KEYS
 from circform.config import RunConfig, run_config
 from circform.sim import random_initial_states, simulate
 
@@ -29,17 +30,20 @@ def test_paper_runs_converge(runs):
 
 
 def test_avoidance_on_the_same_poses(runs):
-    """Fig. 7/8: from the same poses, law (21) keeps robots further apart than (17), and its
-    potential energy does not rise after the transient (the monotone check's tolerance is
-    documented in circform.analysis.summary)."""
+    """Fig. 7/8: from the same poses, law (21) keeps robots further apart than (17) and its
+    energy peaks far lower; the summary's energy rise is the measured one of Fig. 7(b)'s curve."""
     plain, avoid = runs["fig6"], runs["fig8"]
     np.testing.assert_array_equal(plain.x[:, 0], avoid.x[:, 0])
     assert avoid.summary()["min_pairwise_distance_m"] > plain.summary()["min_pairwise_distance_m"]
     d0 = avoid.config["law"]["d0"]
     e_avoid = viz.energy_series(avoid, d0=d0)
     e_plain = viz.energy_series(plain, d0=d0)
-    assert energy_monotone(e_avoid, avoid.t)
     assert e_avoid.max() < e_plain.max()
+    rise = energy_rise(e_avoid, avoid.t)
+    assert avoid.summary()["potential_energy_rise"] == rise.as_dict()
+    assert avoid.summary()["potential_energy_monotone"] is rise.monotone
+    # the energy of (21) rises after its peak too, not only in the first seconds (see README)
+    assert rise.after_peak_rise > 0 and rise.t_peak_s < rise.after_peak_t_from_s
 
 
 def test_avoidance_keeps_distance_over_many_poses():

@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from circform.analysis.energy import energy_rise
 from circform.analysis.metrics import (
     ConvergenceCriteria,
     convergence,
@@ -26,17 +27,10 @@ SUMMARY_KEYS = (
     "min_pairwise_distance_m",
     "final_polygon_d",
     "potential_energy_monotone",
+    "potential_energy_rise",
     "steps",
     "wall_time_s",
 )
-
-ENERGY_TRANSIENT_FRACTION = 0.2
-"""The first fifth of a run is the transient the monotone-energy check ignores."""
-
-ENERGY_INCREASE_TOL = 0.01
-"""Largest rise of the potential energy between samples, relative to its range over the run,
-that still counts as 'monotone'. Under (21) the approach to the formation is oscillatory, so the
-energy wobbles by a fraction of a percent around a decreasing envelope (see README)."""
 
 
 def graph_of(traj: Any) -> Graph:
@@ -63,17 +57,6 @@ def energy_d0(traj: Any, graph: Graph) -> float:
     return balanced_d0(graph, traj.config["sim"]["v"] / abs(law["omega0"]))
 
 
-def energy_monotone(energy: np.ndarray, t: np.ndarray) -> bool:
-    """Whether ``energy`` ``(T,)`` never rises by more than ``ENERGY_INCREASE_TOL`` of its range
-    between two samples after the transient (the first ``ENERGY_TRANSIENT_FRACTION`` of the run)."""
-    start = np.searchsorted(t, t[0] + ENERGY_TRANSIENT_FRACTION * (t[-1] - t[0]))
-    tail = energy[start:]
-    if len(tail) < 2:
-        return True
-    scale = max(float(np.ptp(energy)), 1e-12)
-    return bool(np.max(np.diff(tail)) <= ENERGY_INCREASE_TOL * scale)
-
-
 def summarize(
     traj: Any, *, trial: int = 0, criteria: ConvergenceCriteria | None = None
 ) -> dict[str, Any]:
@@ -95,10 +78,9 @@ def summarize_all(traj: Any, *, criteria: ConvergenceCriteria | None = None) -> 
         polygon_d = None
         if graph.kind in ("ring", "directed_ring") and conv["converged"][b]:
             polygon_d, _ = ring_polygon(final[b, :, 2])
-        monotone = None
+        rise = None
         if law["kind"] == "bearing_avoidance":
-            energy = potential_energy(traj.x[b], graph, d0)
-            monotone = energy_monotone(energy, traj.t)
+            rise = energy_rise(potential_energy(traj.x[b], graph, d0), traj.t)
         t_conv = conv["convergence_time_s"][b]
         out.append(
             {
@@ -110,7 +92,8 @@ def summarize_all(traj: Any, *, criteria: ConvergenceCriteria | None = None) -> 
                 "final_center_spread_m": float(conv["center_spread_m"][b, -1]),
                 "min_pairwise_distance_m": float(min_pairwise_distance(traj.x[b]).min()),
                 "final_polygon_d": polygon_d,
-                "potential_energy_monotone": monotone,
+                "potential_energy_monotone": None if rise is None else rise.monotone,
+                "potential_energy_rise": None if rise is None else rise.as_dict(),
                 "steps": int(round(traj.t[-1] / traj.config["sim"]["dt"])),
                 "wall_time_s": float(traj.wall_time_s),
             }

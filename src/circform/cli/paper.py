@@ -12,6 +12,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from circform.analysis.energy import EnergyRise, energy_rise
 from circform.cli.main import CLIError
 from circform.config import RunConfig, run_config
 from circform.io import write_json, write_run_outputs
@@ -52,6 +53,7 @@ def _row(name: str, cfg: RunConfig, summary: dict) -> dict:
         "final_polygon_d": summary["final_polygon_d"],
         "min_pairwise_distance_m": summary["min_pairwise_distance_m"],
         "potential_energy_monotone": summary["potential_energy_monotone"],
+        "potential_energy_rise": summary["potential_energy_rise"],
     }
 
 
@@ -61,10 +63,36 @@ def _fmt(value: object, spec: str = "") -> str:
     return format(value, spec) if spec else str(value)
 
 
+def _rise_cell(row: dict) -> str:
+    """The largest rise of the energy over any interval, in % of its range (``-``: not computed)."""
+    rise = row.get("potential_energy_rise")
+    return "-" if rise is None else f"{100 * rise['rise_fraction']:.1f}%"
+
+
+def energy_verdict(rows: list[dict]) -> list[str]:
+    """Fig. 7(b)'s claim, "by using (21) the potential energy monotonically decreases", against
+    the measured largest rise of each run's energy (law (17) in Fig. 6 for contrast)."""
+    by_name = {r["experiment"]: r for r in rows}
+    fig8 = by_name["fig8"]["potential_energy_rise"]
+    holds = fig8["monotone"]
+    lines = [
+        "fig7(b) 'under (21) the potential energy decreases monotonically': "
+        + ("holds" if holds else "does NOT hold")
+        + " (largest rise over any interval of the run)"
+    ]
+    labels = {"fig8": "law (21), complete", "fig9": "law (21), ring", "fig6": "law (17), contrast"}
+    for name in ("fig8", "fig9", "fig6"):
+        rise = by_name[name].get("potential_energy_rise")
+        if rise is not None:
+            lines.append(f"  {name} {labels[name]}: energy {EnergyRise(**rise).describe()}")
+    return lines
+
+
 def print_table(rows: list[dict]) -> None:
     head = (
         f"{'experiment':<12}{'graph':<10}{'law':<19}{'converged':<11}{'t_conv (s)':>11}"
         f"{'paper (s)':>11}{'polygon':>9}{'min dist (m)':>14}{'energy mono':>13}"
+        f"{'energy rise':>13}"
     )
     print(head)
     print("-" * len(head))
@@ -74,7 +102,7 @@ def print_table(rows: list[dict]) -> None:
             f"{r['experiment']:<12}{r['graph']:<10}{r['law']:<19}{_fmt(r['converged']):<11}"
             f"{_fmt(r['convergence_time_s'], '.1f'):>11}{_fmt(r['paper_time_s'], '.0f'):>11}"
             f"{polygon:>9}{_fmt(r['min_pairwise_distance_m'], '.3f'):>14}"
-            f"{_fmt(r['potential_energy_monotone']):>13}"
+            f"{_fmt(r['potential_energy_monotone']):>13}{_rise_cell(r):>13}"
         )
 
 
@@ -93,6 +121,9 @@ def handle(args: argparse.Namespace) -> int:
         summary = write_run_outputs(traj, args.out / name, plots=not args.no_plots)
         rows.append(_row(name, cfg, summary))
     rows.append(fig7_row(trajs["fig6"], trajs["fig8"], args.out, plots=not args.no_plots))
+    # Fig. 7(a): law (17) has no potential of its own; its energy is f with (21)'s d0
+    rows[0]["potential_energy_rise"] = rows[-1]["potential_energy_rise_no_avoidance"]
+    rows[0]["potential_energy_monotone"] = rows[0]["potential_energy_rise"]["monotone"]
     write_json(args.out / "table.json", rows)
     print_table(rows)
     fig7 = rows[-1]
@@ -101,6 +132,8 @@ def handle(args: argparse.Namespace) -> int:
         f"{fig7['peak_energy_avoidance']:.1f} with law (21), same initial poses: "
         f"{fig7['same_initial_poses']}"
     )
+    for line in energy_verdict(rows):
+        print(line)
     print(f"results in {args.out}/")
     return 0
 
@@ -110,7 +143,6 @@ def fig7_row(no_avoid, avoid, out: Path, *, plots: bool) -> dict:
     import numpy as np
 
     from circform import viz
-    from circform.analysis.summary import energy_monotone
 
     d0 = float(avoid.config["law"]["d0"])
     e_plain = viz.energy_series(no_avoid, d0=d0)
@@ -120,6 +152,8 @@ def fig7_row(no_avoid, avoid, out: Path, *, plots: bool) -> dict:
         viz.plot_energy(avoid, d0=d0, ax=fig.axes[0], label="law (21), with avoidance")
         viz.save(fig, out / "fig7_energy.png")
     same_start = bool(np.array_equal(no_avoid.x[:, 0], avoid.x[:, 0]))
+    rise_plain = energy_rise(e_plain, no_avoid.t)
+    rise_avoid = energy_rise(e_avoid, avoid.t)
     return {
         "experiment": "fig7",
         "graph": "complete",
@@ -129,7 +163,9 @@ def fig7_row(no_avoid, avoid, out: Path, *, plots: bool) -> dict:
         "paper_time_s": None,
         "final_polygon_d": None,
         "min_pairwise_distance_m": None,
-        "potential_energy_monotone": energy_monotone(e_avoid, avoid.t),
+        "potential_energy_monotone": rise_avoid.monotone,
+        "potential_energy_rise": rise_avoid.as_dict(),
+        "potential_energy_rise_no_avoidance": rise_plain.as_dict(),
         "peak_energy_no_avoidance": float(e_plain.max()),
         "peak_energy_avoidance": float(e_avoid.max()),
         "same_initial_poses": same_start,
