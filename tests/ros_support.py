@@ -85,6 +85,11 @@ def circform_cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "circform.cli.main", *args]
 
 
+def run_circform(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
+    """``circform ARGS`` to completion, text output captured."""
+    return subprocess.run(circform_cmd(*args), capture_output=True, text=True, timeout=timeout)
+
+
 def start_launch(env: dict[str, str], *args: str) -> subprocess.Popen:
     """``circform ros launch ARGS`` as a process with piped text output."""
     return subprocess.Popen(

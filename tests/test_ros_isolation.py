@@ -39,6 +39,7 @@ from tests.ros_support import (  # noqa: F401
     read_mcap,
     read_unfinished,
     ros_env,
+    run_circform,
     start_launch,
     wait_for,
 )
@@ -91,6 +92,10 @@ def test_two_launches_at_once_each_equal_the_solo_run(processes, tmp_path):
         worst = float(np.abs(diff).max())
         misses = summary["ros"]["lockstep_misses"]
         tol = EXACT_TOL if misses == 0 else MISS_TOL_M
+        print(
+            f"FIGURE concurrent run {name}: domain {domains[name]}, max |x - solo| = {worst:.3g}, "
+            f"lockstep misses {misses}"
+        )
         assert worst < tol, f"run {name}: max deviation from its solo run {worst} ({misses} misses)"
         # one clock in the recording, its own: one /clock per step, strictly increasing
         clocks = [
@@ -104,20 +109,8 @@ def test_two_launches_at_once_each_equal_the_solo_run(processes, tmp_path):
 
 def test_explicit_domain_held_by_another_launch_is_refused(tmp_path):
     with claim_domain() as held:  # what a running launch holds
-        done = subprocess.run(
-            circform_cmd(
-                "ros",
-                "launch",
-                str(FIG8),
-                "--out",
-                str(tmp_path / "o2"),
-                "--domain-id",
-                str(held.domain_id),
-            ),
-            capture_output=True,
-            text=True,
-            timeout=60,
-        )
+        out, domain = str(tmp_path / "o2"), str(held.domain_id)
+        done = run_circform("ros", "launch", str(FIG8), "--out", out, "--domain-id", domain)
     assert done.returncode == 2
     assert done.stderr.strip().splitlines() == [
         f"circform: error: --domain-id: got {held.domain_id}; in use by another circform launch "
@@ -132,20 +125,8 @@ def test_explicit_domain_with_a_foreign_participant_is_refused(tmp_path):
     observer = Observer(domain)  # a ROS 2 participant that no launch started
     try:
         assert wait_for(lambda: busy_port(domain) is not None, 10)
-        done = subprocess.run(
-            circform_cmd(
-                "ros",
-                "launch",
-                str(FIG8),
-                "--out",
-                str(tmp_path / "o"),
-                "--domain-id",
-                str(domain),
-            ),
-            capture_output=True,
-            text=True,
-            timeout=60,
-        )
+        out = str(tmp_path / "o")
+        done = run_circform("ros", "launch", str(FIG8), "--out", out, "--domain-id", str(domain))
     finally:
         observer.close()
     assert done.returncode == 2
@@ -200,6 +181,7 @@ def test_sigkill_of_the_launcher_ends_every_node_and_keeps_the_recording(process
     nodes = procs["nodes"]
     assert wait_for(lambda: all(is_gone(pid) for pid in nodes.values()), 10)
     gone_after = time.monotonic() - killed
+    print(f"FIGURE SIGKILL of the launcher: {len(nodes)} nodes gone after {gone_after:.3f} s")
     assert gone_after < 2.0, f"nodes outlived the launcher by {gone_after:.2f} s"
     # the domain is free again once the last process of the launch has ended
     with claim_domain(procs["domain_id"]) as again:

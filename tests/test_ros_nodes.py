@@ -9,7 +9,9 @@ import time
 
 import pytest
 
-from tests.ros_support import ROOT, circform_cmd, ros_env  # noqa: F401
+from tests.ros_support import ROOT, circform_cmd, ros_env, run_circform  # noqa: F401
+
+FIG8 = ROOT / "examples" / "paper" / "fig8.toml"
 
 GOOD = ["-p", "robot:=robot0", "-p", "neighbors:=[robot1, robot2]"]
 
@@ -122,19 +124,7 @@ def test_missing_or_malformed_params_file_exits_2_with_one_line(
 
 
 def test_no_tracker_without_real_is_refused(tmp_path):
-    done = subprocess.run(
-        circform_cmd(
-            "ros",
-            "launch",
-            str(ROOT / "examples" / "paper" / "fig8.toml"),
-            "--out",
-            str(tmp_path / "o"),
-            "--no-tracker",
-        ),
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    done = run_circform("ros", "launch", str(FIG8), "--out", str(tmp_path / "o"), "--no-tracker")
     line = _one_error_line(done, "circform")
     assert line.startswith("circform: error: --no-tracker: got True; only with --real"), line
     assert not (tmp_path / "o").exists()
@@ -142,20 +132,8 @@ def test_no_tracker_without_real_is_refused(tmp_path):
 
 @pytest.mark.parametrize("domain", ["-1", "233"])
 def test_launch_domain_out_of_range_is_one_line(tmp_path, domain):
-    done = subprocess.run(
-        circform_cmd(
-            "ros",
-            "launch",
-            str(ROOT / "examples" / "paper" / "fig8.toml"),
-            "--out",
-            str(tmp_path / "o"),
-            "--domain-id",
-            domain,
-        ),
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    out = str(tmp_path / "o")
+    done = run_circform("ros", "launch", str(FIG8), "--out", out, "--domain-id", domain)
     line = _one_error_line(done, "circform")
     assert f"--domain-id: got {domain}; must be an integer in 0..232" in line
 

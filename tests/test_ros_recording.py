@@ -7,7 +7,6 @@ byte offsets, as a SIGKILL would leave it (the OS keeps every write that returne
 from __future__ import annotations
 
 import io
-import subprocess
 
 import numpy as np
 import pytest
@@ -19,7 +18,7 @@ from mcap.writer import Writer  # noqa: E402
 
 from circform.errors import StateError  # noqa: E402
 from circform.ros.recording import read_messages, recover, scan  # noqa: E402
-from tests.ros_support import circform_cmd  # noqa: E402
+from tests.ros_support import run_circform  # noqa: E402
 
 N_MESSAGES = 400
 
@@ -86,20 +85,13 @@ def test_recover_leaves_a_finished_file_alone_and_refuses_non_mcap(tmp_path):
 def test_cli_recover_is_one_line(tmp_path):
     data, flushed = write_recording()
     path = _write(tmp_path / "rec.mcap", data[: flushed[3] + 50])
-    done = subprocess.run(
-        circform_cmd("ros", "recover", str(path)), capture_output=True, text=True, timeout=60
-    )
+    done = run_circform("ros", "recover", str(path))
     assert done.returncode == 0, done.stderr
     assert (
         done.stdout.strip()
         == f"{path}: recovered, 50 bytes lost; 148 messages up to log time 0.0 s"
     )
-    missing = subprocess.run(
-        circform_cmd("ros", "recover", str(tmp_path / "nope.mcap")),
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    missing = run_circform("ros", "recover", str(tmp_path / "nope.mcap"))
     assert missing.returncode == 2
     assert missing.stderr.strip().splitlines() == [
         f"circform: error: MCAP: got '{tmp_path / 'nope.mcap'}'; no such file"

@@ -88,7 +88,7 @@ def test_stale_measurements_stop_every_robot_and_fresh_ones_resume(
     cfg = RunConfig.from_toml(FIG8)
     opts = LaunchOptions(stale_timeout=STALE, lockstep_timeout=0.2, real_time_factor=4.0)
     params = node_parameters(cfg, opts)
-    params["circform_fleet_sim"]["odom_subscribers"] = 1
+    params["circform_fleet_sim"].update(odom_subscribers=1, ready_topic="")  # no recorder
     yaml = write_params_yaml(tmp_path / "params.yaml", params)
     logs = tmp_path / "logs"
     logs.mkdir()

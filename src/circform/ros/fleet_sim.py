@@ -31,7 +31,10 @@ Simulated time advances as fast as the robots are commanded:
 
 Before the first step it publishes the initial state until every robot has sent a first command
 and every ``odom`` topic has ``odom_subscribers`` subscribers (the tracker, a recorder), at most
-``startup_timeout`` seconds of wall time, so that late-starting nodes miss nothing.
+``startup_timeout`` seconds of wall time, so that late-starting nodes miss nothing. With
+``ready_topic`` set it also waits for a message there (``std_msgs/Empty``): the launcher's
+recorder sends one once it holds the initial state of every robot (a subscription counted on
+this side may not have matched on the subscriber's side yet: its first messages would be lost).
 """
 
 from __future__ import annotations
@@ -58,6 +61,7 @@ PARAMETERS = {
     "lockstep_timeout": ("float", 0.5),
     "startup_timeout": ("float", 60.0),
     "odom_subscribers": ("int", 1),
+    "ready_topic": ("str_or_empty", ""),
     "wall_clock": ("bool", False),
     "t_final": ("float", math.inf),
     "alive_timeout": ("float", 2.0),
@@ -97,7 +101,7 @@ def make_node():
     from rclpy.node import Node
     from rclpy.qos import QoSProfile
     from rosgraph_msgs.msg import Clock
-    from std_msgs.msg import Float64MultiArray
+    from std_msgs.msg import Empty, Float64MultiArray
 
     class FleetSim(Node):
         def __init__(self) -> None:
@@ -117,6 +121,11 @@ def make_node():
             self.lockstep_timeout = require_positive("lockstep_timeout", p["lockstep_timeout"])
             self.startup_timeout = require_positive("startup_timeout", p["startup_timeout"])
             self.odom_subscribers = p["odom_subscribers"]
+            self.gate_open = not p["ready_topic"] or p["wall_clock"]
+            if not self.gate_open:
+                self.create_subscription(
+                    Empty, p["ready_topic"], self.on_ready, QoSProfile(depth=10)
+                )
             self.alive_timeout = require_positive("alive_timeout", p["alive_timeout"])
             if not p["t_final"] > 0:
                 raise ConfigError("t_final", p["t_final"], "must be > 0 (or .inf for no end)")
@@ -226,10 +235,13 @@ def make_node():
                 self.executor_.spin_once(timeout_sec=min(left, 0.01))
             return True
 
+        def on_ready(self, msg: Empty) -> None:
+            self.gate_open = True
+
         def ready(self) -> bool:
             """Every robot answered the initial state; every odom topic has its subscribers."""
             subs = min(pub.get_subscription_count() for pub in self.odom_pubs)
-            return bool(self.ever.all()) and subs >= self.odom_subscribers
+            return bool(self.ever.all()) and subs >= self.odom_subscribers and self.gate_open
 
         def run(self) -> None:
             start = time.monotonic()

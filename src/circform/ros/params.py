@@ -27,7 +27,7 @@ REQUIRED = object()
 _node_args: list[str] = []
 """The command line of this node process (set by :func:`run_node`), for the params-file check."""
 
-KINDS = ("str", "str_list", "float", "float_list", "int", "int_list", "bool")
+KINDS = ("str", "str_or_empty", "str_list", "float", "float_list", "int", "int_list", "bool")
 
 
 def _as_float(name: str, value: Any) -> float:
@@ -41,6 +41,10 @@ def coerce(name: str, kind: str, value: Any) -> Any:
     if kind == "str":
         if not isinstance(value, str) or not value:
             raise ConfigError(name, value, "expected a non-empty string")
+        return value
+    if kind == "str_or_empty":
+        if not isinstance(value, str):
+            raise ConfigError(name, value, "expected a string")
         return value
     if kind == "str_list":
         if isinstance(value, str) or not isinstance(value, Sequence):
