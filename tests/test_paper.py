@@ -59,3 +59,25 @@ def test_avoidance_keeps_distance_over_many_poses():
     assert np.mean(d_avoid > d_plain) >= 0.8
     assert d_avoid.min() > 2 * d_plain.min()
     assert np.median(d_avoid) > 2 * np.median(d_plain)
+
+
+def test_paper_figures_add_panels_at_convergence_and_closest_approach(runs):
+    """The paper's figure times (25 / 36 / 80 s) come before circform's convergence: the paths
+    figure adds a panel at the convergence time and one at the closest approach of two robots."""
+    for name, paper_time in (("fig6", 25.0), ("fig8", 36.0), ("fig9", 80.0)):
+        traj = runs[name]
+        summary = traj.summary()
+        shots = viz.default_snapshots(viz.view_of(traj))
+        configured = traj.config["output"]["snapshots"]
+        assert paper_time in configured and len(shots) == len(configured) + 2
+        (conv,) = [s for s in shots if s.label == "converged"]
+        assert conv.time == summary["convergence_time_s"] > paper_time
+        (closest,) = [s for s in shots if s.label.startswith("closest approach")]
+        assert f"{summary['min_pairwise_distance_m']:.3f} m" in closest.label
+        k = int(np.searchsorted(traj.t, closest.time))
+        assert min_pairwise_distance(traj.x[0, k]) == summary["min_pairwise_distance_m"]
+        fig = traj.plot_paths()
+        assert len([a for a in fig.axes if a.get_visible()]) == len(shots)
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)

@@ -166,3 +166,17 @@ def test_run_animate_checks_its_file_before_simulating(tmp_path, capsys):
     assert code == 2
     assert "x.avi" in capsys.readouterr().err
     assert not (out / "trajectory.npz").exists()
+
+
+def test_run_animate_writes_the_video_of_the_run(tmp_path, capsys):
+    from PIL import Image
+
+    from tests.conftest import PAPER
+
+    gif = tmp_path / "fig6.gif"
+    code = main(["run", str(PAPER / "fig6.toml"), "--out", str(tmp_path / "out"), "--set",
+                 "sim.t_final=20", "--no-plots", "--quiet", "--animate", str(gif)])  # fmt: skip
+    assert code == 0
+    assert f"animation: {gif} (61 frames, 2.0 s)" in capsys.readouterr().out  # 20 s at 10x, 30 fps
+    with Image.open(gif) as image:
+        assert image.n_frames == 61 and image.size == (1280, 720)

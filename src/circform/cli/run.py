@@ -79,7 +79,7 @@ def handle(args: argparse.Namespace) -> int:
     if args.animate is not None:
         from circform.viz.animation import animate
 
-        animate(traj, args.animate, progress=not args.quiet and sys.stderr.isatty())
+        video = animate(traj, args.animate, progress=not args.quiet and sys.stderr.isatty())
     t_conv = summary["convergence_time_s"]
     print(
         f"{args.config}: converged={summary['converged']} "
@@ -89,4 +89,6 @@ def handle(args: argparse.Namespace) -> int:
         f"min_dist={summary['min_pairwise_distance_m']:.3f} m "
         f"polygon={summary['final_polygon_d']} -> {args.out}"
     )
+    if args.animate is not None:
+        print(f"animation: {video.path} ({video.frames} frames, {video.duration_s:.1f} s)")
     return 0 if traj.status == "ok" else 1
