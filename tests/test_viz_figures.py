@@ -177,3 +177,30 @@ def test_cli_picks_agg_only_without_display(monkeypatch):
     monkeypatch.delenv("MPLBACKEND")
     assert headless_backend() == "Agg"
     assert matplotlib.get_backend().lower() == "agg"
+
+
+def test_robustness_rates_carry_their_wilson_intervals():
+    from circform.cli.robustness import plot_rows, rate_intervals
+
+    lo, hi = rate_intervals([0.5, 1.0, 0.0], [16, 16, 16])
+    assert (lo[0], hi[0]) == pytest.approx(wilson_interval(8, 16))
+    assert hi[1] == 1.0 and lo[1] == pytest.approx(wilson_interval(16, 16)[0])
+    assert lo[2] == 0.0 and hi[2] == pytest.approx(wilson_interval(0, 16)[1])
+    rows = [
+        {"axis": "noise_deg", "value": v, "seeds": 16, "balanced_rate": b, "circular_rate": c,
+         "median_time_s": 60.0}
+        for v, b, c in ((0.0, 1.0, 1.0), (5.0, 0.5, 0.75))
+    ]  # fmt: skip
+    fig = plot_rows(rows, title="t")
+    spans = sorted(
+        (round(float(seg[:, 1].min()), 6), round(float(seg[:, 1].max()), 6))
+        for coll in fig.axes[0].collections
+        for seg in coll.get_segments()
+    )
+    expected = sorted(
+        (round(a, 6), round(b, 6))
+        for a, b in (wilson_interval(16, 16), wilson_interval(16, 16), wilson_interval(8, 16),
+                     wilson_interval(12, 16))
+    )  # fmt: skip
+    assert np.allclose(spans, expected, atol=1e-6)
+    plt.close(fig)

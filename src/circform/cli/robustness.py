@@ -15,6 +15,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from circform.analysis.metrics import ConvergenceCriteria
 from circform.analysis.robustness import AXES, COLUMNS, breaking_points, robustness_study
 from circform.config import RunConfig
@@ -185,6 +187,18 @@ def _close(fig: Any) -> None:
     plt.close(fig)
 
 
+def rate_intervals(rates: Any, trials: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Wilson 95 % intervals ``(lo, hi)`` of success rates measured over ``trials`` each (the
+    bounds clipped to the rate against round-off at 0 and 1)."""
+    from circform.analysis.roa import wilson_interval
+
+    rates = np.asarray(rates, dtype=float)
+    bounds = np.array(
+        [wilson_interval(round(r * n), n) for r, n in zip(rates, trials, strict=True)]
+    ).reshape(-1, 2)
+    return np.minimum(bounds[:, 0], rates), np.maximum(bounds[:, 1], rates)
+
+
 def plot_rows(rows: list[dict[str, Any]], *, title: str):
     """One panel per impairment: success rates (left axis) and median time (right axis)."""
     import matplotlib.pyplot as plt
@@ -196,11 +210,14 @@ def plot_rows(rows: list[dict[str, Any]], *, title: str):
     for ax, name in zip(panels[0], axes_names, strict=True):
         sel = [r for r in rows if r["axis"] == name]
         xs = [r["value"] for r in sel]
-        ax.plot(xs, [r["balanced_rate"] for r in sel], "o-", label="balanced (radius v/omega0)")
-        ax.plot(xs, [r["circular_rate"] for r in sel], "s--", label="on a common circle")
+        for key, fmt, label in (("balanced_rate", "o-", "balanced (radius v/omega0)"),
+                                ("circular_rate", "s--", "on a common circle")):  # fmt: skip
+            rates = np.array([r[key] for r in sel], dtype=float)
+            lo, hi = rate_intervals(rates, [r["seeds"] for r in sel])
+            ax.errorbar(xs, rates, yerr=[rates - lo, hi - rates], fmt=fmt, capsize=2, label=label)
         ax.set_ylim(-0.05, 1.05)
         ax.set_xlabel(AXIS_LABELS[name])
-        ax.set_ylabel("success rate")
+        ax.set_ylabel("success rate (95 % Wilson interval)")
         if name == "fov_deg":
             ax.invert_xaxis()
         twin = ax.twinx()
