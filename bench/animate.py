@@ -58,6 +58,7 @@ def main(argv: list[str] | None = None) -> int:
         view = view_of(traj)
         times = frame_times(view.t, fps=30, speed=10, start=None, end=None)
         renderer = FrameRenderer(view, size=(1280, 720))
+        draw_load = load()
         started = time.perf_counter()
         for _ in iter_frames(renderer, view, times):
             pass
@@ -65,10 +66,16 @@ def main(argv: list[str] | None = None) -> int:
         renderer.close()
         size_mb = out.stat().st_size / 1e6
     median = statistics.median(walls)
+    rest = median - drawing
+    share = (
+        f"the encoder and the pipe add {rest:.2f} s to the median"
+        if rest > 0
+        else "encoding overlapped the drawing entirely"
+    )
     print(
         f"wall s: min {min(walls):.2f} median {median:.2f} max {max(walls):.2f}; drawing alone "
-        f"{drawing:.2f} s ({1000 * drawing / len(times):.1f} ms/frame), the rest is waiting for "
-        f"the encoder and writing ({median - drawing:.2f} s); video {size_mb:.1f} MB"
+        f"(no encoder, load {draw_load}) {drawing:.2f} s ({1000 * drawing / len(times):.1f} "
+        f"ms/frame); {share}; video {size_mb:.1f} MB"
     )
     print(f"animate_fig8_720p_s={median:.2f} frames={len(times)} target_s=20 load={load()}")
     return 0

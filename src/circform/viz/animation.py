@@ -397,7 +397,7 @@ class _Writer:
                     "animations as MP4/WebM (imageio-ffmpeg)", "video"
                 ) from None
             params = (
-                ["-preset", "veryfast", "-crf", "23", "-movflags", "+faststart"]
+                ["-preset", "ultrafast", "-crf", "23", "-movflags", "+faststart"]
                 if self.kind == ".mp4"
                 else ["-deadline", "realtime", "-cpu-used", "8", "-b:v", "0", "-crf", "36",
                       "-row-mt", "1"]
