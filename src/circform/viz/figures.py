@@ -176,7 +176,9 @@ def plot_paths(traj: Any, *, trial: int = 0, snapshots: Any = None, ax: Any = No
     plt = pyplot()
     rows = -(-len(shots) // 4)
     cols = -(-len(shots) // rows)
-    fig, grid = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.6 * rows + 0.9), squeeze=False)
+    fig, grid = plt.subplots(
+        rows, cols, figsize=(3.6 * cols, 3.8 * rows + 0.9), squeeze=False, layout="constrained"
+    )
     for a, shot in zip(grid.flat, shots, strict=False):
         draw_snapshot(a, view, shot, colors=colors, extent=extent)
     for a in list(grid.flat)[len(shots) :]:
@@ -185,8 +187,7 @@ def plot_paths(traj: Any, *, trial: int = 0, snapshots: Any = None, ax: Any = No
         grid[r, 0].set_ylabel("y (m)")
     fig.suptitle(view.title, fontsize=10)
     handles = legend_handles(view, colors)
-    fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 8), fontsize=7)
-    fig.tight_layout(rect=(0, 0.07 if rows == 1 else 0.04, 1, 1))
+    fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 8), fontsize=7)
     return fig
 
 
