@@ -1,7 +1,7 @@
 """Is the rise of the potential energy a property of the law or of one start? Many seeded starts.
 
 :func:`energy_rise_study` runs one config from ``len(seeds)`` seeded initial poses (trial ``b``
-exactly as ``init.seed = seeds[b]``, :func:`circform.analysis.roa.initial_states_for_seeds`), as
+exactly as ``init.seed = seeds[b]``, :func:`circform.studies.roa.initial_states_for_seeds`), as
 one batched :func:`circform.sim.simulate` call, and measures each trial's largest energy rise
 (:func:`circform.analysis.energy.energy_rise`, eq. (18) summed over robots). The result gives the
 fraction of runs whose energy never rises and the distribution of the largest rise.
@@ -17,10 +17,10 @@ import numpy as np
 
 from circform.analysis.energy import EnergyRise, energy_rise
 from circform.analysis.metrics import potential_energy
-from circform.analysis.roa import initial_states_for_seeds
 from circform.config import RunConfig
 from circform.laws import balanced_d0
 from circform.sim import simulate
+from circform.studies.roa import initial_states_for_seeds
 
 QUANTILES = (0.0, 0.1, 0.5, 0.9, 1.0)
 """Quantiles of the largest rise reported by :meth:`EnergyStudy.as_dict`."""
