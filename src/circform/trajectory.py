@@ -11,6 +11,7 @@ File schema ``circform.trajectory/1`` (NumPy ``.npz``, no pickles):
 | ``speed`` | (B, T, N) | forward speed applied from each sample on, m/s (optional) |
 | ``contacts`` | (C,) | contact rows ``(t, trial, i, j, impulse)`` (optional) |
 | ``n_visible`` | (B, T, N) | neighbours each robot saw at each sample |
+| ``seen`` | (B, T, N, ceil(K/8)) uint8 | which neighbour slots each robot saw, bit-packed (optional) |
 | ``coincident_events`` | (B,) | measurements skipped because two robots were at one point |
 | ``config`` | () str | the run's config as JSON |
 | ``status`` | () str | ``"ok"`` or why the run stopped early |
@@ -48,6 +49,11 @@ class Trajectory:
     contacts: np.ndarray | None = None
     """Contacts the plant reported: rows of :data:`circform.plants.CONTACT_DTYPE` (None: no
     record)."""
+    seen: np.ndarray | None = None
+    """``(B, T, N, ceil(K/8))`` uint8: which of the ``K`` neighbour slots of the graph
+    (``graph.neighbor_table()``) each robot saw at each sample, packed with ``np.packbits`` along
+    the last axis; recorded when sensing is limited (None: the ideal sensor, which sees every
+    neighbour). Read it with :meth:`visibility`."""
 
     @property
     def batch(self) -> int:
@@ -76,7 +82,25 @@ class Trajectory:
             self.wall_time_s,
             None if self.speed is None else self.speed[sl],
             None if self.contacts is None else _trial_contacts(self.contacts, b),
+            None if self.seen is None else self.seen[sl],
         )
+
+    def visibility(self, trial: int = 0) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """``(seen (T, N, K) bool, neighbours (N, K) int)``: whether robot ``i`` saw the
+        neighbour in slot ``k`` (robot ``neighbours[i, k]``; ``-1`` pads) at each sample;
+        ``(None, None)`` when the run did not record it (ideal sensing: every neighbour seen)."""
+        if self.seen is None:
+            return None, None
+        from circform.analysis.summary import graph_of
+
+        table = graph_of(self).neighbor_table()
+        slots = table.shape[1]
+        if self.seen.shape[-1] != -(-slots // 8):
+            raise StateError(
+                f"seen has {self.seen.shape[-1]} bytes per robot; the graph has {slots} slots"
+            )
+        mask = np.unpackbits(self.seen[trial], axis=-1, count=slots).astype(bool)
+        return mask, table
 
     # -- persistence ------------------------------------------------------------------------
 
@@ -89,6 +113,8 @@ class Trajectory:
             optional["speed"] = self.speed
         if self.contacts is not None:
             optional["contacts"] = self.contacts
+        if self.seen is not None:
+            optional["seen"] = self.seen
         with open(path, "wb") as fh:
             np.savez_compressed(
                 fh,
@@ -123,6 +149,7 @@ class Trajectory:
                 wall_time_s=float(data["wall_time_s"]),
                 speed=data["speed"] if "speed" in data else None,
                 contacts=data["contacts"] if "contacts" in data else None,
+                seen=data["seen"] if "seen" in data else None,
             )
 
     def equals(self, other: Trajectory) -> bool:
@@ -135,6 +162,7 @@ class Trajectory:
             and np.array_equal(self.coincident_events, other.coincident_events)
             and _optional_equal(self.speed, other.speed)
             and _optional_equal(self.contacts, other.contacts)
+            and _optional_equal(self.seen, other.seen)
             and self.config == other.config
             and self.status == other.status
         )
@@ -186,6 +214,14 @@ class Trajectory:
         from circform import viz
 
         return viz.plot_energy(self, trial=trial, ax=ax, label=label)
+
+    def animate(self, out: str | Path, **options: Any):
+        """Render a trial as ``.mp4``, ``.webm`` or ``.gif`` (options of
+        :func:`circform.viz.animation.animate`: ``trial``, ``fps``, ``speed``, ``size``,
+        ``start``, ``end``, ``trail_s``, ``progress``)."""
+        from circform.viz.animation import animate
+
+        return animate(self, out, **options)
 
 
 def _optional_equal(a: np.ndarray | None, b: np.ndarray | None) -> bool:

@@ -190,7 +190,7 @@ def _close(fig: Any) -> None:
 def rate_intervals(rates: Any, trials: Any) -> tuple[np.ndarray, np.ndarray]:
     """Wilson 95 % intervals ``(lo, hi)`` of success rates measured over ``trials`` each (the
     bounds clipped to the rate against round-off at 0 and 1)."""
-    from circform.analysis.roa import wilson_interval
+    from circform.studies.roa import wilson_interval
 
     rates = np.asarray(rates, dtype=float)
     bounds = np.array(

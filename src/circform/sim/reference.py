@@ -43,6 +43,7 @@ def run_numpy(p: Problem) -> Trajectory:
     speeds = np.empty((batch, len(record), n))
     visible = np.zeros((batch, len(record), n), dtype=np.int32)
     coincident = np.zeros(batch, dtype=np.int64)
+    seen = visibility_record(p.sensor, p.graph, (batch, len(record), n))
     contacts: list[np.ndarray] = []
     status = "ok"
     slot = 0
@@ -58,7 +59,7 @@ def run_numpy(p: Problem) -> Trajectory:
         if meas.coincident is not None:
             np.add(coincident, meas.coincident, out=coincident)
         v_act, om = p.actuator.apply(p.v, p.law(meas))
-        return v_act, om, meas.n_visible
+        return v_act, om, meas
 
     def rhs(t: float, state: np.ndarray) -> np.ndarray:
         v_act, om, _ = command(t, state, None)
@@ -69,15 +70,17 @@ def run_numpy(p: Problem) -> Trajectory:
         if sampled and k % p.control_every == 0:
             if odometry_steps > 1 and not p.plant.stateless_kinematic:
                 odometry = odometry_sum / odometry_steps  # (a kinematic one's is the command)
-            speed, omega, n_vis = command(t, x, odometry)
+            speed, omega, meas = command(t, x, odometry)
             odometry_sum, odometry_steps = None, 0
         elif not sampled and k == record[slot]:
-            speed, omega, n_vis = command(t, x, None)
+            speed, omega, meas = command(t, x, None)
         if k == record[slot]:
             xs[:, slot] = x
             omegas[:, slot] = omega
             speeds[:, slot] = speed
-            visible[:, slot] = n_vis
+            visible[:, slot] = meas.n_visible
+            if seen is not None:
+                seen[:, slot] = np.packbits(meas.valid, axis=-1)  # what each robot saw
             slot += 1
         if k == p.n_steps:
             break
@@ -101,6 +104,7 @@ def run_numpy(p: Problem) -> Trajectory:
     if slot < len(record):
         xs, omegas, speeds = xs[:, :slot], omegas[:, :slot], speeds[:, :slot]
         visible, t_out = visible[:, :slot], t_out[:slot]
+        seen = None if seen is None else seen[:, :slot]
     return Trajectory(
         t=t_out,
         x=xs,
@@ -112,7 +116,26 @@ def run_numpy(p: Problem) -> Trajectory:
         wall_time_s=time.perf_counter() - started,
         speed=speeds,
         contacts=np.concatenate(contacts) if contacts else no_contacts(),
+        seen=seen,
     )
+
+
+def records_visibility(sensor: object) -> bool:
+    """Whether a run records which neighbour slots each robot saw (``Trajectory.seen``): for
+    every sensor but the ideal one, whose every graph neighbour is seen (a sensor class may say
+    otherwise with a ``records_visibility`` attribute). A compiled backend that runs such a
+    sensor must record the same."""
+    from circform.sensing import IdealSensor
+
+    return bool(getattr(sensor, "records_visibility", not isinstance(sensor, IdealSensor)))
+
+
+def visibility_record(sensor: object, graph: object, shape: tuple[int, int, int]):
+    """``(B, T, N, ceil(K/8))`` uint8 zeros for the bit-packed visibility masks, or None."""
+    if not records_visibility(sensor):
+        return None
+    slots = graph.neighbor_table().shape[1]
+    return np.zeros((*shape, -(-slots // 8)), dtype=np.uint8)
 
 
 def _stamp(rows: np.ndarray, t: float) -> np.ndarray:

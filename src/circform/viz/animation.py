@@ -540,7 +540,7 @@ def animate(
 def visibility_of(traj: Any, trial: int) -> tuple[np.ndarray | None, np.ndarray | None]:
     """``(visible (T, N, K) bool, neighbours (N, K))`` when the run recorded what each robot saw
     (limited sensing), else ``(None, None)``: then the graph is drawn."""
-    reader = getattr(traj, "visible_slots", None)
+    reader = getattr(traj, "visibility", None)
     if reader is None:
         return None, None
     return reader(trial)
