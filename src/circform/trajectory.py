@@ -11,7 +11,7 @@ File schema ``circform.trajectory/1`` (NumPy ``.npz``, no pickles):
 | ``speed`` | (B, T, N) | forward speed applied from each sample on, m/s (optional) |
 | ``contacts`` | (C,) | contact rows ``(t, trial, i, j, impulse)`` (optional) |
 | ``n_visible`` | (B, T, N) | neighbours each robot saw at each sample |
-| ``seen`` | (B, T, N, ceil(K/8)) uint8 | which neighbour slots each robot saw, bit-packed (optional) |
+| ``seen`` | (B, T, N, ceil(K/8)) | which neighbour slots each robot saw, packed bits (optional) |
 | ``coincident_events`` | (B,) | measurements skipped because two robots were at one point |
 | ``config`` | () str | the run's config as JSON |
 | ``status`` | () str | ``"ok"`` or why the run stopped early |
