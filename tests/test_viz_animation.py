@@ -56,7 +56,7 @@ def _pixel(renderer, frame, xy):
     return frame[int(round(renderer.height - py)), int(round(px)), :3].astype(float) / 255
 
 
-def _darkest(renderer, frame, xy, radius=2):
+def _darkest(renderer, frame, xy, radius=3):
     """The darkest pixel within ``radius`` pixels of ``xy`` (a line is one or two pixels wide)."""
     px, py = renderer.ax.transData.transform(xy)
     r, c = int(round(renderer.height - py)), int(round(px))

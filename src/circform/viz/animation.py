@@ -263,7 +263,7 @@ class FrameRenderer:
         self.edges = LineCollection(
             [], linewidths=(0.8 if visible is None else 1.2) * lw, zorder=1, animated=True
         )
-        self.edges.set_linestyle("--" if visible is None else "-")
+        self.edges.set_linestyle((0, (4, 2)) if visible is None else (0, (2, 1.5)))
         self.robots = PolyCollection([], facecolors=self.colors, edgecolors="k", zorder=5)
         self.robots.set_linewidth(0.4)
         self.robots.set_animated(True)
@@ -284,7 +284,7 @@ class FrameRenderer:
         self.p_dot = ax_p.axvline(t0, color="k", lw=0.6, animated=True)
         self.s_dot = ax_s.axvline(t0, color="k", lw=0.6, animated=True)
         legend = [
-            Line2D([], [], color="0.4", ls="--" if visible is None else "-", label=(
+            Line2D([], [], color="0.4", ls="--" if visible is None else ":", label=(
                 "graph edge" if visible is None else "i sees j (half-edge from i)")),
             Line2D([], [], color="0.3", marker="x", ls="none", label="circle centre $c_i$"),
             Line2D([], [], color="k", marker="+", ls="none", label="mean centre"),

@@ -123,7 +123,17 @@ def run_title(config: dict, n: int) -> str:
     sensor = config.get("sensor", {})
     parts = [f"{graph} graph, N = {n}", _law_text(config.get("law", {}))]
     if sensor.get("kind") not in (None, "ideal"):
-        parts.append(f"sensing {sensor['kind']}")
+        limits = [
+            f"{name} {sensor[key]:g}{unit}"
+            for key, name, unit, default in (
+                ("fov_deg", "fov", " deg", 360.0),
+                ("max_range_m", "range", " m", None),
+                ("noise_deg", "noise", " deg", 0.0),
+                ("dropout", "dropout", "", 0.0),
+            )
+            if isinstance(sensor.get(key), int | float) and sensor[key] != default
+        ]
+        parts.append(f"sensing {sensor['kind']}" + (f" ({', '.join(limits)})" if limits else ""))
     return (f"{name}: " if name else "") + ", ".join(parts)
 
 
