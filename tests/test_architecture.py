@@ -277,3 +277,68 @@ def test_law_sensor_plant_descriptions_rebuild_equal_objects():
         assert SENSORS.build(sensor.describe(), cfg).describe() == sensor.describe()
     plant = BumperPlant(0.2, 0.1)
     assert PLANTS.build(plant.describe(), cfg).describe() == plant.describe()
+
+
+def test_a_saved_run_rebuilds_equal_models(tmp_path):
+    import warnings
+
+    from circform.rebuild import RunModels, models_equal, rebuild_models
+    from circform.sensing import BearingSensor, DelayedSensor
+    from circform.trajectory import Trajectory
+
+    graph = from_edges(5, [(0, 1), (1, 2), (2, 3), (3, 4)])  # an undirected path
+    models = RunModels(
+        graph=graph,
+        law=BearingAvoidanceLaw(0.2, 0.1, 0.05, 0.8),
+        sensor=DelayedSensor(BearingSensor(noise_deg=1.0, fov_deg=270.0), 0.2),
+        actuator=DifferentialDrive(0.2, 0.05, 6.0, omega_max=1.5),
+        plant=BumperPlant(slip=0.1),
+    )
+    traj = simulate(
+        _x0(2, 5),
+        graph=models.graph,
+        law=models.law,
+        sensor=models.sensor,
+        actuator=models.actuator,
+        plant=models.plant,
+        v=0.2,
+        dt=0.1,
+        t_final=1.0,
+        integrator="sampled",
+        omega_max=1.5,
+    )
+    back = Trajectory.load(traj.save(tmp_path / "run.npz"))
+    assert back.config["graph"]["directed"] is False
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no "graph is directed" warning on reload
+        rebuilt = rebuild_models(back.config)
+        back.summary()
+    assert models_equal(rebuilt, models)
+    assert not rebuilt.graph.directed and rebuilt.graph.is_symmetric()
+    assert rebuilt.law == models.law and isinstance(rebuilt.plant, BumperPlant)
+    # and the rebuilt models run the same numbers
+    again = simulate(
+        _x0(2, 5),
+        **{k: getattr(rebuilt, k) for k in ("graph", "law", "sensor", "actuator", "plant")},
+        v=0.2,
+        dt=0.1,
+        t_final=1.0,
+        integrator="sampled",
+        omega_max=1.5,
+    )
+    assert np.array_equal(again.x, traj.x)
+
+
+def test_a_saved_config_run_rebuilds_its_models(tmp_path):
+    from circform.rebuild import models_equal, rebuild_models
+    from circform.trajectory import Trajectory
+
+    cfg = RunConfig.from_toml(ROOT / "examples" / "paper" / "fig8_scarab_tracked.toml")
+    cfg = cfg.with_overrides({"sim.t_final": 1.0, "init.batch": 1})
+    traj = Trajectory.load(run_config(cfg).save(tmp_path / "run.npz"))
+    rebuilt = rebuild_models(traj.config)
+    original = rebuild_models(run_config(cfg).config)
+    assert models_equal(rebuilt, original)
+    assert rebuilt.law == cfg.make_law()
+    assert rebuilt.sensor.describe() == cfg.make_sensor().describe()
+    assert rebuilt.actuator.describe() == cfg.make_actuator().describe()

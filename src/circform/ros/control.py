@@ -17,8 +17,10 @@ Safety rules:
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -91,12 +93,46 @@ LAW_PARAMETERS = ("omega0", "kappa", "kappa_s", "d0")
 
 
 def law_from_parameters(p: dict) -> Law:
-    """The law named by the ``law`` parameter (a kind of :data:`circform.laws.LAWS` or a
-    ``"package.module:Class"``), given those of :data:`LAW_PARAMETERS` its constructor takes."""
+    """The law of a controller's parameters, validated as a ``[law]`` section is.
+
+    ``law`` names a kind of :data:`circform.laws.LAWS` or a ``"package.module:Class"``. The law
+    gets those of :data:`LAW_PARAMETERS` its constructor takes, and every key of ``law_params``
+    (a JSON object, e.g. ``{"gain": 0.3}``, for a law of your own; it wins over the named
+    parameters). A key the law does not declare is a ConfigError naming ``law.<key>``.
+    """
     cls = LAWS.resolve(p["law"])
+    extra = law_params_of(p.get("law_params") or "")
     allowed, _ = signature_params(cls)
-    params = {k: p[k] for k in LAW_PARAMETERS if k in allowed and k in p}
-    return LAWS.build({"kind": p["law"], **params})
+    params = {k: p[k] for k in LAW_PARAMETERS if k in allowed and k in p and k not in extra}
+    return LAWS.build({"kind": p["law"], **params, **extra})
+
+
+def law_params_of(text: str) -> dict[str, Any]:
+    """The ``law_params`` parameter: a JSON object (empty string: none)."""
+    if not text.strip():
+        return {}
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ConfigError("law_params", text, f"expected a JSON object ({exc.msg})") from None
+    if not isinstance(value, dict):
+        raise ConfigError("law_params", text, "expected a JSON object of law parameters")
+    return value
+
+
+def law_node_parameters(law: Law, kind: str) -> dict[str, Any]:
+    """Controller parameters that :func:`law_from_parameters` turns back into ``law``.
+
+    The described parameters of :data:`LAW_PARAMETERS` become float parameters, the rest go
+    into ``law_params`` (JSON).
+    """
+    described = {k: v for k, v in law.describe().items() if k != "kind"}
+    out: dict[str, Any] = {"law": kind}
+    out.update({k: float(v) for k, v in described.items() if k in LAW_PARAMETERS})
+    rest = {k: v for k, v in described.items() if k not in LAW_PARAMETERS}
+    if rest:
+        out["law_params"] = json.dumps(rest)
+    return out
 
 
 def _limit(name: str, value: float) -> float:

@@ -28,6 +28,7 @@ PARAMETERS = {
     "robot": ("str", REQUIRED),
     "neighbors": ("str_list", REQUIRED),
     "law": ("str", "bearing_avoidance"),
+    "law_params": ("str", ""),
     "omega0": ("float", 0.2),
     "kappa": ("float", 0.08),
     "kappa_s": ("float", 0.05),
@@ -41,7 +42,8 @@ PARAMETERS = {
 }
 """name -> (kind, default). ``law`` is a kind of :data:`circform.laws.LAWS` (``bearing_only``
 (17), ``bearing_avoidance`` (21)) or a ``"package.module:Class"``, given the parameters among
-``omega0, kappa, kappa_s, d0`` its constructor takes;
+``omega0, kappa, kappa_s, d0`` its constructor takes, and ``law_params`` (a JSON object of
+further parameters for a law of your own);
 ``control_rate`` in Hz, ``stale_timeout`` and ``stats_period`` in seconds of the node's clock."""
 
 

@@ -33,6 +33,7 @@ from circform.analysis.metrics import convergence
 from circform.errors import ConfigError, StateError
 from circform.io import write_json
 from circform.ros import require_ros, robot_names, topic
+from circform.ros.control import law_node_parameters
 from circform.ros.tracker import neighbor_names
 
 RMW = "rmw_fastrtps_cpp"
@@ -116,8 +117,7 @@ def node_parameters(cfg: Any, opts: LaunchOptions) -> dict[str, dict[str, Any]]:
             **common,
             "robot": robot,
             "neighbors": mine,
-            "law": law_cfg["kind"],
-            **{k: float(v) for k, v in law.describe().items() if k != "kind"},
+            **law_node_parameters(law, law_cfg["kind"]),
             "v": float(robots_cfg["v"]),
             "control_rate": 1.0 / control_dt,
             "stale_timeout": opts.stale_timeout,
@@ -326,7 +326,7 @@ def wait_for_publishers(executor, node, robots, children, opts, stop) -> None:
 
 def supervise(cfg, opts, executor, record, children, wall0, stop: _StopRequest) -> str:
     """Spin the recorder until a stop condition; return why the run stopped."""
-    sim, robots_cfg, law = cfg.section("sim"), cfg.section("robots"), cfg.section("law")
+    sim, robots_cfg, omega0 = cfg.section("sim"), cfg.section("robots"), cfg.make_law().omega0
     criteria = cfg.criteria()
     control_dt = sim["control_dt"] or sim["dt"]
     next_check = next_snapshot = time.monotonic()
@@ -357,9 +357,7 @@ def supervise(cfg, opts, executor, record, children, wall0, stop: _StopRequest) 
         if t[-1] - (t[0] if opts.real else 0.0) >= sim["t_final"] - 1e-9:
             return "t_final"
         if opts.stop_on_convergence:
-            conv = convergence(
-                t, x[None], v=robots_cfg["v"], omega0=law["omega0"], criteria=criteria
-            )
+            conv = convergence(t, x[None], v=robots_cfg["v"], omega0=omega0, criteria=criteria)
             if conv["converged"][0]:
                 return "converged"
 
