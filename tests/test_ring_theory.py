@@ -6,7 +6,6 @@ import pytest
 from circform.analysis.ring_theory import (
     balanced_circle_state,
     bearing_loop_rhs,
-    exact_law_rhs,
     phase_model_rhs,
     ring_equilibria,
     ring_equilibrium,
@@ -17,6 +16,7 @@ from circform.analysis.ring_theory import (
 from circform.errors import ConfigError
 from circform.graphs import ring
 from circform.laws import BearingOnlyLaw
+from circform.rotating import rotating_frame_rhs
 
 N_RANGE = range(3, 13)
 
@@ -61,7 +61,7 @@ def test_equilibria_are_fixed_points():
         for d in range(1, n):
             th = splay_phases(n, d)
             assert np.abs(phase_model_rhs(th, 1.0, g)).max() < 1e-12
-            assert np.abs(exact_law_rhs(th, 1.0, g)).max() < 1e-12
+            assert np.abs(rotating_frame_rhs(th, 1.0, g)).max() < 1e-12
             y = balanced_circle_state(n, d, v=0.2, omega0=0.2).ravel()
             assert np.abs(bearing_loop_rhs(y, law, g, 0.2)).max() < 1e-12
 

@@ -3,7 +3,8 @@
 In the frame rotating at ``omega0`` each robot is a unit vector ``z_i = (cos psi_i, sin psi_i)``
 with velocity direction ``v_i = J z_i``; (2) reads ``z_i' = v_i u_i``, i.e. ``psi_i' = u_i``, and
 (3) is ``u_i = -kappa sum_j <v_i, q_ij>``, ``q_ij = (z_j - z_i)/|z_j - z_i|``
-(:func:`rotating_frame_law`). This module integrates ``psi`` by RK4 (phase wrapped
+(:func:`rotating_frame_law`, in phases :func:`rotating_frame_rhs`). This module is the one home
+of that system; it integrates ``psi`` by RK4 (phase wrapped
 to ``(-pi, pi]`` after each step). ``backend="numpy"`` is the reference; ``"auto"`` (default) and
 ``"numba"`` use :mod:`circform.fast.rotating`, which agrees with it to 1e-12.
 """
@@ -64,9 +65,16 @@ class PhaseRun:
         return np.stack([np.cos(self.psi), np.sin(self.psi)], axis=-1)
 
 
-def _phases_to_u(psi: np.ndarray, kappa: float, graph: Graph) -> np.ndarray:
-    z = np.stack([np.cos(psi), np.sin(psi)], axis=-1)
-    return rotating_frame_law(z, kappa, graph)
+def rotating_frame_rhs(psi: np.ndarray, kappa: float, graph: Graph) -> np.ndarray:
+    """Eqs. (2)-(3) in phases: ``psi_i' = u_i = -kappa sum_j <v_i, q_ij>``, ``z_i = e^(i psi_i)``.
+
+    ``psi`` is ``(..., N)``; returns ``u`` of the same shape. The theory (Jacobians of the ring
+    equilibria, the critical points of the complete graph) and :func:`simulate_rotating_frame`
+    use this one function; :mod:`circform.fast.rotating` is its compiled twin.
+    """
+    psi = np.asarray(psi, dtype=float)
+    z = np.stack([np.cos(psi), np.sin(psi)], axis=-1).reshape(-1, graph.n, 2)
+    return rotating_frame_law(z, kappa, graph).reshape(psi.shape)
 
 
 def simulate_rotating_frame(
@@ -119,9 +127,9 @@ def simulate_rotating_frame(
     for k in range(n_steps + 1):
         if k == rec[slot]:
             psis[:, slot] = psi
-            us[:, slot] = _phases_to_u(psi, kappa, graph)
+            us[:, slot] = rotating_frame_rhs(psi, kappa, graph)
             slot += 1
         if k == n_steps:
             break
-        psi = wrap(rk4_step(lambda _t, p: _phases_to_u(p, kappa, graph), k * dt, psi, dt))
+        psi = wrap(rk4_step(lambda _t, p: rotating_frame_rhs(p, kappa, graph), k * dt, psi, dt))
     return PhaseRun(rec * dt, psis, us)

@@ -17,11 +17,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from circform.analysis.metrics import lyapunov_w
-from circform.analysis.ring_theory import exact_law_rhs
-from circform.dynamics import rk4_step
 from circform.errors import ConfigError, require_positive
 from circform.graphs import complete
 from circform.laws import BearingOnlyLaw
+from circform.rotating import rotating_frame_rhs, simulate_rotating_frame
 from circform.sim import simulate
 
 
@@ -104,17 +103,11 @@ def perturb_critical_point(
     kappa = require_positive("kappa", kappa)
     epsilon = require_positive("epsilon", epsilon)
     graph = complete(n)
-    rhs_c = float(np.max(np.abs(exact_law_rhs(theta_c[None], kappa, graph))))
+    rhs_c = float(np.max(np.abs(rotating_frame_rhs(theta_c, kappa, graph))))
     rng = np.random.default_rng(seed)
     theta = theta_c + rng.uniform(-epsilon, epsilon, size=n)
-    steps = max(1, int(np.ceil(t_final / dt - 1e-9)))
-    history = np.empty((steps + 1, n))
-    history[0] = theta
-    state = theta[None]
-    for k in range(steps):
-        state = rk4_step(lambda _t, th: exact_law_rhs(th, kappa, graph), k * dt, state, dt)
-        history[k + 1] = state[0]
-    t = np.arange(steps + 1) * dt
+    run = simulate_rotating_frame(theta, graph=graph, kappa=kappa, dt=dt, t_final=t_final)
+    t, history = run.t, run.psi[0]
     moved = np.abs(np.angle(np.exp(1j * (history - theta_c)))).max(axis=-1)
     # lyapunov_w takes headings; a common rotation of all angles leaves |p| unchanged
     return PerturbationRun(n, m, t, history, lyapunov_w(history), critical_w(n, m), moved, rhs_c)

@@ -29,7 +29,7 @@ import numpy as np
 from circform.errors import ConfigError, require_positive
 from circform.graphs import Graph, ring
 from circform.laws import BearingOnlyLaw
-from circform.rotating import rotating_frame_law
+from circform.rotating import rotating_frame_rhs
 from circform.sensing import ideal_measurements
 
 FD_STEP = 1e-6
@@ -63,13 +63,6 @@ def phase_model_rhs(theta: np.ndarray, kappa: float, graph: Graph) -> np.ndarray
     theta = np.asarray(theta, dtype=float)
     terms = np.sin(theta[..., :, None] - theta[..., safe])
     return kappa * np.where(slot, terms, 0.0).sum(axis=-1)
-
-
-def exact_law_rhs(theta: np.ndarray, kappa: float, graph: Graph) -> np.ndarray:
-    """Eqs. (2)-(3): ``theta_i' = u_i = -kappa sum_j <v_i, q_ij>`` with ``z_i = e^(i theta_i)``."""
-    theta = np.asarray(theta, dtype=float)
-    z = np.stack([np.cos(theta), np.sin(theta)], axis=-1).reshape(-1, graph.n, 2)
-    return rotating_frame_law(z, kappa, graph).reshape(theta.shape)
 
 
 def bearing_loop_rhs(y: np.ndarray, law: BearingOnlyLaw, graph: Graph, v: float) -> np.ndarray:
@@ -226,7 +219,7 @@ def ring_equilibrium(
     eig_analytic = np.linalg.eigvalsh(j_analytic)
     eig_numeric = np.sort(np.linalg.eigvals(j_numeric).real)
     tol = STABILITY_TOL * kappa
-    j_exact = numerical_jacobian(lambda th: exact_law_rhs(th, kappa, graph), theta0)
+    j_exact = numerical_jacobian(lambda th: rotating_frame_rhs(th, kappa, graph), theta0)
     eig_exact = np.sort(np.linalg.eigvals(j_exact).real)
     verdict = stability_verdict(eig_analytic, 1, tol)
     bearing_eigs: np.ndarray | None = None
