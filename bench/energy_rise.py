@@ -6,7 +6,7 @@ the energy with law (21)'s ``d0``, as Fig. 7(a) draws it), this runs ``--trials`
 starts (3 m square, at least 0.4 m apart, as the paper configs) over the configs' horizons and
 prints the fraction of runs whose energy never rises, and quantiles of the largest rise over any
 interval, as a fraction of the energy's range, over the whole run and after the energy's peak
-(:mod:`circform.analysis.energy_study`).
+(:mod:`circform.studies.energy_rise`).
 
     python bench/energy_rise.py                 # 200 starts per config
     python bench/energy_rise.py --trials 20 --json out.json
@@ -25,8 +25,8 @@ sys.path.insert(0, str(HERE))
 
 from timing import load  # noqa: E402
 
-from circform.analysis.energy_study import energy_rise_study, study_d0  # noqa: E402
 from circform.config import RunConfig  # noqa: E402
+from circform.studies.energy_rise import energy_rise_study, study_d0  # noqa: E402
 from circform.studies.roa import trial_seed  # noqa: E402
 
 CONFIGS = (("fig8", "law (21), complete"), ("fig9", "law (21), ring"), ("fig6", "law (17)"))

@@ -7,10 +7,10 @@ from circform.analysis.critical_points import (
     antipodal_critical_points,
     critical_w,
     perturb_critical_point,
-    perturb_critical_point_unicycles,
 )
 from circform.analysis.metrics import lyapunov_w
 from circform.errors import ConfigError
+from circform.studies.critical_points import perturb_critical_point_unicycles
 
 CASES = [(n, m) for n in range(3, 9) for m, _ in antipodal_critical_points(n)]
 

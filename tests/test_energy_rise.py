@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from circform.analysis.energy import ROUNDOFF_REL, energy_rise, largest_rise
-from circform.analysis.energy_study import energy_rise_study, study_d0
 from circform.config import RunConfig
+from circform.studies.energy_rise import energy_rise_study, study_d0
 from circform.studies.roa import trial_seed
 
 from .conftest import PAPER

@@ -6,8 +6,8 @@ set holds the *antipodal* configurations: ``m`` robots at one point of the unit 
 other ``N - m`` at the opposite point, ``1 <= m < N/2`` (``p != 0``, ``v_i`` perpendicular to
 ``p``). The paper shows them unstable by perturbing them: the run leaves and ``w`` falls. This
 module builds them, checks they are equilibria of (3), perturbs them and integrates (2)-(3);
-:func:`perturb_critical_point_unicycles` does the same with unicycles (15) under the bearing law
-(17) through :func:`circform.sim.simulate`.
+:func:`circform.studies.critical_points.perturb_critical_point_unicycles` does the same with
+unicycles (15) under the bearing law (17) through :func:`circform.sim.simulate`.
 """
 
 from __future__ import annotations
@@ -19,9 +19,7 @@ import numpy as np
 from circform.analysis.metrics import lyapunov_w
 from circform.errors import ConfigError, require_positive
 from circform.graphs import complete
-from circform.laws import BearingOnlyLaw
 from circform.rotating import rotating_frame_rhs, simulate_rotating_frame
-from circform.sim import simulate
 
 
 def antipodal_configuration(n: int, m: int) -> np.ndarray:
@@ -125,29 +123,3 @@ def antipodal_unicycle_states(
     phase = antipodal_configuration(n, m) + rng.uniform(-epsilon, epsilon, size=n)
     radius = v / omega0
     return np.stack([radius * np.cos(phase), radius * np.sin(phase), phase + np.pi / 2], axis=-1)
-
-
-def perturb_critical_point_unicycles(
-    n: int,
-    m: int,
-    *,
-    v: float = 0.2,
-    omega0: float = 0.2,
-    kappa: float = 0.1,
-    epsilon: float = 1e-3,
-    t_final: float = 200.0,
-    dt: float = 0.05,
-    seed: int = 0,
-) -> PerturbationRun:
-    """The antipodal point of unicycles under law (17) on the complete graph, perturbed, run by
-    :func:`circform.sim.simulate` (RK4). ``theta`` holds the headings."""
-    x0 = antipodal_unicycle_states(n, m, v=v, omega0=omega0, epsilon=epsilon, seed=seed)
-    law = BearingOnlyLaw(omega0=omega0, kappa=kappa)
-    traj = simulate(x0, graph=complete(n), law=law, v=v, dt=dt, t_final=t_final)
-    headings = traj.x[0, :, :, 2]
-    rotating = headings - omega0 * traj.t[:, None]  # the critical point rotates at omega0
-    start = antipodal_configuration(n, m) + np.pi / 2
-    moved = np.abs(np.angle(np.exp(1j * (rotating - start)))).max(axis=-1)
-    return PerturbationRun(
-        n, m, traj.t, headings, lyapunov_w(headings), critical_w(n, m), moved, 0.0
-    )
