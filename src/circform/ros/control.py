@@ -108,7 +108,7 @@ def law_from_parameters(p: dict) -> Law:
 
 
 def law_params_of(text: str) -> dict[str, Any]:
-    """The ``law_params`` parameter: a JSON object (empty string: none)."""
+    """The ``law_params`` parameter: a JSON object (``"{}"`` or an empty string: none)."""
     if not text.strip():
         return {}
     try:

@@ -28,7 +28,7 @@ PARAMETERS = {
     "robot": ("str", REQUIRED),
     "neighbors": ("str_list", REQUIRED),
     "law": ("str", "bearing_avoidance"),
-    "law_params": ("str", ""),
+    "law_params": ("str", "{}"),
     "omega0": ("float", 0.2),
     "kappa": ("float", 0.08),
     "kappa_s": ("float", 0.05),
