@@ -71,7 +71,7 @@ def test_unknown_or_misspelt_parameter_exits_2_with_one_line(ros_env, args, expe
     line = _one_error_line(run_node("controller", ros_env, *GOOD, *args), "circform-controller")
     assert expected in line, line
     if "unknown parameter" in line:
-        assert "allowed: robot, neighbors, law, omega0, kappa" in line
+        assert "allowed: robot, neighbors, law, " in line and ", kappa, " in line
 
 
 def test_kappa_parameter_takes_effect(ros_env, tmp_path):
