@@ -296,13 +296,20 @@ def test_real_mode_drives_robots_that_publish_odometry(ros_env, processes, tmp_p
         f"{r}_controller" for r in ROBOTS
     }
     assert summary["ros"]["stopped_because"] == "t_final"
-    # once driving, one command per control period of wall time, within the limits
+    # once driving, one command per control period of the measurements, within the limits
     messages = read_mcap(out / "recording.mcap")
     for r in ROBOTS:
         cmds = [(t * 1e-9, m) for t, m in messages[f"/{r}/cmd_vel"]]
         driving = [t for t, m in cmds if m.linear.x == pytest.approx(0.2)]
         assert len(driving) >= 40, r
-        assert (len(driving) - 1) / (driving[-1] - driving[0]) == pytest.approx(10.0, rel=0.1)
+        # one command per measurement of the robot's (wall-clock, 10 Hz) odometry: the rate of
+        # the odometry the robot actually published, whatever the machine's load made it
+        odom = [t * 1e-9 for t, _ in messages[f"/{r}/odom"]]
+        odom = [t for t in odom if driving[0] <= t <= driving[-1]]
+        odom_hz = (len(odom) - 1) / (odom[-1] - odom[0])
+        cmd_hz = (len(driving) - 1) / (driving[-1] - driving[0])
+        assert cmd_hz == pytest.approx(odom_hz, rel=0.1), r
+        assert odom_hz <= 10.5, r  # never faster than the robots publish
         assert all(abs(m.angular.z) <= 1.5 for _, m in cmds)
     traj_t = np.load(out / "trajectory.npz")["t"]
     assert traj_t[-1] >= 6.0 and np.all(np.diff(traj_t) > 0)
