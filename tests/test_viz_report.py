@@ -127,3 +127,20 @@ def test_report_of_a_folder_that_is_neither(tmp_path, capsys):
     assert main(["report", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "expected a run folder" in err
+
+
+def test_batched_run_page_lists_every_trial(tmp_path, capsys):
+    from tests.viz_support import make_trajectory
+
+    one = balanced_circle(4, t_final=20.0)
+    x = np.concatenate([one.x, one.x, one.x], axis=0)
+    x[1, :, 0, 2] += 0.5  # trial 1: robot 0 off its heading, |p| > 0.05, not converged
+    traj = make_trajectory(one.t, x, one.config)
+    traj.save(tmp_path / "trajectory.npz")
+    assert main(["report", str(tmp_path), "--no-animation"]) == 0
+    assert re.search(r"report\.html \(\d+ kB\)", capsys.readouterr().out)
+    text = (tmp_path / "report.html").read_text()
+    assert "<h3>All 3 trials</h3>" in text and "<video" not in text
+    rows = re.findall(r"<tr><td class=\"num\">(\d)</td><td class=\"num\">4</td>", text)
+    assert rows == ["0", "1", "2"]  # trial, n
+    assert len(re.findall(r"<td>False</td>", text)) >= 1  # trial 1 did not converge

@@ -41,5 +41,6 @@ def handle(args: argparse.Namespace) -> int:
         fps=args.fps,
         speed=args.speed,
     )
-    print(f"{path} ({path.stat().st_size / 1e6:.1f} MB)")
+    size = path.stat().st_size
+    print(f"{path} ({size / 1e6:.1f} MB)" if size >= 1e6 else f"{path} ({size / 1e3:.0f} kB)")
     return 0
