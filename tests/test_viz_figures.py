@@ -204,3 +204,20 @@ def test_robustness_rates_carry_their_wilson_intervals():
     )  # fmt: skip
     assert np.allclose(spans, expected, atol=1e-6)
     plt.close(fig)
+
+
+def test_closest_approach_of_a_large_swarm_equals_brute_force():
+    from circform.analysis.metrics import min_pairwise_distance
+    from circform.viz.run_view import RunView
+
+    rng = np.random.default_rng(1)
+    for n in (12, 400):  # all pairs at once / the k-d tree path (79 800 pairs)
+        x = rng.uniform(-10, 10, (30, n, 3))
+        view = RunView(
+            t=np.arange(30.0), x=x, v=0.2, omega0=0.2, edges=np.zeros((0, 2), dtype=int),
+            title="", convergence_time_s=None, config={},
+        )  # fmt: skip
+        k, dist, i, j = view.closest_approach()
+        brute = min_pairwise_distance(x)
+        assert k == int(np.argmin(brute)) and dist == pytest.approx(brute.min(), rel=1e-12)
+        assert i < j and np.linalg.norm(x[k, i, :2] - x[k, j, :2]) == pytest.approx(dist)

@@ -75,14 +75,15 @@ class RunView:
             flat = int(np.argmin(d))
             k, pair = divmod(flat, d.shape[1])
             return k, float(d[k, pair]), int(iu[pair]), int(ju[pair])
+        from scipy.spatial import cKDTree
+
         best = (0, float("inf"), 0, 1)
-        for k in range(len(self.t)):  # large swarms: one sample at a time
-            diff = p[k, :, None, :] - p[k, None, :, :]
-            d = np.hypot(diff[..., 0], diff[..., 1])
-            np.fill_diagonal(d, np.inf)
-            flat = int(np.argmin(d))
-            if d.flat[flat] < best[1]:
-                best = (k, float(d.flat[flat]), *divmod(flat, n))
+        for k in range(len(self.t)):  # large swarms: nearest neighbours by k-d tree, O(N log N)
+            dist, idx = cKDTree(p[k]).query(p[k], k=2)
+            i = int(np.argmin(dist[:, 1]))
+            if dist[i, 1] < best[1]:
+                a, b = sorted((i, int(idx[i, 1])))
+                best = (k, float(dist[i, 1]), a, b)
         return best
 
     def index_at(self, when: float) -> int:
