@@ -180,3 +180,18 @@ def test_run_animate_writes_the_video_of_the_run(tmp_path, capsys):
     assert f"animation: {gif} (61 frames, 2.0 s)" in capsys.readouterr().out  # 20 s at 10x, 30 fps
     with Image.open(gif) as image:
         assert image.n_frames == 61 and image.size == (1280, 720)
+
+
+def test_mp4_without_the_video_extra_names_it(tmp_path, monkeypatch, capsys):
+    import sys
+
+    from circform.errors import MissingExtraError
+
+    monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)  # as if not installed
+    with pytest.raises(MissingExtraError, match=r'pip install "circform\[video\]"'):
+        check_output(tmp_path / "run.mp4")
+    check_output(tmp_path / "run.gif")  # GIF needs only Pillow
+    traj = balanced_circle(3, t_final=2.0)
+    traj.save(tmp_path / "run" / "trajectory.npz")
+    assert main(["animate", str(tmp_path / "run"), "--out", str(tmp_path / "a.mp4")]) == 2
+    assert "circform[video]" in capsys.readouterr().err

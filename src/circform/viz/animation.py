@@ -25,12 +25,12 @@ from typing import Any
 import numpy as np
 
 from circform.analysis.metrics import circle_centers
-from circform.errors import ConfigError, MissingExtraError
+from circform.errors import ConfigError
+from circform.viz.encoding import FrameWriter, check_output
 from circform.viz.figures import robot_triangle
 from circform.viz.run_view import RunView, robot_colors, view_of
+from circform.viz.sprites import Clock, paste, text_sprite
 
-FORMATS = {".mp4": "libx264", ".webm": "libvpx-vp9", ".gif": "gif"}
-"""Output suffixes and their encoders."""
 MAX_TRAIL_POINTS = 160
 """Trails are thinned to at most this many points per robot (a trail of 20 s at 100 Hz would be
 2000 segments per robot per frame)."""
@@ -97,64 +97,6 @@ def parse_size(text: str | tuple[int, int]) -> tuple[int, int]:
     if not (64 <= w <= MAX_SIDE_PX and 64 <= h <= MAX_SIDE_PX):
         raise ConfigError("size", text, f"each side must be 64..{MAX_SIDE_PX} pixels")
     return w - w % 2, h - h % 2
-
-
-def text_sprite(
-    text: str, fontsize: float, *, dpi: float, family: str = "sans-serif", color: str = "black"
-) -> np.ndarray:
-    """``(h, w, 4)`` uint8 RGBA image of ``text`` on a transparent background, cropped to its ink
-    (drawn once, then pasted into frames: matplotlib's text layout costs milliseconds a call)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    side = max(8, int(fontsize * dpi / 72 * (len(text) + 2)))
-    fig = Figure(figsize=(side / dpi, 2.2 * fontsize / 72), dpi=dpi)
-    fig.patch.set_alpha(0.0)
-    canvas = FigureCanvasAgg(fig)
-    fig.text(0.0, 0.25, text, fontsize=fontsize, family=family, color=color)
-    canvas.draw()
-    rgba = np.asarray(canvas.buffer_rgba()).copy()
-    ink = np.nonzero(rgba[..., 3])
-    if len(ink[0]) == 0:
-        return np.zeros((1, 1, 4), dtype=np.uint8)
-    return rgba[: ink[0].max() + 1, : ink[1].max() + 1]  # keep the baseline cell: top-left origin
-
-
-def paste(frame: np.ndarray, sprite: np.ndarray, left: int, top: int) -> None:
-    """Alpha-composite ``sprite`` (straight RGBA) onto ``frame`` at pixel ``(left, top)``,
-    clipped to the frame."""
-    h, w = sprite.shape[:2]
-    fh, fw = frame.shape[:2]
-    x0, y0 = max(left, 0), max(top, 0)
-    x1, y1 = min(left + w, fw), min(top + h, fh)
-    if x0 >= x1 or y0 >= y1:
-        return
-    src = sprite[y0 - top : y1 - top, x0 - left : x1 - left]
-    dst = frame[y0:y1, x0:x1, :3]
-    alpha = src[..., 3:4].astype(np.uint16)
-    dst[:] = ((src[..., :3] * alpha + dst * (255 - alpha) + 127) // 255).astype(np.uint8)
-
-
-class Clock:
-    """Pastes ``t = 123.4 s`` from per-character sprites of a monospace font."""
-
-    CHARS = "0123456789.-ts= "
-
-    def __init__(self, fontsize: float, dpi: float) -> None:
-        cells = {c: text_sprite(c if c != " " else "0", fontsize, dpi=dpi, family="monospace")
-                 for c in self.CHARS}  # fmt: skip
-        self.height = max(cell.shape[0] for cell in cells.values())
-        self.advance = max(cell.shape[1] for cell in cells.values()) + 1
-        self.cells = {}
-        for c, cell in cells.items():
-            full = np.zeros((self.height, self.advance, 4), dtype=np.uint8)
-            if c != " ":
-                full[: cell.shape[0], : cell.shape[1]] = cell
-            self.cells[c] = full
-
-    def paste(self, frame: np.ndarray, text: str, left: int, top: int) -> None:
-        for k, c in enumerate(text):
-            paste(frame, self.cells.get(c, self.cells[" "]), left + k * self.advance, top)
 
 
 class FrameRenderer:
@@ -380,90 +322,6 @@ class FrameRenderer:
         self.fig.clear()
 
 
-class _Writer:
-    """Frames to a file: ffmpeg (MP4 H.264, WebM VP9) through a pipe, or GIF through Pillow."""
-
-    def __init__(self, path: Path, size: tuple[int, int], fps: float) -> None:
-        self.path, self.size, self.fps = path, size, fps
-        self.kind = path.suffix.lower()
-        self._frames: list[Any] = []
-        self._palette: Any = None
-        self._gen: Any = None
-        if self.kind in (".mp4", ".webm"):
-            try:
-                import imageio_ffmpeg
-            except ImportError:
-                raise MissingExtraError(
-                    "animations as MP4/WebM (imageio-ffmpeg)", "video"
-                ) from None
-            params = (
-                ["-preset", "ultrafast", "-crf", "23", "-movflags", "+faststart"]
-                if self.kind == ".mp4"
-                else ["-deadline", "realtime", "-cpu-used", "8", "-b:v", "0", "-crf", "36",
-                      "-row-mt", "1"]
-            )  # fmt: skip
-            self._gen = imageio_ffmpeg.write_frames(
-                str(path), size, pix_fmt_in="rgba", fps=fps, codec=FORMATS[self.kind],
-                quality=None, macro_block_size=2, output_params=params,
-                ffmpeg_log_level="error",
-            )  # fmt: skip
-            self._gen.send(None)
-
-    def write(self, rgba: np.ndarray) -> None:
-        if self._gen is not None:
-            self._gen.send(memoryview(rgba).cast("B"))  # no copy: the buffer goes to the pipe
-            return
-        from PIL import Image
-
-        image = Image.fromarray(np.ascontiguousarray(rgba[..., :3]), "RGB")
-        if self._palette is None:  # one adaptive palette from the first frame, reused
-            self._palette = image.quantize(colors=255, method=Image.Quantize.MEDIANCUT)
-        self._frames.append(image.quantize(palette=self._palette, dither=Image.Dither.NONE))
-
-    def close(self) -> None:
-        if self._gen is not None:
-            self._gen.close()
-            self._gen = None
-            return
-        if self._frames:
-            first, rest = self._frames[0], self._frames[1:]
-            first.save(
-                self.path, save_all=True, append_images=rest, loop=0,
-                duration=1000.0 / self.fps, optimize=False, disposal=1,
-            )  # fmt: skip
-            self._frames = []
-
-    def abort(self) -> None:
-        if self._gen is not None:
-            try:
-                self._gen.close()
-            except Exception:  # noqa: BLE001 - the encoder may already be gone
-                pass
-            self._gen = None
-        self._frames = []
-
-
-def check_output(path: str | Path) -> Path:
-    """The output path, its suffix one of :data:`FORMATS` and its folder creatable."""
-    path = Path(path)
-    if path.is_dir():
-        raise ConfigError("out", str(path), "is a directory; expected a file name")
-    if path.suffix.lower() not in FORMATS:
-        allowed = ", ".join(FORMATS)
-        raise ConfigError("out", str(path), f"unknown video format; allowed suffixes: {allowed}")
-    for parent in path.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise ConfigError("out", str(path), f"{parent} is a file, not a folder")
-            break
-    if path.suffix.lower() in (".mp4", ".webm"):
-        try:
-            import imageio_ffmpeg  # noqa: F401
-        except ImportError:
-            raise MissingExtraError("animations as MP4/WebM (imageio-ffmpeg)", "video") from None
-    return path
-
-
 def iter_frames(renderer: FrameRenderer, view: RunView, times: np.ndarray) -> Iterator[np.ndarray]:
     """The RGBA frames at ``times`` (each a view of the renderer's buffer)."""
     states = view.states_at(times)
@@ -511,7 +369,7 @@ def animate(
     )  # fmt: skip
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
-    writer = _Writer(tmp, size, float(fps))
+    writer = FrameWriter(tmp, size, float(fps))
     bar = Progress(len(times), enabled=progress, label="animate", unit="frames")
     try:
         for k, frame in enumerate(iter_frames(renderer, view, times)):
