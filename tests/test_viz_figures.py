@@ -45,7 +45,10 @@ def test_default_panels_add_convergence_and_closest_approach():
     assert "synthetic" in suptitle and "complete graph" in suptitle and "bearing_only" in suptitle
     legend_texts = [t.get_text() for t in fig.legends[0].get_texts()]
     assert [f"robot {i}" for i in range(4)] == legend_texts[:4]
-    assert "design circle r = 1 m" in legend_texts
+    assert "design circle r = 1 m" in legend_texts and "closest pair" in legend_texts
+    plt.close(fig)
+    fig = traj.plot_paths(snapshots=[1.0, 2.0])  # no closest-approach panel, no legend entry
+    assert "closest pair" not in [t.get_text() for t in fig.legends[0].get_texts()]
     plt.close(fig)
 
 

@@ -198,7 +198,8 @@ class Trajectory:
         )
 
     def plot_paths(self, *, trial: int = 0, snapshots: Any = None, ax: Any = None):
-        """Robot paths with the graph drawn at snapshot times (paper's Figs. 6, 8, 9)."""
+        """Robot paths with the graph drawn at snapshot times (paper's Figs. 6, 8, 9); a new
+        Figure, or ``ax`` drawn into (see :func:`circform.viz.plot_paths`)."""
         from circform import viz
 
         return viz.plot_paths(self, trial=trial, snapshots=snapshots, ax=ax)

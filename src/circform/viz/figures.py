@@ -102,8 +102,9 @@ def draw_snapshot(
     return ax
 
 
-def legend_handles(view: RunView, colors: Sequence[Any]) -> list[Any]:
-    """Legend entries: robots (up to :data:`LEGEND_ROBOTS_MAX`), edges, centres, design circle."""
+def legend_handles(view: RunView, colors: Sequence[Any], *, closest: bool = True) -> list[Any]:
+    """Legend entries: robots (up to :data:`LEGEND_ROBOTS_MAX`), edges, centres, design circle,
+    and (``closest``) the closest pair."""
     from matplotlib.lines import Line2D
 
     handles = []
@@ -120,8 +121,9 @@ def legend_handles(view: RunView, colors: Sequence[Any]) -> list[Any]:
         Line2D([], [], color="0.3", marker="x", ls="none", label="circle centre $c_i$"),
         Line2D([], [], color="k", marker="+", ls="none", ms=9, label="mean centre"),
         Line2D([], [], color="0.2", ls=":", label=f"design circle r = {view.radius:g} m"),
-        Line2D([], [], color="red", lw=1.5, label="closest pair"),
     ]
+    if closest:
+        handles.append(Line2D([], [], color="red", lw=1.5, label="closest pair"))
     return handles
 
 
@@ -186,7 +188,8 @@ def plot_paths(traj: Any, *, trial: int = 0, snapshots: Any = None, ax: Any = No
     for r in range(rows):
         grid[r, 0].set_ylabel("y (m)")
     fig.suptitle(view.title, fontsize=10)
-    handles = legend_handles(view, colors)
+    closest = any(s.label.startswith("closest approach") for s in shots)
+    handles = legend_handles(view, colors, closest=closest)
     fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 8), fontsize=7)
     return fig
 
