@@ -144,3 +144,28 @@ def test_batched_run_page_lists_every_trial(tmp_path, capsys):
     rows = re.findall(r"<tr><td class=\"num\">(\d)</td><td class=\"num\">4</td>", text)
     assert rows == ["0", "1", "2"]  # trial, n
     assert len(re.findall(r"<td>False</td>", text)) >= 1  # trial 1 did not converge
+
+
+def test_folder_of_runs_gets_one_page(tmp_path, capsys):
+    import json
+
+    import matplotlib.pyplot as plt
+
+    for name, n in (("fig_a", 3), ("fig_b", 4)):
+        balanced_circle(n, t_final=10.0).save(tmp_path / name / "trajectory.npz")
+    rows = [{"experiment": "fig_a", "converged": True}, {"experiment": "fig_b", "converged": True}]
+    (tmp_path / "table.json").write_text(json.dumps(rows))
+    fig, ax = plt.subplots()
+    ax.plot([0, 1], [0, 1])
+    fig.savefig(tmp_path / "fig7_energy.png")
+    plt.close(fig)
+    assert main(["report", str(tmp_path), "--no-animation"]) == 0
+    text = (tmp_path / "report.html").read_text()
+    assert "<h2>Table</h2>" in text and "<td>fig_b</td>" in text
+    assert "<figcaption>fig7_energy.png</figcaption>" in text
+    assert "fig_a: synthetic: complete graph, N = 3" in text
+    assert "fig_b: synthetic: complete graph, N = 4" in text
+    # one Fig. 7 PNG + three figures per run
+    assert len(re.findall(r'src="data:image/png;base64,', text)) == 1 + 3 * 2
+    dom, console = browser.dump_dom(tmp_path / "report.html", tmp_path / "profile")
+    assert console == [] and 'data-images="7/7"' in dom

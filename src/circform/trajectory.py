@@ -219,7 +219,7 @@ class Trajectory:
     def animate(self, out: str | Path, **options: Any):
         """Render a trial as ``.mp4``, ``.webm`` or ``.gif`` (options of
         :func:`circform.viz.animation.animate`: ``trial``, ``fps``, ``speed``, ``size``,
-        ``start``, ``end``, ``trail_s``, ``progress``)."""
+        ``start``, ``end``, ``trail_s``, ``compact``, ``progress``)."""
         from circform.viz.animation import animate
 
         return animate(self, out, **options)

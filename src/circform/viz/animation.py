@@ -340,6 +340,7 @@ def animate(
     start: float | None = None,
     end: float | None = None,
     trail_s: float = 20.0,
+    compact: bool = False,
     progress: bool = False,
 ) -> AnimationResult:
     """Render trial ``trial`` of ``traj`` to ``out`` (``.mp4``, ``.webm`` or ``.gif``).
@@ -350,6 +351,8 @@ def animate(
         size: ``(width, height)``, ``"1280x720"`` or ``"720p"``.
         start, end: the simulated time window, s (default: the whole run).
         trail_s: trail length, simulated seconds.
+        compact: a smaller MP4 (x264 ``veryfast`` instead of ``ultrafast``; about a third of the
+            size, slower to encode), as the report embeds.
         progress: a progress line on stderr.
 
     Returns:
@@ -369,7 +372,7 @@ def animate(
     )  # fmt: skip
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
-    writer = FrameWriter(tmp, size, float(fps))
+    writer = FrameWriter(tmp, size, float(fps), compact=compact)
     bar = Progress(len(times), enabled=progress, label="animate", unit="frames")
     try:
         for k, frame in enumerate(iter_frames(renderer, view, times)):

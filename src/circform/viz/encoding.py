@@ -15,9 +15,14 @@ FORMATS = {".mp4": "libx264", ".webm": "libvpx-vp9", ".gif": "gif"}
 
 
 class FrameWriter:
-    """Frames to a file: ffmpeg (MP4 H.264, WebM VP9) through a pipe, or GIF through Pillow."""
+    """Frames to a file: ffmpeg (MP4 H.264, WebM VP9) through a pipe, or GIF through Pillow.
 
-    def __init__(self, path: Path, size: tuple[int, int], fps: float) -> None:
+    ``compact``: H.264 at x264's ``veryfast`` preset (about a third of the size, the encoder
+    about 2.5x slower) instead of ``ultrafast`` (the encoder never the bottleneck)."""
+
+    def __init__(
+        self, path: Path, size: tuple[int, int], fps: float, *, compact: bool = False
+    ) -> None:
         self.path, self.size, self.fps = path, size, fps
         self.kind = path.suffix.lower()
         self._frames: list[Any] = []
@@ -31,7 +36,8 @@ class FrameWriter:
                     "animations as MP4/WebM (imageio-ffmpeg)", "video"
                 ) from None
             params = (
-                ["-preset", "ultrafast", "-crf", "23", "-movflags", "+faststart"]
+                ["-preset", "veryfast" if compact else "ultrafast", "-crf", "23",
+                 "-movflags", "+faststart"]
                 if self.kind == ".mp4"
                 else ["-deadline", "realtime", "-cpu-used", "8", "-b:v", "0", "-crf", "36",
                       "-row-mt", "1"]

@@ -161,13 +161,24 @@ def run_report(
 ) -> Path:
     """Write the page of a run folder (``trajectory.npz``, optionally ``summary.json``) to
     ``out`` (default ``RUN_DIR/report.html``)."""
+    run_dir = Path(run_dir)
+    out = Path(out) if out is not None else run_dir / "report.html"
+    title, sections = run_sections(
+        run_dir, animation=animation, video=video, size=size, fps=fps, speed=speed
+    )
+    return _write(out, page(title, sections))
+
+
+def run_sections(
+    run_dir: Path, *, animation: bool, video: str, size: Any, fps: float, speed: float
+) -> tuple[str, list[tuple[str, str]]]:
+    """The title and ``(heading, html)`` sections of one run's page."""
     from circform import viz
     from circform.analysis.summary import summarize_all
     from circform.trajectory import Trajectory
 
-    run_dir = Path(run_dir)
+    suffix = _video_suffix(video)
     traj = Trajectory.load(run_dir / "trajectory.npz")
-    out = Path(out) if out is not None else run_dir / "report.html"
     view = viz.view_of(traj)
     rows = summarize_all(traj)
     saved = run_dir / "summary.json"
@@ -191,7 +202,7 @@ def run_report(
     ]  # fmt: skip
     sections.append(("Figures", "".join(figure_html(figure_uri(f), c) for f, c in figures)))
     if animation:
-        sections.append(("Animation", _animation_html(traj, video, size, fps, speed)))
+        sections.append(("Animation", _animation_html(traj, suffix, size, fps, speed)))
     user = traj.config.get("user_config")
     resolved = {k: v for k, v in traj.config.items() if k != "user_config"}
     config_html = ""
@@ -201,18 +212,57 @@ def run_report(
         "<h3>As run (resolved)</h3><pre>" + _esc(json.dumps(resolved, indent=2)) + "</pre>"
     )
     sections.append(("Config", config_html))
-    return _write(out, page(view.title, sections))
+    return view.title, sections
 
 
-def _animation_html(traj: Any, video: str, size: Any, fps: float, speed: float) -> str:
-    from circform.viz.animation import animate
+def runs_report(
+    folder: str | Path,
+    out: str | Path | None = None,
+    *,
+    animation: bool = True,
+    video: str = ".mp4",
+    size: str | tuple[int, int] = (854, 480),
+    fps: float = 20.0,
+    speed: float = 10.0,
+) -> Path:
+    """Write one page for a folder of run folders (e.g. ``circform paper --out DIR``): its
+    ``table.json`` rows and top-level figures (Fig. 7), then every run's sections."""
+    folder = Path(folder)
+    out = Path(out) if out is not None else folder / "report.html"
+    runs = sorted(p for p in folder.iterdir() if (p / "trajectory.npz").is_file())
+    sections: list[tuple[str, str]] = []
+    table_json = folder / "table.json"
+    if table_json.is_file():
+        rows = json.loads(table_json.read_text())
+        if isinstance(rows, list) and rows and all(isinstance(r, dict) for r in rows):
+            columns = list(dict.fromkeys(k for r in rows for k in r))
+            sections.append(("Table", table(rows, columns)))
+    pngs = sorted(folder.glob("*.png"))
+    if pngs:
+        sections.append(("Figures", "".join(
+            figure_html(data_uri(p.read_bytes(), "image/png"), p.name) for p in pngs)))  # fmt: skip
+    for run in runs:
+        title, parts = run_sections(
+            run, animation=animation, video=video, size=size, fps=fps, speed=speed
+        )
+        sections.append((f"{run.name}: {title}", ""))
+        sections.extend((f"{run.name}: {heading}", html_) for heading, html_ in parts)
+    return _write(out, page(f"runs in {folder.name}", sections))
 
+
+def _video_suffix(video: str) -> str:
     suffix = video if video.startswith(".") else f".{video}"
     if suffix not in (".mp4", ".webm", ".gif"):
         raise ConfigError("video", video, "allowed: mp4, webm, gif")
+    return suffix
+
+
+def _animation_html(traj: Any, suffix: str, size: Any, fps: float, speed: float) -> str:
+    from circform.viz.animation import animate
+
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / f"run{suffix}"
-        result = animate(traj, path, fps=fps, speed=speed, size=size)
+        result = animate(traj, path, fps=fps, speed=speed, size=size, compact=True)
         payload = path.read_bytes()
     uri = data_uri(payload, MIME[suffix])
     caption = (
@@ -282,16 +332,19 @@ def write_report(
     speed: float = 10.0,
 ) -> Path:
     """The page of ``source``: a sweep folder (``sweep.json``; it has no animation, so the video
-    options do not apply) or a run folder (``trajectory.npz``, see :func:`run_report`)."""
+    options do not apply), a run folder (``trajectory.npz``, see :func:`run_report`) or a folder
+    of run folders such as ``circform paper``'s (see :func:`runs_report`)."""
     source = Path(source)
+    options = {"animation": animation, "video": video, "size": size, "fps": fps, "speed": speed}
     if (source / "sweep.json").is_file():
         return sweep_report(source, out)
     if (source / "trajectory.npz").is_file():
-        return run_report(
-            source, out, animation=animation, video=video, size=size, fps=fps, speed=speed
-        )
+        return run_report(source, out, **options)
+    if source.is_dir() and any((p / "trajectory.npz").is_file() for p in source.iterdir()):
+        return runs_report(source, out, **options)
     raise ConfigError(
         "source",
         str(source),
-        "expected a run folder (trajectory.npz) or a sweep folder (sweep.json)",
+        "expected a run folder (trajectory.npz), a folder of run folders, or a sweep folder "
+        "(sweep.json)",
     )
