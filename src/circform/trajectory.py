@@ -198,7 +198,8 @@ class Trajectory:
         )
 
     def plot_paths(self, *, trial: int = 0, snapshots: Any = None, ax: Any = None):
-        """Robot paths with the graph drawn at snapshot times (paper's Figs. 6, 8, 9)."""
+        """Robot paths with the graph drawn at snapshot times (paper's Figs. 6, 8, 9); a new
+        Figure, or ``ax`` drawn into (see :func:`circform.viz.plot_paths`)."""
         from circform import viz
 
         return viz.plot_paths(self, trial=trial, snapshots=snapshots, ax=ax)
@@ -218,7 +219,7 @@ class Trajectory:
     def animate(self, out: str | Path, **options: Any):
         """Render a trial as ``.mp4``, ``.webm`` or ``.gif`` (options of
         :func:`circform.viz.animation.animate`: ``trial``, ``fps``, ``speed``, ``size``,
-        ``start``, ``end``, ``trail_s``, ``progress``)."""
+        ``start``, ``end``, ``trail_s``, ``compact``, ``progress``)."""
         from circform.viz.animation import animate
 
         return animate(self, out, **options)
