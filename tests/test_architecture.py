@@ -342,3 +342,19 @@ def test_a_saved_config_run_rebuilds_its_models(tmp_path):
     assert rebuilt.law == cfg.make_law()
     assert rebuilt.sensor.describe() == cfg.make_sensor().describe()
     assert rebuilt.actuator.describe() == cfg.make_actuator().describe()
+
+
+@pytest.mark.parametrize(
+    "old",
+    [
+        "circform.sensors",
+        "circform.actuation",
+        "circform.analysis.roa",
+        "circform.analysis.robustness",
+    ],
+)
+def test_old_homes_are_gone(old):
+    import importlib
+
+    with pytest.raises(ModuleNotFoundError):
+        importlib.import_module(old)
