@@ -199,3 +199,25 @@ def test_a_sweep_over_a_user_laws_parameter(tmp_path):
     df = read_table(tmp_path)
     assert len(df) == 4 and df["error"].isna().all()
     assert sorted(set(df["law.gain"])) == [0.1, 0.5]
+
+
+def test_a_user_graph_kind_reaches_the_ros_tracker_as_edges(doc_dir):
+    from circform.ros.launch import LaunchOptions, node_parameters
+    from circform.ros.tracker import neighbor_names
+
+    raw = {
+        "robots": {"n": 6, "v": 0.2},
+        "graph": {"kind": "mygraphs:CirculantGraph", "offsets": [1, 2]},
+        "law": {"kind": "bearing_only", "omega0": 0.2, "kappa": 0.1},
+        "sim": {"t_final": 10.0},
+    }
+    cfg = RunConfig.from_dict(raw)
+    params = node_parameters(cfg, LaunchOptions())
+    tracker = next(v for k, v in params.items() if "tracker" in k)
+    assert tracker["graph"] == "edges" and tracker["directed"] is False
+    names = neighbor_names(tracker["robots"], tracker["graph"], tracker["edges"], False)
+    table = cfg.make_graph().neighbor_table()
+    assert names == [[f"robot{j}" for j in row if j >= 0] for row in table]
+    assert params["robot0_controller"]["neighbors"] == names[0] == [
+        "robot1", "robot2", "robot4", "robot5"
+    ]  # fmt: skip

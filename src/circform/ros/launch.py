@@ -97,16 +97,23 @@ class LaunchOptions:
     """Parameter overrides by node role (``controller``, ``tracker``, ``fleet_sim``)."""
 
 
+def graph_parameters(described: dict[str, Any]) -> dict[str, Any]:
+    """The tracker's ``graph``, ``edges`` (flat) and ``directed`` for a described graph.
+
+    A kind the robot count alone determines keeps its name; any other (an edge list, a graph
+    kind of your own) is handed over as its edge list, so every ``[graph]`` kind runs in ROS.
+    """
+    edges = [int(v) for pair in described.get("edges", []) for v in pair]
+    directed = bool(described.get("directed", False))
+    return {"graph": described["kind"], "edges": edges, "directed": directed}
+
+
 def node_parameters(cfg: Any, opts: LaunchOptions) -> dict[str, dict[str, Any]]:
     """The ``params.yaml`` content: fully qualified node name -> parameters."""
-    robots_cfg, law_cfg, sim, graph_cfg = (
-        cfg.section(s) for s in ("robots", "law", "sim", "graph")
-    )
+    robots_cfg, law_cfg, sim = (cfg.section(s) for s in ("robots", "law", "sim"))
     n = robots_cfg["n"]
     robots = robot_names(n)
-    edges = [int(v) for pair in (graph_cfg.get("edges") or []) for v in pair]
-    directed = bool(graph_cfg.get("directed", False))
-    graph = {"graph": graph_cfg["kind"], "edges": edges, "directed": directed}
+    graph = graph_parameters(cfg.make_graph().describe())
     neighbors = neighbor_names(robots, **graph)
     control_dt = sim["control_dt"] or sim["dt"]
     law = cfg.make_law()
