@@ -358,3 +358,30 @@ def test_old_homes_are_gone(old):
 
     with pytest.raises(ModuleNotFoundError):
         importlib.import_module(old)
+
+
+class _DrawingPlant(BumperPlant):
+    """Draws from its generator every step (and ignores the draws)."""
+
+    def reset(self, x0, *, rng):
+        super().reset(x0, rng=rng)
+        self._rng = rng
+
+    def step(self, command, dt):
+        self._rng.normal(size=command.shape)
+        return super().step(command, dt)
+
+
+def test_a_plant_that_draws_leaves_the_sensor_noise_unchanged():
+    from circform.sensing import BearingSensor
+
+    kw = dict(graph=ring(5), law=BearingOnlyLaw(0.2, 0.1), v=0.2, dt=0.1, t_final=3.0)
+    kw.update(integrator="sampled")
+    runs = [
+        simulate(
+            _x0(), **kw, sensor=BearingSensor(noise_deg=3.0), plant=plant,
+            rng=np.random.default_rng(5),
+        )
+        for plant in (BumperPlant(), _DrawingPlant())
+    ]  # fmt: skip
+    assert np.array_equal(runs[0].x, runs[1].x)

@@ -35,7 +35,7 @@ def run_numpy(p: Problem) -> Trajectory:
     p.sensor.reset(x, p.graph, p.rng, with_range=p.law.needs_range)
     sampled = p.integrator == "sampled"
     if sampled:
-        p.plant.reset(x, rng=p.rng)
+        p.plant.reset(x, rng=_plant_stream(p.rng))
     record = p.record_steps()
     t_out = record * p.dt
     xs = np.empty((batch, len(record), n, 3))
@@ -136,6 +136,15 @@ def visibility_record(sensor: object, graph: object, shape: tuple[int, int, int]
         return None
     slots = graph.neighbor_table().shape[1]
     return np.zeros((*shape, -(-slots // 8)), dtype=np.uint8)
+
+
+def _plant_stream(rng: np.random.Generator) -> np.random.Generator:
+    """The plant's own child of the run's generator, spawned after the sensor's (so a plant that
+    draws random numbers leaves the sensor's draws unchanged)."""
+    try:
+        return rng.spawn(1)[0]
+    except (TypeError, ValueError):  # a generator without a SeedSequence cannot spawn
+        return rng
 
 
 def _stamp(rows: np.ndarray, t: float) -> np.ndarray:
