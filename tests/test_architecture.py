@@ -361,27 +361,30 @@ def test_old_homes_are_gone(old):
 
 
 class _DrawingPlant(BumperPlant):
-    """Draws from its generator every step (and ignores the draws)."""
+    """Draws from its generator every step (and keeps the draws)."""
 
     def reset(self, x0, *, rng):
         super().reset(x0, rng=rng)
-        self._rng = rng
+        self._rng, self.draws = rng, []
 
     def step(self, command, dt):
-        self._rng.normal(size=command.shape)
+        self.draws.append(self._rng.normal())
         return super().step(command, dt)
 
 
-def test_a_plant_that_draws_leaves_the_sensor_noise_unchanged():
+def test_a_plant_draws_from_its_own_seeded_stream():
     from circform.sensing import BearingSensor
 
-    kw = dict(graph=ring(5), law=BearingOnlyLaw(0.2, 0.1), v=0.2, dt=0.1, t_final=3.0)
+    kw = dict(graph=ring(5), law=BearingOnlyLaw(0.2, 0.1), v=0.2, dt=0.1, t_final=1.0)
     kw.update(integrator="sampled")
-    runs = [
-        simulate(
-            _x0(), **kw, sensor=BearingSensor(noise_deg=3.0), plant=plant,
-            rng=np.random.default_rng(5),
-        )
-        for plant in (BumperPlant(), _DrawingPlant())
-    ]  # fmt: skip
-    assert np.array_equal(runs[0].x, runs[1].x)
+
+    def run(seed):
+        rng, plant = np.random.default_rng(seed), _DrawingPlant()
+        before = rng.bit_generator.state
+        traj = simulate(_x0(), **kw, sensor=BearingSensor(noise_deg=3.0), plant=plant, rng=rng)
+        assert rng.bit_generator.state == before  # the caller's generator is not consumed
+        return traj, plant.draws
+
+    (a, draws_a), (b, draws_b), (_, draws_c) = run(5), run(5), run(6)
+    assert np.array_equal(a.x, b.x) and draws_a == draws_b and len(draws_a) == 10
+    assert draws_a != draws_c
