@@ -27,6 +27,12 @@ class StateError(CircformError, ValueError):
     """A state array is malformed or physically impossible (NaN, coincident robots, ...)."""
 
 
+class TrajectoryFileError(CircformError, ValueError):
+    """A saved trajectory file is missing, truncated, corrupt or does not follow its schema.
+
+    The message starts with the file's path and says what is wrong."""
+
+
 class MissingExtraError(CircformError, ImportError):
     """An optional backend was asked for without its install extra."""
 

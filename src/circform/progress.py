@@ -26,13 +26,16 @@ class Progress:
         self.start = time.perf_counter()
         self._last = 0.0
         self._shown = False
+        self._drawn: int | None = None  # the ``done`` of the line on screen
 
     def update(self, done: int) -> None:
-        if not self.enabled:
+        """Redraw the line for ``done`` units (throttled; the final count is always drawn once)."""
+        if not self.enabled or done == self._drawn:
             return
         now = time.perf_counter()
         if now - self._last < self.interval and done < self.total:
             return
+        self._drawn = done
         self._last = now
         elapsed = now - self.start
         rate = done / elapsed if elapsed > 0 else 0.0
@@ -46,6 +49,7 @@ class Progress:
         self._shown = True
 
     def close(self) -> None:
+        """Draw the final count (unless it is already on screen) and end the line."""
         if self.enabled and self._shown:
             self.update(self.total)
             sys.stderr.write("\n")

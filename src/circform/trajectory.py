@@ -18,13 +18,12 @@ File schema ``circform.trajectory/1`` (NumPy ``.npz``, no pickles):
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from circform.errors import StateError
 
 SCHEMA = "circform.trajectory/1"
 
@@ -72,41 +71,44 @@ class Trajectory:
     # -- persistence ------------------------------------------------------------------------
 
     def save(self, path: str | Path) -> Path:
-        """Write the trajectory to ``path`` (``.npz``, schema ``circform.trajectory/1``)."""
+        """Write the trajectory to ``path`` (``.npz``, schema ``circform.trajectory/1``).
+
+        Written to a temporary file in the same folder and renamed into place, so ``path`` holds
+        either the previous file or the complete new one, never half of it."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "wb") as fh:
-            np.savez_compressed(
-                fh,
-                schema=np.array(SCHEMA),
-                t=self.t,
-                x=self.x,
-                omega=self.omega,
-                n_visible=self.n_visible,
-                coincident_events=self.coincident_events,
-                config=np.array(json.dumps(self.config)),
-                status=np.array(self.status),
-                wall_time_s=np.array(self.wall_time_s),
-            )
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        try:
+            with open(tmp, "wb") as fh:
+                np.savez_compressed(
+                    fh,
+                    schema=np.array(SCHEMA),
+                    t=self.t,
+                    x=self.x,
+                    omega=self.omega,
+                    n_visible=self.n_visible,
+                    coincident_events=self.coincident_events,
+                    config=np.array(json.dumps(self.config)),
+                    status=np.array(self.status),
+                    wall_time_s=np.array(self.wall_time_s),
+                )
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
         return path
 
     @classmethod
     def load(cls, path: str | Path) -> Trajectory:
-        """Read a trajectory written by :meth:`save`."""
-        with np.load(Path(path), allow_pickle=False) as data:
-            schema = str(data["schema"]) if "schema" in data else None
-            if schema != SCHEMA:
-                raise StateError(f"{path}: schema is {schema!r}; expected {SCHEMA!r}")
-            return cls(
-                t=data["t"],
-                x=data["x"],
-                omega=data["omega"],
-                n_visible=data["n_visible"],
-                coincident_events=data["coincident_events"],
-                config=json.loads(str(data["config"])),
-                status=str(data["status"]),
-                wall_time_s=float(data["wall_time_s"]),
-            )
+        """Read a trajectory written by :meth:`save`, checked against the schema.
+
+        Raises:
+            TrajectoryFileError: (a ``ValueError``) naming the file and what is wrong with it:
+                missing, truncated or corrupt, a missing key, a wrong shape, ``t`` and ``x`` of
+                different lengths, non-finite states (see :mod:`circform.trajectory_schema`).
+        """
+        from circform.trajectory_schema import read_trajectory_arrays
+
+        return cls(**read_trajectory_arrays(path))
 
     def equals(self, other: Trajectory) -> bool:
         """Bit-for-bit equality of every array and of the config."""

@@ -56,9 +56,9 @@ def criteria_of(traj: Any) -> ConvergenceCriteria:
 def energy_d0(traj: Any, graph: Graph) -> float:
     """The ``d0`` for energy plots: the law's, else the config's ``analysis.d0``, else balanced."""
     law = traj.config["law"]
-    if "d0" in law:
+    if law.get("d0") is not None:
         return float(law["d0"])
-    if "d0" in traj.config.get("analysis", {}):
+    if (traj.config.get("analysis") or {}).get("d0") is not None:  # None: not given
         return float(traj.config["analysis"]["d0"])
     return balanced_d0(graph, traj.config["sim"]["v"] / abs(law["omega0"]))
 

@@ -13,7 +13,6 @@ prints the outcome frequencies per N with Wilson 95 % intervals (and a figure wi
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -21,8 +20,11 @@ from typing import Any
 import numpy as np
 
 from circform.cli.main import CLIError
+from circform.jsonsafe import dumps_strict
+from circform.outputs import OutputDir
 
 N_MAX = 200
+ROA_FILES = ("roa.json", "roa.png")
 
 
 def parse_n_range(text: str) -> list[int]:
@@ -95,7 +97,7 @@ def handle_ring(args: argparse.Namespace) -> int:
     rows = [eq for table in tables for eq in table]
     if args.json:
         print(
-            json.dumps(
+            dumps_strict(
                 {
                     "analysis": "ring_equilibria",
                     "kappa": args.kappa,
@@ -105,7 +107,8 @@ def handle_ring(args: argparse.Namespace) -> int:
                         "omega0": args.omega0,
                     },
                     "rows": [eq.as_row() for eq in rows],
-                }
+                },
+                indent=None,
             )
         )
         return 0
@@ -158,21 +161,27 @@ def handle_roa(args: argparse.Namespace) -> int:
     ns = parse_n_range(args.n)
     if args.trials < 1:
         raise CLIError(f"--trials: got {args.trials}; expected an integer >= 1")
+    out = None if args.out is None else OutputDir.prepare(args.out, names=ROA_FILES)
     executor = process_executor(args.workers)
     total = args.trials * len(ns)
     bar = Progress(
         total, enabled=not args.quiet and sys.stderr.isatty(), label="roa", unit="trials"
     )
-    rows = roa_study(
-        ns,
-        args.trials,
-        graph=args.graph,
-        seed=args.seed,
-        t_final=args.t_final,
-        batch_size=args.batch,
-        executor=executor,
-        on_chunk=bar.update,
-    )
+    try:
+        rows = roa_study(
+            ns,
+            args.trials,
+            graph=args.graph,
+            seed=args.seed,
+            t_final=args.t_final,
+            batch_size=args.batch,
+            executor=executor,
+            on_chunk=bar.update,
+        )
+    except BaseException:
+        if out is not None:
+            out.abandon()
+        raise
     bar.close()
     horizons = {n: args.t_final or default_horizon(n) for n in ns}
     result = {
@@ -184,16 +193,16 @@ def handle_roa(args: argparse.Namespace) -> int:
         "horizon_s": horizons,
         "per_n": [row.as_dict() for row in rows],
     }
-    if args.out is not None:
-        from circform.io import write_json
+    if out is not None:
         from circform.sweep.plots import outcome_bars
 
-        write_json(args.out / "roa.json", result)
+        out.write_json("roa.json", result)
         shares, errors = _roa_shares(rows)
         title = f"regions of attraction, {args.graph}, law (17), {args.trials} trials per N"
-        outcome_bars(shares, args.out / "roa.png", xlabel="N", title=title, errors=errors)
+        outcome_bars(shares, out.path("roa.png"), xlabel="N", title=title, errors=errors)
+        out.commit()
     if args.json:
-        print(json.dumps(result))
+        print(dumps_strict(result, indent=None))
         return 0
     print(
         f"Regions of attraction: {args.graph}, law (17) (omega0 = 0.2, kappa = 0.1, v = 0.2), "

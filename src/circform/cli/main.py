@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -40,18 +41,56 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit status (0 ok, 1 run failed, 2 user error)."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit:  # --help, --version, a usage error: argparse printed and exits
+        try:
+            sys.stdout.flush()
+        except BrokenPipeError:
+            raise SystemExit(closed_stdout()) from None
+        raise
+    except BrokenPipeError:
+        return closed_stdout()
     if getattr(args, "func", None) is None:
         parser.print_help()
         return 2
     try:
-        return int(args.func(args) or 0)
+        status = int(args.func(args) or 0)
+        sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's exit
+        return status
+    except BrokenPipeError:
+        return closed_stdout()
     except (CircformError, ValueError) as exc:
         print(f"circform: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a file the command had to read or write
+        print(f"circform: error: {exc}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        print(
+            "circform: error: out of memory (see the size limits in docs/FILES.md)",
+            file=sys.stderr,
+        )
+        return 1
     except KeyboardInterrupt:
         print("circform: interrupted", file=sys.stderr)
         return 130
+
+
+SIGPIPE_STATUS = 141
+"""Exit status when the reader of stdout went away (``circform ... | head``): 128 + SIGPIPE,
+what a shell reports for a Unix tool stopped by that signal."""
+
+
+def closed_stdout() -> int:
+    """The reader of stdout closed it: stop quietly (no traceback, no "Exception ignored")."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):  # pragma: no cover - stdout without a file descriptor
+        pass
+    return SIGPIPE_STATUS
 
 
 if __name__ == "__main__":

@@ -14,7 +14,8 @@ from pathlib import Path
 
 from circform.cli.main import CLIError
 from circform.config import RunConfig, run_config
-from circform.io import write_json, write_run_outputs
+from circform.io import run_output_names, write_run_outputs
+from circform.outputs import OutputDir, output_dir
 
 PAPER_TIMES_S = {"fig6": 25.0, "fig8": 36.0, "fig9": 80.0}
 """Time to balance the paper reports on hardware (Figs. 6, 8, 9)."""
@@ -85,15 +86,19 @@ def handle(args: argparse.Namespace) -> int:
         if not path.is_file():
             raise CLIError(f"--configs: {args.configs} has no {name}.toml (run from the repo root)")
         configs[name] = RunConfig.from_toml(path)
+    plots = not args.no_plots
+    names = [f for e in EXPERIMENTS for f in run_output_names(e, plots=plots)]
+    names += ["table.json", *(["fig7_energy.png"] if plots else [])]
     rows, trajs = [], {}
-    for name, cfg in configs.items():
-        print(f"running {name} ...", file=sys.stderr, flush=True)
-        traj = run_config(cfg, progress=sys.stderr.isatty())
-        trajs[name] = traj
-        summary = write_run_outputs(traj, args.out / name, plots=not args.no_plots)
-        rows.append(_row(name, cfg, summary))
-    rows.append(fig7_row(trajs["fig6"], trajs["fig8"], args.out, plots=not args.no_plots))
-    write_json(args.out / "table.json", rows)
+    with output_dir(args.out, names=names) as out:  # checked before the first run
+        for name, cfg in configs.items():
+            print(f"running {name} ...", file=sys.stderr, flush=True)
+            traj = run_config(cfg, progress=sys.stderr.isatty())
+            trajs[name] = traj
+            summary = write_run_outputs(traj, out, plots=plots, prefix=name)
+            rows.append(_row(name, cfg, summary))
+        rows.append(fig7_row(trajs["fig6"], trajs["fig8"], out, plots=plots))
+        out.write_json("table.json", rows)
     print_table(rows)
     fig7 = rows[-1]
     print(
@@ -105,7 +110,7 @@ def handle(args: argparse.Namespace) -> int:
     return 0
 
 
-def fig7_row(no_avoid, avoid, out: Path, *, plots: bool) -> dict:
+def fig7_row(no_avoid, avoid, out: OutputDir, *, plots: bool) -> dict:
     """Fig. 7: energies of (17) and (21) from the same initial poses, with (21)'s d0."""
     import numpy as np
 
@@ -118,7 +123,7 @@ def fig7_row(no_avoid, avoid, out: Path, *, plots: bool) -> dict:
     if plots:
         fig = viz.plot_energy(no_avoid, d0=d0, label="law (17), no avoidance")
         viz.plot_energy(avoid, d0=d0, ax=fig.axes[0], label="law (21), with avoidance")
-        viz.save(fig, out / "fig7_energy.png")
+        viz.save(fig, out.path("fig7_energy.png"))
     same_start = bool(np.array_equal(no_avoid.x[:, 0], avoid.x[:, 0]))
     return {
         "experiment": "fig7",

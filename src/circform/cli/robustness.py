@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import math
+import re
 import time
 from pathlib import Path
 from typing import Any
@@ -19,6 +19,7 @@ from circform.analysis.metrics import ConvergenceCriteria
 from circform.analysis.robustness import AXES, COLUMNS, breaking_points, robustness_study
 from circform.config import RunConfig
 from circform.errors import ConfigError
+from circform.outputs import OutputDir, output_dir
 
 AXIS_LABELS = {
     "noise_deg": "bearing noise (deg)",
@@ -121,6 +122,25 @@ def handle(args: argparse.Namespace) -> int:
         if args.t_final is not None:
             cfg = cfg.with_overrides({"sim.t_final": args.t_final})
         configs.append((path, cfg))
+    out = OutputDir.prepare(args.out, names=("robustness.csv", "robustness.json"))
+    try:
+        all_rows, meta = _run_studies(configs, axes, args)
+        write_outputs(all_rows, meta, out, plots=not args.no_plots, seeds=args.seeds)
+    except BaseException:
+        out.abandon()
+        raise
+    out.commit()
+    for (scenario, axis), value in breaking_points(all_rows).items():
+        if value is None:
+            verdict = "balanced in at least half the trials over the whole range"
+        else:
+            verdict = f"balanced in fewer than half the trials from {value:g}"
+        print(f"{scenario}: {axis}: {verdict}")
+    print(f"-> {args.out}")
+    return 0
+
+
+def _run_studies(configs: list, axes: dict, args: argparse.Namespace) -> tuple[list, list]:
     all_rows: list[dict[str, Any]] = []
     meta = []
     for path, cfg in configs:
@@ -147,34 +167,33 @@ def handle(args: argparse.Namespace) -> int:
                 "wall_time_s": wall,
             }
         )
-    for (scenario, axis), value in breaking_points(all_rows).items():
-        if value is None:
-            verdict = "balanced in at least half the trials over the whole range"
-        else:
-            verdict = f"balanced in fewer than half the trials from {value:g}"
-        print(f"{scenario}: {axis}: {verdict}")
-    write_outputs(all_rows, meta, args.out, plots=not args.no_plots, seeds=args.seeds)
-    print(f"-> {args.out}")
-    return 0
+    return all_rows, meta
+
+
+def figure_name(scenario: str) -> str:
+    """``robustness_<scenario>.png`` with the scenario name made a safe file name."""
+    safe = re.sub(r"[^A-Za-z0-9._-]+", "_", scenario).strip("._") or "scenario"
+    return f"robustness_{safe}.png"
 
 
 def write_outputs(
-    rows: list[dict[str, Any]], meta: list[dict], out: Path, *, plots: bool, seeds: int
+    rows: list[dict[str, Any]], meta: list[dict], out: Path | OutputDir, *, plots: bool, seeds: int
 ) -> None:
     """``robustness.csv``, ``robustness.json`` and (with ``plots``) one PNG per scenario."""
-    out.mkdir(parents=True, exist_ok=True)
-    with open(out / "robustness.csv", "w", newline="") as fh:
+    if not isinstance(out, OutputDir):
+        with output_dir(out) as target:
+            write_outputs(rows, meta, target, plots=plots, seeds=seeds)
+        return
+    with open(out.path("robustness.csv"), "w", newline="", encoding="utf-8") as fh:
         writer = csv.DictWriter(fh, fieldnames=COLUMNS)
         writer.writeheader()
         writer.writerows(rows)
-    clean = [{k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()}
-             for r in rows]  # fmt: skip
-    payload = {"schema": "circform.robustness/1", "seeds": seeds, "scenarios": meta, "rows": clean}
-    (out / "robustness.json").write_text(json.dumps(payload, indent=2) + "\n")
+    payload = {"schema": "circform.robustness/1", "seeds": seeds, "scenarios": meta, "rows": rows}
+    out.write_json("robustness.json", payload)  # NaN (no converged trial) is null
     if plots:
         for scenario in dict.fromkeys(r["scenario"] for r in rows):
             fig = plot_rows([r for r in rows if r["scenario"] == scenario], title=scenario)
-            fig.savefig(out / f"robustness_{scenario}.png", dpi=120, bbox_inches="tight")
+            fig.savefig(out.path(figure_name(scenario)), dpi=120, bbox_inches="tight")
             fig.clear()
             _close(fig)
 

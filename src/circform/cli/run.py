@@ -9,7 +9,8 @@ from pathlib import Path
 
 from circform.cli.main import CLIError
 from circform.config import RunConfig, run_config
-from circform.io import write_run_outputs
+from circform.io import run_output_names, write_run_outputs
+from circform.outputs import output_dir
 
 
 def parse_override(text: str) -> tuple[str, object]:
@@ -63,8 +64,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def handle(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
-    traj = run_config(cfg, progress=not args.quiet and sys.stderr.isatty())
-    summary = write_run_outputs(traj, args.out, plots=not args.no_plots)
+    plots = not args.no_plots
+    # the folder is checked before anything is computed, filled all at once after
+    with output_dir(args.out, names=run_output_names(plots=plots)) as out:
+        traj = run_config(cfg, progress=not args.quiet and sys.stderr.isatty())
+        summary = write_run_outputs(traj, out, plots=plots)
     t_conv = summary["convergence_time_s"]
     print(
         f"{args.config}: converged={summary['converged']} "

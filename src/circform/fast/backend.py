@@ -122,14 +122,10 @@ def _lane_chunks(x0: np.ndarray, lanes: int) -> np.ndarray:
     return np.ascontiguousarray(padded.reshape(chunks, lanes, *x0.shape[1:]).transpose(0, 2, 1, 3))
 
 
-def _from_lanes(a: np.ndarray, batch: int) -> np.ndarray:
-    """``(C, T, N, L, ...)`` -> ``(B, T, N, ...)``."""
-    moved = np.moveaxis(a, 3, 1)
-    return np.ascontiguousarray(moved.reshape(-1, *moved.shape[2:])[:batch])
-
-
 def _run_chunks(chunks, graph, common, out, status) -> None:
-    """:func:`run_chunks` over threads, or chunk by chunk in a forked worker."""
+    """:func:`run_chunks` over threads, or chunk by chunk in a forked worker.
+
+    ``out`` holds the ``(B, T, N, ...)`` records of the real trials only."""
     if threads_allowed():
         run_chunks(chunks, graph, *common, out, status)
         return
@@ -137,7 +133,8 @@ def _run_chunks(chunks, graph, common, out, status) -> None:
     kind, table, size, ti, tj, index, sums, counts = graph
     for b in range(chunks.shape[0]):
         own = (kind, table, size, ti, tj, index, np.zeros_like(sums), np.zeros_like(counts))
-        hits, failed = run_chunk(chunks[b], own, *common, tuple(a[b] for a in out))
+        mine = tuple(a[b * lanes : (b + 1) * lanes] for a in out)
+        hits, failed = run_chunk(chunks[b], own, *common, mine)
         status[b, :lanes] = hits
         status[b, lanes] = failed
 
@@ -177,24 +174,18 @@ def run(problem, *, parallel: bool | None = None) -> Trajectory | None:
     split = split and threads_allowed()
     common = (deg, prm, flags, rk4, p.control_every, p.n_steps, rec)
     progress = Progress(batch, enabled=p.progress, label="simulate", unit="trials")
+    # records of the real trials only: padding lanes are computed but never stored
+    xs = np.empty((batch, t_count, n, 3))
+    oms = np.empty((batch, t_count, n))
+    vis = np.zeros((batch, t_count, n), dtype=np.int32)
     if n <= LANES_MAX_ROBOTS and not split:
         lanes = LANES  # fixed, even for one trial: a trial's bits must not depend on B
         chunks = _lane_chunks(x0, lanes)
-        c_count = chunks.shape[0]
-        out = (
-            np.empty((c_count, t_count, n, lanes, 3)),
-            np.empty((c_count, t_count, n, lanes)),
-            np.empty((c_count, t_count, n, lanes), dtype=np.int32),
-        )
-        status = np.zeros((c_count, lanes + 1), dtype=np.int64)
-        _run_chunks(chunks, graph, common, out, status)
-        xs, oms, vis = (_from_lanes(a, batch) for a in out)
+        status = np.zeros((chunks.shape[0], lanes + 1), dtype=np.int64)
+        _run_chunks(chunks, graph, common, (xs, oms, vis), status)
         coincident = status[:, :lanes].reshape(-1)[:batch].copy()
         failed = bool((status[:, lanes] >= 0).any())
     else:
-        xs = np.empty((batch, t_count, n, 3))
-        oms = np.empty((batch, t_count, n))
-        vis = np.zeros((batch, t_count, n), dtype=np.int32)
         if split:
             coincident = np.zeros(batch, dtype=np.int64)
             failed = False
@@ -205,8 +196,7 @@ def run(problem, *, parallel: bool | None = None) -> Trajectory | None:
                 progress.update(b + 1)
         else:
             status = np.zeros((batch, 2), dtype=np.int64)
-            one_lane = (xs[:, :, :, None, :], oms[:, :, :, None], vis[:, :, :, None])
-            _run_chunks(x0[:, :, None, :], graph, common, one_lane, status)
+            _run_chunks(x0[:, :, None, :], graph, common, (xs, oms, vis), status)
             coincident = status[:, 0].copy()
             failed = bool((status[:, 1] >= 0).any())
     progress.update(batch)

@@ -94,13 +94,15 @@ def _all_finite(px, py, th) -> bool:
 def run_chunk(x0, graph, deg, prm, flags, rk4, control_every, n_steps, rec, out):
     """Run ``L`` trials side by side from ``x0`` ``(N, L, 3)``.
 
-    Fills ``xs (T, N, L, 3)``, ``oms (T, N, L)``, ``vis (T, N, L)`` of ``out`` and returns
-    ``(coincident_events (L,), failed_step)``; ``failed_step = -1`` when every state stayed
-    finite, else the first step whose state was not.
+    Fills ``xs (R, T, N, 3)``, ``oms (R, T, N)``, ``vis (R, T, N)`` of ``out`` for the first
+    ``R <= L`` lanes (the real trials; padding lanes are computed, never recorded, so memory
+    follows the trials run) and returns ``(coincident_events (L,), failed_step)``;
+    ``failed_step = -1`` when every state stayed finite, else the first step whose state was not.
     """
     xs, oms, vis = out
     n = x0.shape[0]
     lanes = x0.shape[1]
+    recorded = xs.shape[0]
     m = n * lanes
     px = x0[:, :, 0].copy().reshape(m)
     py = x0[:, :, 1].copy().reshape(m)
@@ -129,15 +131,14 @@ def run_chunk(x0, graph, deg, prm, flags, rk4, control_every, n_steps, rec, out)
             _evaluate(px, py, th, s, c, om, co, sum_c, sum_s, graph, lanes, prm, flags)
             _count(co, lanes, 2 if (rk4 and is_rec and k < n_steps) else 1, coincident)
         if is_rec:
-            xr = xs[slot].reshape((m, 3))
-            omr = oms[slot].reshape(m)
-            visr = vis[slot].reshape(m)
-            for q in range(m):
-                xr[q, 0] = px[q]
-                xr[q, 1] = py[q]
-                xr[q, 2] = th[q]
-                omr[q] = om[q]
-                visr[q] = deg[q // lanes] - co[q]
+            for i in range(n):
+                for lane in range(recorded):
+                    q = i * lanes + lane
+                    xs[lane, slot, i, 0] = px[q]
+                    xs[lane, slot, i, 1] = py[q]
+                    xs[lane, slot, i, 2] = th[q]
+                    oms[lane, slot, i] = om[q]
+                    vis[lane, slot, i] = deg[i] - co[q]
             slot += 1
         if k == n_steps:
             break
@@ -199,7 +200,8 @@ def run_chunk(x0, graph, deg, prm, flags, rk4, control_every, n_steps, rec, out)
 def run_chunks(x0s, graph, deg, prm, flags, rk4, control_every, n_steps, rec, out, status):
     """Chunks ``x0s (C, N, L, 3)`` in parallel, each by a serial :func:`run_chunk`.
 
-    ``out`` holds ``(C, T, N, L, ...)`` records; ``status[c] = (coincident (L,), failed)``.
+    ``out`` holds the ``(B, T, N, ...)`` records of the ``B <= C L`` real trials, chunk ``c``
+    writing trials ``c L .. c L + L - 1``; ``status[c] = (coincident (L,), failed)``.
     A trial's numbers depend only on its own inputs, never on the thread that ran it.
     """
     xs, oms, vis = out
@@ -207,9 +209,12 @@ def run_chunks(x0s, graph, deg, prm, flags, rk4, control_every, n_steps, rec, ou
     lanes = x0s.shape[2]
     for b in prange(x0s.shape[0]):
         own = (kind, table, size, ti, tj, index, np.zeros_like(sums), np.zeros_like(counts))
+        lo = b * lanes
+        hi = min(lo + lanes, xs.shape[0])
+        mine = (xs[lo:hi], oms[lo:hi], vis[lo:hi])
         hits, failed = run_chunk(
-            x0s[b], own, deg, prm, flags, rk4, control_every, n_steps, rec, (xs[b], oms[b], vis[b])
-        )  # fmt: skip
+            x0s[b], own, deg, prm, flags, rk4, control_every, n_steps, rec, mine
+        )
         for lane in range(lanes):
             status[b, lane] = hits[lane]
         status[b, lanes] = failed

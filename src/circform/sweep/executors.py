@@ -8,6 +8,7 @@ module-level function (it is pickled to the workers).
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any
@@ -24,6 +25,52 @@ def default_workers() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover - not Linux
         return max(1, os.cpu_count() or 1)
+
+
+PR_SET_PDEATHSIG = 1
+"""``prctl`` option (linux/prctl.h): the signal a process gets when its parent thread exits."""
+
+
+def die_with_parent(parent_pid: int) -> None:
+    """Make this process (a pool worker) get SIGKILL when its parent dies, whatever kills it.
+
+    Linux's parent-death signal (``prctl(PR_SET_PDEATHSIG, SIGKILL)``); if the parent died before
+    the call (then this process was already re-parented) the worker exits at once. Elsewhere a
+    watchdog thread polls the parent's pid every second and exits when it is gone."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    armed = False
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+        except (OSError, AttributeError):  # pragma: no cover - no libc prctl
+            armed = False
+    if os.getppid() != parent_pid:
+        os._exit(1)
+    if not armed:  # pragma: no cover - not Linux
+        import threading
+
+        def watch() -> None:
+            while os.getppid() == parent_pid:
+                threading.Event().wait(1.0)
+            os._exit(1)
+
+        threading.Thread(target=watch, daemon=True, name="circform-parent-watchdog").start()
+
+
+def stop_workers(pool: ProcessPoolExecutor) -> None:
+    """Kill a pool's worker processes and drop its queued tasks."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    for process in processes:
+        if process.is_alive():
+            process.kill()
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        process.join(timeout=5)
 
 
 def serial_executor(fn: Callable[..., Any], tasks: Sequence[Task]) -> Iterator[tuple[Task, Any]]:
@@ -43,7 +90,13 @@ def process_executor(workers: int | None = None) -> Executor:
 
     def run(fn: Callable[..., Any], tasks: Sequence[Task]) -> Iterator[tuple[Task, Any]]:
         pending_tasks = list(tasks)
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        # fork (the default on Linux): workers start from this process's imports, and a forked
+        # worker runs the compiled kernels serially (see circform.fast.backend); each worker
+        # dies with this process, even after SIGKILL (no orphan keeps computing)
+        pool = ProcessPoolExecutor(
+            max_workers=workers, initializer=die_with_parent, initargs=(os.getpid(),)
+        )
+        try:
             # keep 2 tasks per worker in flight so that finished results are written promptly
             running: dict[Any, Task] = {}
             while pending_tasks or running:
@@ -53,6 +106,12 @@ def process_executor(workers: int | None = None) -> Executor:
                 finished, _ = wait(running, return_when=FIRST_COMPLETED)
                 for future in finished:
                     yield running.pop(future), future.result()
+        except BaseException:
+            # Ctrl-C, a failed task, or the consumer stopped: stop the workers now instead of
+            # waiting for the chunks they are running
+            stop_workers(pool)
+            raise
+        pool.shutdown(wait=True)
 
     return run
 

@@ -2,19 +2,29 @@
 
 from __future__ import annotations
 
-import json
 import time
+import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from circform.analysis.roa import outcome_label as roa_label
 from circform.analysis.roa import wilson_interval
+from circform.io import write_json
+from circform.outputs import check_out_path
 from circform.progress import Progress
 from circform.sweep.executors import make_executor
 from circform.sweep.spec import SweepSpec
-from circform.sweep.table import claim_folder, consolidate, done_chunks, read_table, write_part
-from circform.sweep.trials import column_types, run_chunk
+from circform.sweep.table import (
+    claim_folder,
+    consolidate,
+    done_chunks,
+    lock_folder,
+    read_table,
+    write_part,
+)
+from circform.sweep.trials import chunk_seeds, column_types, run_chunk
 
 
 @dataclass(frozen=True)
@@ -67,6 +77,7 @@ def run_sweep(
     workers: int | None = None,
     progress: bool = False,
     plots: bool = False,
+    notify: Callable[[str], None] | None = None,
 ) -> SweepResult:
     """Run (or resume) a sweep into ``out_dir``.
 
@@ -82,14 +93,33 @@ def run_sweep(
         workers: processes (local) or Dask workers (``"local"``); default: every core.
         progress: print done/total, rate and ETA to stderr.
         plots: write ``plots/outcomes_vs_<axis>.png`` (matplotlib).
+        notify: called with a one-line message for every part file that failed its check and
+            was quarantined (default: a :class:`SweepPartWarning`).
     """
-    started = time.perf_counter()
-    out_dir = Path(out_dir)
+    out_dir = check_out_path(out_dir, names=("sweep.json", "trials.parquet", "summary.json"))
     spec_dict = spec.to_dict()
     types = column_types(spec)
+    lock = lock_folder(out_dir)
+    try:
+        return _run_locked(spec, spec_dict, types, out_dir, dask, workers, progress, plots, notify)
+    finally:
+        lock.close()
+
+
+def _notice(message: str) -> None:
+    warnings.warn(message, SweepPartWarning, stacklevel=3)
+
+
+class SweepPartWarning(UserWarning):
+    """A part file of a resumed sweep failed its check and was quarantined."""
+
+
+def _run_locked(spec, spec_dict, types, out_dir, dask, workers, progress, plots, notify):
+    started = time.perf_counter()
     claim_folder(out_dir, spec_dict, spec.fingerprint())
-    done = done_chunks(out_dir)
     chunks = spec.chunks()
+    seeds = chunk_seeds(spec)
+    done = done_chunks(out_dir, chunks, types, seeds_of=seeds.__getitem__, notify=notify or _notice)
     todo = [c for c in chunks if c not in done]
     resumed = sum(stop - start for _, start, stop in chunks if (_, start, stop) in done)
     remaining = sum(stop - start for _, start, stop in todo)
@@ -103,9 +133,9 @@ def run_sweep(
             ran += chunk[2] - chunk[1]
             bar.update(ran)
     bar.close()
-    table_path = consolidate(out_dir, types)
+    table_path = consolidate(out_dir, types, chunks)
     summary = summarize_table(read_table(table_path), spec)
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
+    write_json(out_dir / "summary.json", summary)
     if plots:
         from circform.sweep.plots import plot_sweep
 

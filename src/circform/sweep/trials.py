@@ -106,6 +106,17 @@ def _failed(error: BaseException) -> dict[str, Any]:
     return {name: None for name in RESULT_COLUMNS} | {"outcome": "failed", "error": text}
 
 
+def chunk_seeds(spec: SweepSpec) -> dict[tuple[int, int, int], list[int]]:
+    """The seed of every trial of every chunk ``(point, start, stop)`` of the sweep."""
+    points = spec.points()
+    return {
+        (p, start, stop): [
+            trial_seed(spec.seed, (*points[p].coordinates, k)) for k in range(start, stop)
+        ]
+        for p, start, stop in spec.chunks()
+    }
+
+
 def run_chunk(spec_dict: dict[str, Any], point_index: int, start: int, stop: int) -> list[dict]:
     """Rows of trials ``start..stop-1`` of point ``point_index`` (see the module docstring)."""
     from circform.sweep.spec import sweep_from_dict
