@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 
 class CircformError(Exception):
     """Base class of circform's own errors."""
@@ -43,17 +45,72 @@ class MissingExtraError(CircformError, ImportError):
         )
 
 
+class ConfigTypeError(ConfigError, TypeError):
+    """A parameter of the wrong type (``law=None``, a string where a number goes): both a
+    :class:`ConfigError` (so the CLI prints one line) and a ``TypeError``."""
+
+
+INT64_MAX = 2**63 - 1
+"""Largest integer a count or index may be (NumPy's int64, what every array index is)."""
+
+
 def _short(value: Any) -> str:
     text = repr(value)
     return text if len(text) <= 60 else text[:57] + "..."
 
 
-def require_positive(field: str, value: float, *, allow_zero: bool = False) -> float:
-    """Return ``value`` as float if it is finite and positive (or zero), else raise ConfigError."""
+def as_number(field: str, value: Any) -> float:
+    """``value`` as a Python float if it is a real number, else :class:`ConfigTypeError`.
+
+    Accepts ``int``, ``float``, NumPy integer and floating scalars (``np.float32(1.5)``,
+    ``np.int64(3)``) and 0-d numeric arrays; refuses ``bool``, strings, ``None``, complex
+    numbers and arrays of other shapes, naming ``field``. Non-finite values are returned (the
+    callers decide); :func:`require_finite` refuses them.
+    """
+    if isinstance(value, np.ndarray) and value.shape == ():
+        value = value[()]
+    if isinstance(value, bool | np.bool_) or not isinstance(value, int | float | np.number):
+        raise ConfigTypeError(field, _Short(value), "expected a real number")
+    if isinstance(value, complex | np.complexfloating):
+        raise ConfigTypeError(field, _Short(value), "expected a real number")
     try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(field, value, "expected a number") from None
+        return float(value)
+    except OverflowError:  # an int beyond float range
+        raise ConfigError(field, _Short(value), "is beyond the range of a float") from None
+
+
+def as_int(field: str, value: Any, *, minimum: int | None = None, maximum: int = INT64_MAX) -> int:
+    """``value`` as a Python int (``int`` or a NumPy integer; not bool, not float).
+
+    A float is refused even when whole (``2.0``): counts and indices are never rounded or
+    truncated silently."""
+    if isinstance(value, np.ndarray) and value.shape == ():
+        value = value[()]
+    if isinstance(value, bool | np.bool_) or not isinstance(value, int | np.integer):
+        raise ConfigTypeError(field, _Short(value), "expected an integer")
+    number = int(value)
+    if minimum is not None and number < minimum:
+        raise ConfigError(field, number, f"must be an integer >= {minimum}")
+    if number > maximum:
+        raise ConfigError(field, _Short(number), f"must be an integer <= {maximum}")
+    return number
+
+
+class _Short:
+    """A value shown shortened in an error message (a huge list or string stays readable)."""
+
+    def __init__(self, value: Any) -> None:
+        self.text = _short(value)
+
+    def __repr__(self) -> str:
+        return self.text
+
+
+def require_positive(field: str, value: float, *, allow_zero: bool = False) -> float:
+    """Return ``value`` as float if it is finite and positive (or zero), else raise ConfigError.
+
+    NumPy scalars are numbers (:func:`as_number`)."""
+    number = as_number(field, value)
     ok = number >= 0 if allow_zero else number > 0
     if not (ok and number < float("inf")):
         bound = ">= 0" if allow_zero else "> 0"
@@ -63,10 +120,28 @@ def require_positive(field: str, value: float, *, allow_zero: bool = False) -> f
 
 def require_finite(field: str, value: float) -> float:
     """Return ``value`` as float if it is a finite number, else raise ConfigError."""
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(field, value, "expected a number") from None
+    number = as_number(field, value)
     if number != number or abs(number) == float("inf"):
         raise ConfigError(field, value, "must be a finite number")
     return number
+
+
+def require_limit(field: str, value: Any, *, unit: str = "") -> float:
+    """A positive limit where ``inf`` means none (``omega_max``); NumPy scalars accepted."""
+    number = as_number(field, value)
+    if not number > 0:  # NaN fails too
+        raise ConfigError(field, value, f"must be > 0{unit} (inf for no limit)")
+    return number
+
+
+def require_protocol(field: str, value: Any, members: tuple[str, ...], what: str) -> Any:
+    """``value`` if it has every attribute in ``members``, else :class:`ConfigTypeError`.
+
+    For objects given by protocol (a law, a sensor, an actuator): ``law=None`` or a string is
+    one clear error naming the field and what was expected, never an ``AttributeError`` later."""
+    missing = [name for name in members if not hasattr(value, name)]
+    if value is None or missing:
+        got = type(value).__name__
+        lacking = f" (it has no {', '.join(missing)})" if value is not None and missing else ""
+        raise ConfigTypeError(field, _Short(value), f"expected {what}; got a {got}{lacking}")
+    return value

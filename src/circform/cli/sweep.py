@@ -11,9 +11,10 @@ the final table is the same as an uninterrupted run's. Needs the extra ``circfor
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
+
+from circform.jsonsafe import dumps_strict
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -51,10 +52,11 @@ def handle(args: argparse.Namespace) -> int:
         workers=args.workers,
         progress=not args.quiet and sys.stderr.isatty(),
         plots=not args.no_plots,
+        notify=lambda message: print(f"circform: sweep: {message}", file=sys.stderr),
     )
     if args.json:
         print(
-            json.dumps(
+            dumps_strict(
                 {
                     "table": str(result.table_path),
                     "total_trials": result.total_trials,
@@ -62,7 +64,7 @@ def handle(args: argparse.Namespace) -> int:
                     "resumed_trials": result.resumed_trials,
                     "summary": result.summary,
                 },
-                default=str,
+                indent=None,
             )
         )
         return 0

@@ -33,7 +33,6 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -42,6 +41,7 @@ import numpy as np
 
 from circform.analysis.roa import COLLISION_DISTANCE_M
 from circform.config import RunConfig
+from circform.config_files import read_toml_file
 from circform.errors import ConfigError
 
 SWEEP_KEYS = ("name", "seed", "trials", "chunk", "collision_distance_m", "grid", "random")
@@ -238,12 +238,5 @@ def sweep_from_dict(raw: dict[str, Any], *, base_dir: Path | None = None) -> Swe
 
 def load_sweep(path: str | Path) -> SweepSpec:
     """Load and validate a sweep TOML file."""
-    path = Path(path)
-    try:
-        with open(path, "rb") as fh:
-            raw = tomllib.load(fh)
-    except FileNotFoundError:
-        raise ConfigError("sweep", str(path), "no such file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError("sweep", str(path), f"is not valid TOML ({exc})") from None
-    return sweep_from_dict(raw, base_dir=path.parent)
+    raw = read_toml_file(path, field="sweep")
+    return sweep_from_dict(raw, base_dir=Path(path).parent)

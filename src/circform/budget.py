@@ -1,0 +1,196 @@
+"""Size guards: the memory and time a simulation will take, estimated before anything is allocated.
+
+A run that cannot finish (``robots.n = 1000000`` on the complete graph, ``sim.t_final = 1e9``, a
+``sim.dt`` of ``1e-12``) is refused at once with the estimate, the limit and how to raise it,
+instead of allocating tens of GiB or running for weeks.
+
+The estimate (:func:`estimate_run`) counts
+
+- memory: the records ``x, omega, speed, n_visible`` (``B T N`` samples of 44 bytes), the record
+  schedule, and the working arrays of one evaluation: the reference path holds ``(B, N, K)``
+  measurement arrays (about 80 bytes per neighbour slot), the compiled path ``O(B N)``;
+- time: evaluations of the law (4 per step for RK4, one per control period for sampled-data
+  control) times the pair terms ``B N K`` at an optimistic rate (:data:`PAIR_RATE`) plus a fixed
+  cost per evaluation. The rates are faster than this machine measured, so a refused run is
+  at least as slow as the message says.
+
+Limits (:class:`Limits`): memory :data:`DEFAULT_MEMORY_FRACTION` of this machine's RAM, time
+:data:`DEFAULT_TIME_S`; raised per run with ``sim.memory_limit_gb`` / ``sim.time_limit_s`` in a
+config (``--set sim.time_limit_s=1e6``), ``simulate(..., limits=Limits(...))`` in Python, or the
+environment variables ``CIRCFORM_MEMORY_LIMIT_GB`` and ``CIRCFORM_TIME_LIMIT_S``;
+``inf`` switches a guard off.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+
+from circform.errors import ConfigError, as_number
+
+GIB = 1024**3
+RECORD_BYTES_PER_ROBOT_SAMPLE = 3 * 8 + 8 + 8 + 4
+"""``x`` (3 floats), ``omega``, ``speed`` (floats), ``n_visible`` (int32) per robot and sample."""
+REFERENCE_BYTES_PER_SLOT = 80
+"""Working memory of the reference path per neighbour slot and trial (measured: 68-69 bytes for
+the complete graph at N = 200 and 1000)."""
+COMPILED_BYTES_PER_ROBOT = 256
+PAIR_RATE = {"reference": 2e7, "compiled": 2e9}
+"""Pair terms per second assumed (optimistic: measured 0.6-2e6 and 0.2-2e8 on this machine)."""
+EVAL_OVERHEAD_S = {"reference": 30e-6, "compiled": 0.5e-6}
+"""Fixed cost of one evaluation of the law over all robots."""
+DEFAULT_MEMORY_FRACTION = 0.5
+DEFAULT_TIME_S = 24 * 3600.0
+"""A single simulation estimated to run longer than a day is refused unless allowed."""
+
+
+def physical_memory_bytes() -> int:
+    """This machine's RAM (``/proc/meminfo`` ``MemTotal``; 8 GiB when unknown)."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemTotal:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return 8 * GIB
+
+
+@dataclass(frozen=True)
+class Limits:
+    """The largest simulation allowed: memory in bytes and time in seconds (``inf``: no limit)."""
+
+    memory_bytes: float
+    time_s: float
+
+    @classmethod
+    def default(cls, *, memory_gb: float | None = None, time_s: float | None = None) -> Limits:
+        """This machine's limits, overridden by the environment, overridden by the arguments."""
+        env_memory = os.environ.get("CIRCFORM_MEMORY_LIMIT_GB")
+        env_time = os.environ.get("CIRCFORM_TIME_LIMIT_S")
+        memory = DEFAULT_MEMORY_FRACTION * physical_memory_bytes()
+        time_limit = DEFAULT_TIME_S
+        if env_memory is not None:
+            memory = _positive_env("CIRCFORM_MEMORY_LIMIT_GB", env_memory) * GIB
+        if env_time is not None:
+            time_limit = _positive_env("CIRCFORM_TIME_LIMIT_S", env_time)
+        if memory_gb is not None:
+            memory = _positive("sim.memory_limit_gb", memory_gb) * GIB
+        if time_s is not None:
+            time_limit = _positive("sim.time_limit_s", time_s)
+        return cls(memory, time_limit)
+
+
+def _positive(field: str, value: object) -> float:
+    number = as_number(field, value)
+    if not number > 0:
+        raise ConfigError(field, value, "must be > 0 (inf for no limit)")
+    return number
+
+
+def _positive_env(name: str, text: str) -> float:
+    try:
+        number = float(text)
+    except ValueError:
+        raise ConfigError(name, text, "expected a number (inf for no limit)") from None
+    return _positive(name, number)
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """What a simulation will take: bytes, seconds and the counts behind them."""
+
+    memory_bytes: float
+    time_s: float
+    steps: int
+    samples: int
+    evaluations: float
+    pair_terms: float
+    path: str
+
+    def describe(self) -> str:
+        return (
+            f"about {format_bytes(self.memory_bytes)} and {format_seconds(self.time_s)} "
+            f"({self.steps:,} steps, {self.samples:,} recorded samples, "
+            f"{self.pair_terms:.3g} pair terms per evaluation, {self.path} path)"
+        )
+
+
+def format_bytes(n: float) -> str:
+    for unit, size in (("TiB", 1024**4), ("GiB", GIB), ("MiB", 1024**2), ("KiB", 1024)):
+        if n >= size:
+            return f"{n / size:.3g} {unit}"
+    return f"{n:.0f} B"
+
+
+def format_seconds(s: float) -> str:
+    if not math.isfinite(s):
+        return "forever"
+    for unit, size in (("days", 86400.0), ("h", 3600.0), ("min", 60.0)):
+        if s >= size:
+            return f"{s / size:.3g} {unit}"
+    return f"{s:.3g} s"
+
+
+def estimate_run(
+    *,
+    batch: int,
+    n: int,
+    degree: float,
+    dt: float,
+    t_final: float,
+    record_every: int = 1,
+    integrator: str = "sampled",
+    control_every: int = 1,
+    compiled: bool = False,
+) -> Estimate:
+    """The memory and time of one :func:`circform.sim.simulate` call (see the module docstring).
+
+    Args:
+        batch, n: trials and robots.
+        degree: neighbour slots per robot ``K`` (``n - 1`` for the complete graph).
+        dt, t_final: step and horizon, s.
+        record_every: records every this many steps (and the last).
+        integrator, control_every: evaluations per step: 4 (rk4) or ``1 / control_every``.
+        compiled: the compiled path runs it (no ``(B, N, K)`` arrays, faster pair terms).
+    """
+    steps_float = max(1.0, math.ceil(t_final / dt - 1e-9))
+    steps = int(min(steps_float, 2**63 - 1))
+    samples = steps // max(record_every, 1) + 2
+    path = "compiled" if compiled else "reference"
+    records = float(batch) * samples * n * RECORD_BYTES_PER_ROBOT_SAMPLE + 8.0 * samples
+    slots = float(batch) * n * max(degree, 1.0)
+    working = (
+        float(batch) * n * COMPILED_BYTES_PER_ROBOT
+        if compiled
+        else slots * REFERENCE_BYTES_PER_SLOT
+    )
+    per_step = 4.0 if integrator == "rk4" else 1.0 / max(control_every, 1)
+    evaluations = steps_float * per_step
+    time_s = evaluations * (EVAL_OVERHEAD_S[path] + slots / PAIR_RATE[path])
+    return Estimate(records + working, time_s, steps, samples, evaluations, slots, path)
+
+
+def check_estimate(estimate: Estimate, limits: Limits | None = None) -> Estimate:
+    """Refuse (``ConfigError`` on field ``sim``) a run whose estimate exceeds the limits."""
+    limits = limits or Limits.default()
+    over = []
+    if estimate.memory_bytes > limits.memory_bytes:
+        over.append(
+            f"memory limit {format_bytes(limits.memory_bytes)} "
+            "(raise it: sim.memory_limit_gb, CIRCFORM_MEMORY_LIMIT_GB)"
+        )
+    if estimate.time_s > limits.time_s:
+        over.append(
+            f"time limit {format_seconds(limits.time_s)} "
+            "(raise it: sim.time_limit_s, CIRCFORM_TIME_LIMIT_S)"
+        )
+    if over:
+        raise ConfigError(
+            "sim",
+            f"{estimate.steps:,} steps of {int(estimate.pair_terms):,} neighbour slots",
+            f"this run needs {estimate.describe()}, beyond the {' and the '.join(over)}; "
+            "or shorten sim.t_final, raise sim.dt or sim.record_every, use fewer robots or trials",
+        )
+    return estimate

@@ -1,0 +1,191 @@
+"""Config and API values at the edges (issue 10): NumPy scalars are numbers, wrong types are one
+clear error, config files are read safely, and runs too large to finish are refused up front."""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from circform import budget
+from circform.config_files import MAX_CONFIG_BYTES, read_profile, read_toml_file
+from circform.errors import (
+    ConfigError,
+    ConfigTypeError,
+    as_int,
+    as_number,
+    require_finite,
+    require_limit,
+    require_positive,
+    require_protocol,
+)
+
+NUMBERS = [1.5, 2, np.float32(1.5), np.float64(1.5), np.int64(3), np.int32(3), np.uint8(4),
+           np.float16(0.5), np.array(1.5), np.array(3)]  # fmt: skip
+NOT_NUMBERS = [None, "1.5", True, np.bool_(True), [1.0], (1.0,), {"a": 1}, 1j, np.complex128(1),
+               np.array([1.0, 2.0]), object()]  # fmt: skip
+
+
+@pytest.mark.parametrize("value", NUMBERS)
+def test_numpy_scalars_are_numbers(value):
+    assert as_number("f", value) == float(value)
+    assert require_positive("f", value) == float(value)
+    assert require_finite("f", value) == float(value)
+    assert require_limit("omega_max", value) == float(value)
+
+
+@pytest.mark.parametrize("value", NOT_NUMBERS)
+def test_non_numbers_are_type_errors_naming_the_field(value):
+    for check in (as_number, require_positive, require_finite, require_limit):
+        with pytest.raises(ConfigTypeError, match=r"^omega_max: got .*expected a real number"):
+            check("omega_max", value)
+    assert issubclass(ConfigTypeError, TypeError) and issubclass(ConfigTypeError, ValueError)
+
+
+@pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf, np.float32("nan"), -1.0, 0.0])
+def test_bad_values_say_what_is_allowed(value):
+    with pytest.raises(ConfigError, match="finite number > 0"):
+        require_positive("dt", value)
+    if value == 0.0:
+        assert require_positive("dt", value, allow_zero=True) == 0.0
+
+
+def test_limits_take_inf_but_not_nan():
+    assert require_limit("omega_max", np.float32("inf")) == math.inf
+    for bad in (math.nan, 0, -2.0):
+        with pytest.raises(ConfigError, match="inf for no limit"):
+            require_limit("omega_max", bad)
+
+
+def test_integers():
+    assert as_int("n", np.int64(5), minimum=2) == 5
+    assert type(as_int("n", np.uint16(7))) is int
+    for bad in (2.0, np.float64(2.0), "3", True, None, 2.5):
+        with pytest.raises(ConfigTypeError, match="expected an integer"):
+            as_int("robots.n", bad)
+    with pytest.raises(ConfigError, match=">= 2"):
+        as_int("robots.n", 1, minimum=2)
+    with pytest.raises(ConfigError, match="<= 9223372036854775807"):
+        as_int("robots.n", 2**80)
+    with pytest.raises(ConfigError, match="beyond the range of a float"):
+        as_number("sim.t_final", 10**400)
+
+
+def test_protocols():
+    class Law:
+        needs_range = False
+
+        def __call__(self, meas):
+            return meas
+
+    assert isinstance(require_protocol("law", Law(), ("needs_range", "__call__"), "a law"), Law)
+    for bad, words in ((None, "got a NoneType"), ("bearing_only", r"got a str \(it has no")):
+        with pytest.raises(ConfigTypeError, match=words):
+            require_protocol("law", bad, ("needs_range", "__call__"), "a law")
+
+
+def test_long_values_are_shortened_in_messages():
+    with pytest.raises(ConfigTypeError) as info:
+        as_number("init.states", list(range(10_000)))
+    assert len(str(info.value)) < 200
+
+
+# -- config files --------------------------------------------------------------------------------
+
+
+def test_config_files_that_cannot_be_read(tmp_path):
+    (tmp_path / "folder.toml").mkdir()
+    os.mkfifo(tmp_path / "fifo.toml")
+    (tmp_path / "latin1.toml").write_bytes(b'name = "caf\xe9"\n')
+    (tmp_path / "bad.toml").write_text("[robots\nn = 3\n")
+    (tmp_path / "big.toml").write_bytes(b"#" * (MAX_CONFIG_BYTES + 1))
+    (tmp_path / "file").write_text("")
+    cases = [
+        (tmp_path / "nope.toml", "no such file"),
+        (tmp_path / "file" / "c.toml", "no such file"),
+        (tmp_path / "folder.toml", "is a folder"),
+        (tmp_path / "fifo.toml", "not a regular file"),
+        (Path("/dev/zero"), "not a regular file"),
+        (tmp_path / "latin1.toml", "not UTF-8 text (byte 0xe9 at offset 11)"),
+        (tmp_path / "bad.toml", "not valid TOML"),
+        (tmp_path / "big.toml", "larger than 4 MiB"),
+    ]
+    for path, words in cases:
+        with pytest.raises(ConfigError) as info:
+            read_toml_file(path)
+        message = str(info.value)
+        assert message.startswith(f"config: got '{path}'") and words in message, message
+    with pytest.raises(ConfigError, match="expected a file path"):
+        read_toml_file(3)
+
+
+def test_what_a_profile_may_name(tmp_path):
+    paper, robots = tmp_path / "proj" / "paper", tmp_path / "proj" / "robots"
+    paper.mkdir(parents=True)
+    robots.mkdir()
+    (robots / "r.toml").write_text('[robots]\nv = 0.2\n[sensing]\nkind = "ideal"\n')
+    (robots / "self.toml").write_text('[robots]\nprofile = "self.toml"\n')
+    (robots / "law.toml").write_text('[law]\nkind = "bearing_only"\n')
+    (robots / "notable.toml").write_text("sensing = 3\n")
+    (tmp_path / "outside.toml").write_text("[robots]\nv = 0.2\n")
+    (robots / "link.toml").symlink_to(tmp_path / "outside.toml")
+    path, data = read_profile("../robots/r.toml", paper)
+    assert path == (robots / "r.toml").resolve() and data["robots"]["v"] == 0.2
+    for profile, words in (
+        ("/etc/passwd.toml", "relative"),
+        ("~/x.toml", "relative"),
+        ("../robots/r.txt", ".toml"),
+        ("../../outside.toml", "outside"),
+        ("../robots/link.toml", "outside"),
+        ("../robots/self.toml", "profiles do not nest"),
+        ("../robots/law.toml", "it has [law]"),
+        ("../robots/notable.toml", "expected a table"),
+        ("../robots/missing.toml", "no such file"),
+        ("", "relative path"),
+        (3, "relative path"),
+    ):
+        with pytest.raises(ConfigError, match=words.replace("[", r"\[")):
+            read_profile(profile, paper)
+
+
+# -- size guards ----------------------------------------------------------------------------------
+
+
+def test_estimates_grow_with_the_run():
+    small = budget.estimate_run(batch=1, n=5, degree=4, dt=0.1, t_final=200.0)
+    assert small.steps == 2000 and small.samples == 2002
+    assert small.memory_bytes < 2e6 and small.time_s < 1.0
+    long = budget.estimate_run(batch=1, n=5, degree=4, dt=0.1, t_final=1e9)
+    assert long.steps == 10**10
+    assert long.memory_bytes > 1e12  # the records alone: 1e10 samples x 5 robots x 44 B
+    rk4 = budget.estimate_run(batch=1, n=5, degree=4, dt=0.1, t_final=200.0, integrator="rk4")
+    assert rk4.evaluations == 4 * small.evaluations
+    compiled = budget.estimate_run(batch=1, n=10**6, degree=10**6 - 1, dt=0.1, t_final=1.0,
+                                   compiled=True, record_every=10)  # fmt: skip
+    assert compiled.memory_bytes < 1e9 and compiled.time_s > 4000
+
+
+def test_runs_beyond_the_limits_are_refused_with_the_estimate_and_the_override(monkeypatch):
+    limits = budget.Limits(memory_bytes=8 * budget.GIB, time_s=3600.0)
+    huge = budget.estimate_run(batch=1, n=10**6, degree=10**6 - 1, dt=0.1, t_final=200.0)
+    with pytest.raises(ConfigError) as info:
+        budget.check_estimate(huge, limits)
+    message = str(info.value)
+    assert message.startswith("sim: got '2,000 steps of 999,999,000,000 neighbour slots'")
+    for words in ("TiB", "memory limit 8 GiB", "time limit 1 h", "sim.memory_limit_gb",
+                  "CIRCFORM_TIME_LIMIT_S"):  # fmt: skip
+        assert words in message
+    ok = budget.estimate_run(batch=1, n=5, degree=4, dt=0.1, t_final=200.0)
+    assert budget.check_estimate(ok, limits) is ok
+    monkeypatch.setenv("CIRCFORM_TIME_LIMIT_S", "inf")
+    monkeypatch.setenv("CIRCFORM_MEMORY_LIMIT_GB", "inf")
+    budget.check_estimate(huge, budget.Limits.default())
+    monkeypatch.setenv("CIRCFORM_TIME_LIMIT_S", "soon")
+    with pytest.raises(ConfigError, match="CIRCFORM_TIME_LIMIT_S: got 'soon'"):
+        budget.Limits.default()
+    monkeypatch.delenv("CIRCFORM_TIME_LIMIT_S")
+    with pytest.raises(ConfigError, match="sim.memory_limit_gb"):
+        budget.Limits.default(memory_gb=-1)
