@@ -128,8 +128,10 @@ def test_unusable_out_folders(tmp_path):
 # -- no orphan workers -------------------------------------------------------------------------
 
 SLOW_SPEC = {
-    "base": {**BASE, "sim": {"integrator": "sampled", "dt": 0.01, "t_final": 60.0,
-                             "backend": "numpy"}},  # fmt: skip
+    "base": {
+        **BASE,
+        "sim": {"integrator": "sampled", "dt": 0.01, "t_final": 60.0, "backend": "numpy"},
+    },  # fmt: skip
     "sweep": {"name": "slow", "seed": 3, "trials": 40, "chunk": 1, "grid": {"robots.n": [5]}},
 }
 

@@ -189,3 +189,43 @@ def test_runs_beyond_the_limits_are_refused_with_the_estimate_and_the_override(m
     monkeypatch.delenv("CIRCFORM_TIME_LIMIT_S")
     with pytest.raises(ConfigError, match="sim.memory_limit_gb"):
         budget.Limits.default(memory_gb=-1)
+
+
+PAPER = Path(__file__).resolve().parents[1] / "examples" / "paper"
+
+
+@pytest.mark.parametrize(
+    ("override", "words"),
+    [
+        ("sim.t_final=1e9", "TiB"),  # the 74 GiB record schedule of issue 10 and far more
+        ("robots.n=1000000", "time limit"),
+        ("sim.dt=1e-12", "days"),
+        ("sim.record_every=1", None),  # fine: runs
+    ],
+)
+def test_cli_refuses_runs_that_cannot_finish(tmp_path, capsys, monkeypatch, override, words):
+    from circform.cli import run as run_cli
+    from circform.cli.main import main
+
+    ran = []
+    monkeypatch.setattr(run_cli, "run_config", lambda *a, **k: ran.append(1) or _Stop())
+    argv = ["run", str(PAPER / "fig8.toml"), "--out", str(tmp_path / "o"), "--no-plots",
+            "--quiet", "--set", override]  # fmt: skip
+    if words is None:
+        with pytest.raises(_StopError):
+            main(argv)
+        assert ran == [1]
+        return
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("circform: error: sim: got ")
+    assert words in err and "raise it" in err
+    assert ran == [] and not (tmp_path / "o").exists()
+
+
+class _StopError(Exception):
+    pass
+
+
+def _Stop():
+    raise _StopError

@@ -40,6 +40,8 @@ PAIR_RATE = {"reference": 2e7, "compiled": 2e9}
 """Pair terms per second assumed (optimistic: measured 0.6-2e6 and 0.2-2e8 on this machine)."""
 EVAL_OVERHEAD_S = {"reference": 30e-6, "compiled": 0.5e-6}
 """Fixed cost of one evaluation of the law over all robots."""
+STEP_COST_S = {"reference": (10e-6, 20e-9), "compiled": (0.05e-6, 2e-9)}
+"""Cost of one step of the dynamics between evaluations: fixed, and per robot and trial."""
 DEFAULT_MEMORY_FRACTION = 0.5
 DEFAULT_TIME_S = 24 * 3600.0
 """A single simulation estimated to run longer than a day is refused unless allowed."""
@@ -127,8 +129,9 @@ def format_bytes(n: float) -> str:
 def format_seconds(s: float) -> str:
     if not math.isfinite(s):
         return "forever"
-    for unit, size in (("days", 86400.0), ("h", 3600.0), ("min", 60.0)):
-        if s >= size:
+    for unit, size, limit in (("days", 86400.0, 2 * 86400.0), ("h", 3600.0, 3600.0),
+                              ("min", 60.0, 60.0)):  # fmt: skip
+        if s >= limit:
             return f"{s / size:.3g} {unit}"
     return f"{s:.3g} s"
 
@@ -168,7 +171,9 @@ def estimate_run(
     )
     per_step = 4.0 if integrator == "rk4" else 1.0 / max(control_every, 1)
     evaluations = steps_float * per_step
+    fixed, per_robot = STEP_COST_S[path]
     time_s = evaluations * (EVAL_OVERHEAD_S[path] + slots / PAIR_RATE[path])
+    time_s += steps_float * (fixed + per_robot * float(batch) * n)
     return Estimate(records + working, time_s, steps, samples, evaluations, slots, path)
 
 
@@ -194,3 +199,56 @@ def check_estimate(estimate: Estimate, limits: Limits | None = None) -> Estimate
             "or shorten sim.t_final, raise sim.dt or sim.record_every, use fewer robots or trials",
         )
     return estimate
+
+
+def estimate_config(data: dict) -> Estimate:
+    """:func:`estimate_run` of a validated run config's ``data`` (``RunConfig.data``)."""
+    robots, graph, sim, init = data["robots"], data["graph"], data["sim"], data["init"]
+    n = int(robots["n"])
+    kind = graph.get("kind")
+    if kind == "complete":
+        degree = n - 1.0
+    elif kind == "ring":
+        degree = 2.0
+    elif kind == "directed_ring":
+        degree = 1.0
+    else:  # an edge list: at most every edge in both directions, spread over the robots
+        edges = graph.get("edges") or []
+        degree = max(1.0, min(n - 1.0, 2.0 * len(edges) / max(n, 1)))
+    states = init.get("states")
+    batch = int(init.get("batch") or 1)
+    if states is not None and len(states) and isinstance(states[0], list) and states[0]:
+        if isinstance(states[0][0], list):  # (B, N, 3) explicit states
+            batch = len(states)
+    dt = float(sim["dt"])
+    control_dt = sim.get("control_dt")
+    control_every = max(1, round(float(control_dt) / dt)) if control_dt else 1
+    compiled = (
+        sim.get("backend", "auto") != "numpy"
+        and data.get("sensing", {}).get("kind", "ideal") == "ideal"
+        and data.get("actuation", {}).get("kind", "unicycle") == "unicycle"
+        and (data.get("plant") or {}).get("kind", "kinematic") == "kinematic"
+    )
+    return estimate_run(
+        batch=batch,
+        n=n,
+        degree=degree,
+        dt=dt,
+        t_final=float(sim["t_final"]),
+        record_every=int(sim.get("record_every") or 1),
+        integrator=sim.get("integrator", "sampled"),
+        control_every=control_every,
+        compiled=compiled,
+    )
+
+
+def limits_of(data: dict) -> Limits:
+    """The limits a config asks for (``sim.memory_limit_gb``, ``sim.time_limit_s``; None: the
+    defaults)."""
+    sim = data.get("sim", {})
+    return Limits.default(memory_gb=sim.get("memory_limit_gb"), time_s=sim.get("time_limit_s"))
+
+
+def check_config(data: dict) -> Estimate:
+    """Refuse a config whose run would exceed its limits (before its initial states exist)."""
+    return check_estimate(estimate_config(data), limits_of(data))

@@ -12,6 +12,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from circform.budget import check_config
 from circform.cli.main import CLIError
 from circform.config import RunConfig, run_config
 from circform.io import run_output_names, write_run_outputs
@@ -86,6 +87,7 @@ def handle(args: argparse.Namespace) -> int:
         if not path.is_file():
             raise CLIError(f"--configs: {args.configs} has no {name}.toml (run from the repo root)")
         configs[name] = RunConfig.from_toml(path)
+        check_config(configs[name].data)
     plots = not args.no_plots
     names = [f for e in EXPERIMENTS for f in run_output_names(e, plots=plots)]
     names += ["table.json", *(["fig7_energy.png"] if plots else [])]

@@ -7,6 +7,7 @@ import sys
 import tomllib
 from pathlib import Path
 
+from circform.budget import check_config
 from circform.cli.main import CLIError
 from circform.config import RunConfig, run_config
 from circform.io import run_output_names, write_run_outputs
@@ -64,6 +65,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def handle(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
+    check_config(cfg.data)  # refuse what cannot finish, before anything is allocated
     plots = not args.no_plots
     # the folder is checked before anything is computed, filled all at once after
     with output_dir(args.out, names=run_output_names(plots=plots)) as out:
