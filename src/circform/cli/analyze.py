@@ -194,7 +194,7 @@ def handle_roa(args: argparse.Namespace) -> int:
         "per_n": [row.as_dict() for row in rows],
     }
     if out is not None:
-        from circform.sweep.plots import outcome_bars
+        from circform.viz.outcomes import outcome_bars
 
         out.write_json("roa.json", result)
         shares, errors = _roa_shares(rows)

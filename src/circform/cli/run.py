@@ -60,17 +60,32 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_config_arguments(p)
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument(
+        "--animate",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="also render the run as a video (.mp4, .webm or .gif; see `circform animate`)",
+    )
     p.set_defaults(func=handle)
 
 
 def handle(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
     check_config(cfg.data)  # refuse what cannot finish, before anything is allocated
+    if args.animate is not None:
+        from circform.viz.animation import check_output
+
+        check_output(args.animate)  # before simulating
     plots = not args.no_plots
     # the folder is checked before anything is computed, filled all at once after
     with output_dir(args.out, names=run_output_names(plots=plots)) as out:
         traj = run_config(cfg, progress=not args.quiet and sys.stderr.isatty())
         summary = write_run_outputs(traj, out, plots=plots)
+    if args.animate is not None:
+        from circform.viz.animation import animate
+
+        animate(traj, args.animate, progress=not args.quiet and sys.stderr.isatty())
     t_conv = summary["convergence_time_s"]
     print(
         f"{args.config}: converged={summary['converged']} "
