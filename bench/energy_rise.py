@@ -26,8 +26,8 @@ sys.path.insert(0, str(HERE))
 from timing import load  # noqa: E402
 
 from circform.analysis.energy_study import energy_rise_study, study_d0  # noqa: E402
-from circform.analysis.roa import trial_seed  # noqa: E402
 from circform.config import RunConfig  # noqa: E402
+from circform.studies.roa import trial_seed  # noqa: E402
 
 CONFIGS = (("fig8", "law (21), complete"), ("fig9", "law (21), ring"), ("fig6", "law (17)"))
 

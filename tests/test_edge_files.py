@@ -95,9 +95,9 @@ def test_run_checks_out_before_simulating(tmp_path, config, monkeypatch, capsys)
 
 @pytest.mark.parametrize("command", ["paper", "robustness", "roa"])
 def test_other_commands_check_out_before_computing(tmp_path, config, monkeypatch, capsys, command):
-    import circform.analysis.roa as roa
     import circform.cli.paper as paper
     import circform.cli.robustness as robustness
+    import circform.studies.roa as roa
 
     def boom(*a, **k):
         raise AssertionError("computed before checking --out")
@@ -286,6 +286,15 @@ def _corruptions(traj: Trajectory, tmp: Path) -> list[tuple[str, Path, str]]:
     arrays("config_bad_json", "not valid JSON", config=np.array("{robots: 3"))
     arrays("config_list", "JSON object", config=np.array("[1, 2]"))
     arrays("status_array", "text scalar", status=np.array(["ok", "ok"]))
+    speed = np.full(traj.omega.shape, 0.2)
+    arrays("speed_shape", "'speed' has shape", speed=speed[:, :-1])
+    arrays("speed_nan", "speed holds a non-finite", speed=np.where(speed > 0, np.nan, speed))
+    arrays("speed_int", "dtype", speed=speed.astype(int))
+    arrays("contacts_plain", "fields t, trial, i, j, impulse", contacts=np.zeros(3))
+    bad_rows = np.zeros(2, dtype=[("t", float), ("trial", int), ("i", int), ("j", int),
+                                  ("impulse", float)])  # fmt: skip
+    bad_rows["j"] = traj.n
+    arrays("contacts_robot", "a trial or robot", contacts=bad_rows)
     arrays("wall_nan", "wall_time_s", wall_time_s=np.array(np.nan))
     arrays("wall_text", "wall_time_s", wall_time_s=np.array("fast"))
     return cases
@@ -306,6 +315,12 @@ def test_every_corrupt_trajectory_file_is_one_clear_error(traj, tmp_path):
 def test_loaded_trajectory_equals_saved(traj, tmp_path):
     again = Trajectory.load(traj.save(tmp_path / "t.npz"))
     assert again.equals(traj)
+    rows = np.zeros(2, dtype=[("t", float), ("trial", int), ("i", int), ("j", int),
+                              ("impulse", float)])  # fmt: skip
+    rows["j"] = 1
+    with_extras = _payload(traj) | {"speed": np.full(traj.omega.shape, 0.2), "contacts": rows}
+    loaded = Trajectory.load(_write(tmp_path / "extras.npz", with_extras))
+    assert np.array_equal(loaded.contacts, rows) and loaded.speed.shape == traj.omega.shape
     # a stopped run may end on a non-finite turn rate; its states are finite
     om = traj.omega.copy()
     om[0, -1, 0] = np.nan

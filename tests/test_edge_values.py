@@ -82,7 +82,7 @@ def test_protocols():
             return meas
 
     assert isinstance(require_protocol("law", Law(), ("needs_range", "__call__"), "a law"), Law)
-    for bad, words in ((None, "got a NoneType"), ("bearing_only", r"got a str \(it has no")):
+    for bad, words in ((None, "not a NoneType"), ("bearing_only", r"not a str \(it has no")):
         with pytest.raises(ConfigTypeError, match=words):
             require_protocol("law", bad, ("needs_range", "__call__"), "a law")
 

@@ -17,8 +17,8 @@ matplotlib.use("Agg")  # the tests' own choice; the library never chooses
 import matplotlib.pyplot as plt  # noqa: E402
 
 from circform import viz  # noqa: E402
-from circform.analysis.roa import wilson_interval  # noqa: E402
 from circform.errors import ConfigError  # noqa: E402
+from circform.studies.roa import wilson_interval  # noqa: E402
 from circform.viz.outcomes import outcome_axes, shares_with_intervals  # noqa: E402
 from circform.viz.run_view import view_of  # noqa: E402
 from tests.viz_support import balanced_circle, parked  # noqa: E402

@@ -114,9 +114,14 @@ class Estimate:
     def describe(self) -> str:
         return (
             f"about {format_bytes(self.memory_bytes)} and {format_seconds(self.time_s)} "
-            f"({self.steps:,} steps, {self.samples:,} recorded samples, "
+            f"({format_count(self.steps)} steps, {format_count(self.samples)} recorded samples, "
             f"{self.pair_terms:.3g} pair terms per evaluation, {self.path} path)"
         )
+
+
+def format_count(n: float) -> str:
+    """``1,234,567`` up to 10^15, ``1.23e+20`` beyond."""
+    return f"{int(n):,}" if n < 1e15 else f"{n:.3g}"
 
 
 def format_bytes(n: float) -> str:
@@ -158,8 +163,8 @@ def estimate_run(
         integrator, control_every: evaluations per step: 4 (rk4) or ``1 / control_every``.
         compiled: the compiled path runs it (no ``(B, N, K)`` arrays, faster pair terms).
     """
-    steps_float = max(1.0, math.ceil(t_final / dt - 1e-9))
-    steps = int(min(steps_float, 2**63 - 1))
+    steps_float = max(1.0, math.ceil(min(t_final / dt, 1e300) - 1e-9))
+    steps = int(steps_float)
     samples = steps // max(record_every, 1) + 2
     path = "compiled" if compiled else "reference"
     records = float(batch) * samples * n * RECORD_BYTES_PER_ROBOT_SAMPLE + 8.0 * samples
@@ -194,7 +199,8 @@ def check_estimate(estimate: Estimate, limits: Limits | None = None) -> Estimate
     if over:
         raise ConfigError(
             "sim",
-            f"{estimate.steps:,} steps of {int(estimate.pair_terms):,} neighbour slots",
+            f"{format_count(estimate.steps)} steps of {format_count(estimate.pair_terms)} "
+            "neighbour slots",
             f"this run needs {estimate.describe()}, beyond the {' and the '.join(over)}; "
             "or shorten sim.t_final, raise sim.dt or sim.record_every, use fewer robots or trials",
         )

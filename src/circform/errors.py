@@ -143,5 +143,5 @@ def require_protocol(field: str, value: Any, members: tuple[str, ...], what: str
     if value is None or missing:
         got = type(value).__name__
         lacking = f" (it has no {', '.join(missing)})" if value is not None and missing else ""
-        raise ConfigTypeError(field, _Short(value), f"expected {what}; got a {got}{lacking}")
+        raise ConfigTypeError(field, _Short(value), f"expected {what}, not a {got}{lacking}")
     return value

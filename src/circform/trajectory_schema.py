@@ -166,6 +166,7 @@ def read_trajectory_arrays(path: str | Path) -> dict[str, Any]:
         raise _fail(path, f"'config' is not valid JSON ({exc})") from None
     if not isinstance(config, dict):
         raise _fail(path, f"'config' must be a JSON object; got {type(config).__name__}")
+    optional = _optional_arrays(path, arrays, (batch, t_count, n), status)
     wall = arrays["wall_time_s"]
     if wall.shape != () or wall.dtype.kind not in "fiu" or not math.isfinite(float(wall)):
         raise _fail(path, f"'wall_time_s' must be a finite number; got {wall!r}")
@@ -178,4 +179,39 @@ def read_trajectory_arrays(path: str | Path) -> dict[str, Any]:
         "config": config,
         "status": status,
         "wall_time_s": float(wall),
+        **optional,
     }
+
+
+CONTACT_FIELDS = ("t", "trial", "i", "j", "impulse")
+
+
+def _optional_arrays(path: Path, arrays: dict, shape: tuple, status: str) -> dict[str, Any]:
+    """``speed`` (B, T, N) and ``contacts`` (rows t, trial, i, j, impulse), when present."""
+    out: dict[str, Any] = {"speed": None, "contacts": None}
+    if "speed" in arrays:
+        speed = _array(path, arrays, "speed", 3, "f")
+        if speed.shape != shape:
+            raise _fail(path, f"'speed' has shape {speed.shape}; x says {shape}")
+        if status == "ok" and not np.isfinite(speed).all():
+            raise _fail(path, f"speed holds a non-finite value {_first_bad(speed)}")
+        out["speed"] = speed
+    if "contacts" in arrays:
+        contacts = arrays["contacts"]
+        names = contacts.dtype.names or ()
+        if contacts.ndim != 1 or tuple(names) != CONTACT_FIELDS:
+            raise _fail(
+                path,
+                f"'contacts' must be rows with fields {', '.join(CONTACT_FIELDS)}; got dtype "
+                f"{contacts.dtype}, shape {contacts.shape}",
+            )
+        batch, _, n = shape
+        if len(contacts) and (
+            (contacts["trial"] < 0).any()
+            or (contacts["trial"] >= batch).any()
+            or (np.minimum(contacts["i"], contacts["j"]) < 0).any()
+            or (np.maximum(contacts["i"], contacts["j"]) >= n).any()
+        ):
+            raise _fail(path, "'contacts' names a trial or robot the trajectory does not have")
+        out["contacts"] = contacts
+    return out

@@ -104,7 +104,8 @@ def node_parameters(cfg: Any, opts: LaunchOptions) -> dict[str, dict[str, Any]]:
     n = robots_cfg["n"]
     robots = robot_names(n)
     edges = [int(v) for pair in (graph_cfg.get("edges") or []) for v in pair]
-    graph = {"graph": graph_cfg["kind"], "edges": edges, "directed": graph_cfg["directed"]}
+    directed = bool(graph_cfg.get("directed", False))
+    graph = {"graph": graph_cfg["kind"], "edges": edges, "directed": directed}
     neighbors = neighbor_names(robots, **graph)
     control_dt = sim["control_dt"] or sim["dt"]
     law = cfg.make_law()
@@ -396,6 +397,7 @@ def write_summary(cfg, opts, record, out: Path, reason: str, wall_s: float, chil
             f"see the logs in {out / 'logs'}"
         )
     kwargs = cfg.simulate_kwargs()
+    kwargs.pop("backend")  # a backend runs a problem; making one takes none
     problem = make_problem(x[0][None], **kwargs, progress=False)
     config = dict(problem.config)
     params = node_parameters(cfg, opts)

@@ -9,11 +9,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from circform.analysis.roa import outcome_label as roa_label
-from circform.analysis.roa import wilson_interval
 from circform.io import write_json
 from circform.outputs import check_out_path
 from circform.progress import Progress
+from circform.studies.roa import wilson_interval
 from circform.sweep.executors import make_executor
 from circform.sweep.spec import SweepSpec
 from circform.sweep.table import (
@@ -24,7 +23,7 @@ from circform.sweep.table import (
     read_table,
     write_part,
 )
-from circform.sweep.trials import chunk_seeds, column_types, run_chunk
+from circform.sweep.trials import chunk_seeds, column_types, outcome_label, run_chunk
 
 
 @dataclass(frozen=True)
@@ -38,12 +37,6 @@ class SweepResult:
     resumed_trials: int
     wall_time_s: float
     summary: dict[str, Any]
-
-
-def outcome_label(row: dict[str, Any]) -> str:
-    """``{n/d}`` for a converged ring polygon, else ``polygon``, ``not_converged``, ...."""
-    n = row["robots.n"]
-    return roa_label(row, n if n is None or n == n else None)
 
 
 def summarize_table(table: Any, spec: SweepSpec) -> dict[str, Any]:

@@ -91,7 +91,7 @@ def shares_with_intervals(
     labels_by_x: Mapping[Any, list[str]],
 ) -> tuple[dict[Any, dict[str, float]], dict[Any, dict[str, tuple[float, float]]]]:
     """Frequencies and Wilson 95 % intervals of outcome labels, per x value."""
-    from circform.analysis.roa import wilson_interval
+    from circform.studies.roa import wilson_interval
 
     shares: dict[Any, dict[str, float]] = {}
     errors: dict[Any, dict[str, tuple[float, float]]] = {}
