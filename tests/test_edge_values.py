@@ -229,3 +229,195 @@ class _StopError(Exception):
 
 def _Stop():
     raise _StopError
+
+
+# -- configs: one clear error per bad value ----------------------------------------------------
+
+MINIMAL = """[robots]
+n = 4
+v = 0.2
+[law]
+kind = "bearing_only"
+omega0 = 0.2
+kappa = 0.08
+[sim]
+t_final = 2.0
+"""
+
+
+def _config_error(tmp_path: Path, text: str | bytes, name: str = "c.toml") -> str:
+    from circform.config import RunConfig
+
+    path = tmp_path / name
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(text if isinstance(text, bytes) else text.encode())
+    with pytest.raises(ConfigError) as info:
+        RunConfig.from_toml(path)
+    return str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("text", "words"),
+    [
+        ("sensing = 3\n" + MINIMAL, "sensing: got 3; expected a table"),
+        ('sensing = "bearing"\n' + MINIMAL, "sensing: got 'bearing'; expected a table"),
+        ("plant = []\n" + MINIMAL, "plant: got []; expected a table"),
+        ("graph = 1.5\n" + MINIMAL, "graph: got 1.5; expected a table"),
+        ("output = 1\n" + MINIMAL, "output: got 1; expected a table"),
+        (MINIMAL + '[sensing]\nkind = ["bearing"]\n', "sensing.kind: got ['bearing']; allowed"),
+        (MINIMAL + "[actuation]\nkind = {a = 1}\n", "actuation.kind: got {'a': 1}; allowed"),
+        (MINIMAL + '[sensing]\nkind = "bearing"\nnoise_deg = "x"\n', "sensing.noise_deg"),
+        (MINIMAL.replace("n = 4", "n = 100000000000000000000"), "robots.n: got 1000000"),
+        (MINIMAL.replace("n = 4", "n = 4.0"), "robots.n: got 4.0; expected an integer"),
+        (MINIMAL.replace("t_final = 2.0", "t_final = 1e400"), "sim.t_final: got inf"),
+        (MINIMAL + '[graph]\nkind = "complete"\nedges = [[0, 1]]\n', "graph.edges"),
+        (MINIMAL + '[graph]\nkind = "edges"\nedges = [[0, 1], [1, 2.0]]\n', "graph.edges[1]"),
+        (MINIMAL + '[graph]\nkind = "edges"\nedges = [[0, 1.5]]\n', "must be integers"),
+        (MINIMAL + '[graph]\nkind = "edges"\nedges = [[true, 1]]\n', "must be integers"),
+        (MINIMAL + "[output]\nsnapshots = ['a']\n", "output.snapshots[0]: got 'a'"),
+        (MINIMAL + "[output]\nsnapshots = [-1.0]\n", "output.snapshots[0]: got -1.0"),
+        (MINIMAL + "[sim]\n", "Cannot declare"),  # TOML's own error, with the file name
+        (MINIMAL.replace("t_final = 2.0", "t_final = 1e9"), "TiB"),
+        (MINIMAL.replace("t_final = 2.0", "t_final = 2.0\ndt = 1e-12"), "days"),
+        (MINIMAL.replace("n = 4", "n = 1000000").replace("2.0", "200.0"), "time limit"),
+    ],
+)
+def test_bad_configs_are_one_clear_error(tmp_path, text, words):
+    message = _config_error(tmp_path, text)
+    assert words in message, message
+    assert "\n" not in message
+
+
+AVOID = """[robots]
+n = 4
+v = 0.2
+[law]
+kind = "bearing_avoidance"
+omega0 = 0.2
+kappa = 0.08
+kappa_s = 0.1
+d0 = "balanced"
+[sim]
+t_final = 2.0
+"""
+
+
+def test_polygon_index_and_balanced_d0_without_neighbours(tmp_path):
+    with_d = AVOID.replace('d0 = "balanced"', 'd0 = "balanced"\npolygon_d = -1')
+    assert "law.polygon_d: got -1; must be an integer >= 1" in _config_error(tmp_path, with_d)
+    lonely = AVOID + '[graph]\nkind = "edges"\nedges = [[0, 1]]\n'
+    assert "robot 2 sees no neighbour" in _config_error(tmp_path, lonely)
+
+
+def test_config_files_are_named_in_their_errors(tmp_path):
+    assert "c.toml'; is not UTF-8 text (byte 0xe9" in _config_error(
+        tmp_path, b'name = "caf\xe9"\n' + MINIMAL.encode()
+    )
+    from circform.config import RunConfig
+
+    for bad in ("/dev/zero", tmp_path):
+        with pytest.raises(ConfigError, match="not a regular file|is a folder"):
+            RunConfig.from_toml(bad)
+
+
+def test_profiles_in_configs(tmp_path):
+    from circform.config import RunConfig
+
+    robots = tmp_path / "robots"
+    robots.mkdir()
+    (robots / "r.toml").write_text("[robots]\nv = 0.3\n")
+    (robots / "a.toml").write_text('[robots]\nprofile = "b.toml"\n')
+    (robots / "b.toml").write_text('[robots]\nprofile = "a.toml"\n')
+    run = MINIMAL.replace("[robots]\n", '[robots]\nprofile = "../robots/{}"\n').replace(
+        "v = 0.2\n", ""
+    )
+    cfg_path = tmp_path / "runs" / "c.toml"
+    cfg_path.parent.mkdir()
+    cfg_path.write_text(run.format("r.toml"))
+    cfg = RunConfig.from_toml(cfg_path)
+    assert cfg.v == 0.3
+    again = RunConfig.from_dict(cfg.to_dict())  # the round trip keeps the resolved profile
+    assert again.to_dict() == cfg.to_dict()
+    for name, words in (("a.toml", "do not nest"), ("../../etc/x.toml", "outside")):
+        cfg_path.write_text(run.format(name))
+        with pytest.raises(ConfigError, match=words):
+            RunConfig.from_toml(cfg_path)
+    with pytest.raises(ConfigError, match="robots.profile: .*name it in the file"):
+        cfg.with_overrides({"robots.profile": "/etc/passwd"})
+
+
+# -- simulate: wrong types, NumPy scalars, limits ----------------------------------------------
+
+
+def _sim_kwargs(**changes):
+    from circform.graphs import complete
+    from circform.laws import BearingOnlyLaw
+
+    kw = dict(graph=complete(4), law=BearingOnlyLaw(0.2, 0.1), v=0.2, dt=0.1, t_final=1.0,
+              backend="numpy")  # fmt: skip
+    kw.update(changes)
+    return kw
+
+
+X0 = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 1.0], [0.0, 1.0, 2.0], [1.0, 1.5, 3.0]])
+
+
+def test_simulate_takes_numpy_scalars_wherever_a_number_goes():
+    from circform.sim import simulate
+
+    plain = simulate(X0, **_sim_kwargs(omega_max=1.5, record_every=2))
+    numpy = simulate(
+        X0,
+        **_sim_kwargs(
+            omega_max=np.float32(1.5),
+            record_every=np.int64(2),
+            v=np.float64(0.2),
+            dt=np.float64(0.1),
+            t_final=np.float32(1.0),
+        ),
+    )
+    assert np.array_equal(plain.x, numpy.x)
+
+
+@pytest.mark.parametrize(
+    ("change", "field"),
+    [
+        ({"law": None}, "law"),
+        ({"law": "bearing_only"}, "law"),
+        ({"sensor": 3}, "sensor"),
+        ({"actuator": "a"}, "actuator"),
+        ({"plant": object()}, "plant"),
+        ({"rng": 5}, "rng"),
+        ({"graph": None}, "graph"),
+        ({"omega_max": None}, "omega_max"),
+        ({"v": "0.2"}, "v"),
+        ({"record_every": 2.0}, "record_every"),
+        ({"config": [1]}, "config"),
+        ({"limits": 3}, "limits"),
+    ],
+)
+def test_simulate_wrong_types_are_type_errors(change, field):
+    from circform.sim import simulate
+
+    with pytest.raises(TypeError) as info:
+        simulate(X0, **_sim_kwargs(**change))
+    assert isinstance(info.value, ConfigError) and str(info.value).startswith(f"{field}: got")
+
+
+def test_simulate_refuses_beyond_its_limits():
+    from circform.sim import simulate
+
+    with pytest.raises(ConfigError, match="TiB"):
+        simulate(X0, **_sim_kwargs(t_final=1e10))
+    tight = budget.Limits(memory_bytes=1e3, time_s=math.inf)
+    with pytest.raises(ConfigError, match="memory limit 1000 B"):
+        simulate(X0, **_sim_kwargs(limits=tight))
+    simulate(X0, **_sim_kwargs(limits=budget.Limits(math.inf, math.inf)))
+
+
+def test_analyze_ring_flags_are_checked(capsys):
+    from circform.cli.main import main
+
+    for flag, value in (("--v", "inf"), ("--kappa", "nan"), ("--omega0", "nan")):
+        assert main(["analyze", "ring", "--n", "3", flag, value]) == 2
+        assert capsys.readouterr().err.startswith(f"circform: error: {flag}: got")

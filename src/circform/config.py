@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import copy
 import math
-import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +24,7 @@ import numpy as np
 
 from circform.analysis.metrics import ConvergenceCriteria
 from circform.budget import check_config
+from circform.config_files import read_profile, read_toml_file
 from circform.dynamics import ACTUATORS, Actuator
 from circform.errors import ConfigError, as_int
 from circform.graphs import GRAPHS, Graph
@@ -83,6 +83,13 @@ def _list(field: str, value: Any) -> list:
     return value
 
 
+def _times(field: str, value: Any) -> list:
+    """A list of finite times >= 0 (seconds), e.g. ``output.snapshots``."""
+    for k, item in enumerate(_list(field, value)):
+        _number(0.0, strict=False)(f"{field}[{k}]", item)
+    return value
+
+
 def _optional_positive(field: str, value: Any) -> Any:
     return _number(0.0)(field, value)
 
@@ -117,7 +124,7 @@ SCHEMA: dict[str, dict[str, tuple[Callable[[str, Any], Any], Any]]] = {
         "dwell_s": (_number(0.0, strict=False), 5.0),
     },
     "output": {
-        "snapshots": (_list, None),
+        "snapshots": (_times, None),
     },
     "analysis": {
         "d0": (_number(0.0), None),
@@ -248,12 +255,8 @@ class RunConfig:
             raw.get("robots", {}).get("profile") if isinstance(raw.get("robots"), dict) else None
         )
         if profile is not None:
-            path = Path(_string("robots.profile", profile))
-            if not path.is_absolute() and base_dir is not None:
-                path = base_dir / path
-            if not path.is_file():
-                raise ConfigError("robots.profile", profile, f"no such file: {path}")
-            base = _read_toml(path)
+            # what a profile may name: circform.config_files (docs/FILES.md)
+            path, base = read_profile(profile, base_dir, allow_absolute=base_dir is None)
             for section in FRESH_ON_NEW_KIND:  # a model of another kind replaces the profile's
                 mine, theirs = raw.get(section), base.get(section)
                 if isinstance(mine, dict) and isinstance(theirs, dict):
@@ -288,6 +291,12 @@ class RunConfig:
             section, key = parts
             if section not in SCHEMA and section not in OPEN_SECTIONS:
                 raise ConfigError(dotted, value, "unknown section")
+            if dotted == "robots.profile":
+                raise ConfigError(
+                    dotted,
+                    value,
+                    "a profile is merged when the config is read; name it in the file",
+                )
             raw.setdefault(section, {})[key] = value
         raw["robots"].pop("profile", None)
         return RunConfig(_validate(raw), self.source).check_kinds()
@@ -379,13 +388,7 @@ class RunConfig:
 
 
 def _read_toml(path: Path) -> dict:
-    try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise ConfigError("config", str(path), "no such file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError("config", str(path), f"is not valid TOML ({exc})") from None
+    return read_toml_file(path, field="config")
 
 
 def load_config(path: str | Path) -> RunConfig:

@@ -7,8 +7,10 @@ never end: they are refused before reading), larger than :data:`MAX_CONFIG_BYTES
 
 :func:`resolve_profile` is the rule for what ``robots.profile`` may name:
 
-- a path *relative to the config file's folder* (to the working folder for a config given as a
-  dict), ending in ``.toml``; absolute paths and ``~`` are refused;
+- a path *relative to the config file's folder*, ending in ``.toml``; absolute paths and ``~``
+  are refused (a config dict given in Python without a folder, such as the round trip
+  ``RunConfig.from_dict(cfg.to_dict())`` which records the profile's resolved path, may name an
+  absolute path);
 - resolved (symlinks followed) it must stay inside the config's folder or the folder above it
   (so ``../robots/scarab.toml`` beside ``paper/`` works; ``../../x.toml`` or a link out does not);
 - a profile describes a robot: it may hold the sections :data:`PROFILE_SECTIONS` only, and never
@@ -71,11 +73,18 @@ def read_toml_file(path: str | os.PathLike[str], *, field: str = "config") -> di
         raise ConfigError(field, str(path), f"is not valid TOML ({exc})") from None
 
 
-def resolve_profile(profile: Any, base_dir: Path | None) -> Path:
-    """The file ``robots.profile`` names, checked against the rule in the module docstring."""
+def resolve_profile(profile: Any, base_dir: Path | None, *, allow_absolute: bool = False) -> Path:
+    """The file ``robots.profile`` names, checked against the rule in the module docstring.
+
+    ``allow_absolute``: an absolute path is taken as it is (a config dict built in Python, or the
+    round trip of a loaded config, which records its profile's resolved path)."""
     field = "robots.profile"
     if not isinstance(profile, str) or not profile:
         raise ConfigError(field, profile, "expected a relative path to a .toml file")
+    if allow_absolute and Path(profile).is_absolute():
+        if not profile.endswith(".toml"):
+            raise ConfigError(field, profile, "must name a .toml file")
+        return Path(profile).resolve()
     if profile.startswith("~") or Path(profile).is_absolute():
         raise ConfigError(field, profile, "must be a path relative to the config file's folder")
     if not profile.endswith(".toml"):
@@ -89,9 +98,11 @@ def resolve_profile(profile: Any, base_dir: Path | None) -> Path:
     return path
 
 
-def read_profile(profile: Any, base_dir: Path | None) -> tuple[Path, dict[str, Any]]:
+def read_profile(
+    profile: Any, base_dir: Path | None, *, allow_absolute: bool = False
+) -> tuple[Path, dict[str, Any]]:
     """Resolve, read and check a robot profile; returns its path and sections."""
-    path = resolve_profile(profile, base_dir)
+    path = resolve_profile(profile, base_dir, allow_absolute=allow_absolute)
     data = read_toml_file(path, field="robots.profile")
     for key, value in data.items():
         if key not in PROFILE_SECTIONS:

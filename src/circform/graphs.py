@@ -240,9 +240,17 @@ def from_edges(n: int, edges: Any, *, directed: bool = False) -> Graph:
         raw = np.asarray(edges)
         if raw.size and (raw.ndim != 2 or raw.shape[1] != 2):
             raise ValueError
-        pairs = raw.astype(np.int64).reshape(-1, 2)
     except (TypeError, ValueError):
         raise ConfigError("graph.edges", edges, "expected a list of [i, j] pairs") from None
+    # never truncate 1.5 (or take 2.0 or true) as a robot index
+    rows = edges if isinstance(edges, list | tuple) else None
+    if rows is None and raw.size and raw.dtype.kind not in "iu":
+        raise ConfigError("graph.edges", raw.dtype, "robot indices must be integers")
+    for k, pair in enumerate(rows or ()):
+        for value in pair:
+            if isinstance(value, bool | np.bool_) or not isinstance(value, int | np.integer):
+                raise ConfigError(f"graph.edges[{k}]", pair, "robot indices must be integers")
+    pairs = raw.astype(np.int64).reshape(-1, 2)
     bad = (pairs < 0) | (pairs >= n)
     if bad.any():
         raise ConfigError(

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from circform.cli.main import CLIError
+from circform.errors import require_finite, require_positive
 from circform.graphs import parameterless_kinds
 from circform.jsonsafe import dumps_strict
 from circform.outputs import OutputDir
@@ -89,6 +90,9 @@ def handle_ring(args: argparse.Namespace) -> int:
     from circform.analysis.ring_theory import ring_equilibria
 
     ns = parse_n_range(args.n)
+    for flag in ("kappa", "bearing_kappa", "v"):
+        require_positive(f"--{flag.replace('_', '-')}", getattr(args, flag))
+    require_finite("--omega0", args.omega0)
     tables = [
         ring_equilibria(
             n, kappa=args.kappa, bearing_kappa=args.bearing_kappa, v=args.v, omega0=args.omega0

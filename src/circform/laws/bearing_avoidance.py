@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import numbers
 import warnings
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from circform.errors import ConfigError, require_positive
+from circform.errors import ConfigError, as_int, require_positive
 from circform.graphs import Graph
 from circform.laws.base import balancing_term, check_omega0, potential_gradient_norm
 from circform.registry import take_params
@@ -58,8 +57,7 @@ class BearingAvoidanceLaw:
             required=("omega0", "kappa", "kappa_s", "d0"),
         )
         polygon_d = p.pop("polygon_d", 1)
-        if isinstance(polygon_d, bool) or not isinstance(polygon_d, numbers.Integral):
-            raise ConfigError("law.polygon_d", polygon_d, "expected an integer >= 0")
+        polygon_d = as_int("law.polygon_d", polygon_d, minimum=1)  # {N/d}, d >= 1
         if p["d0"] == "balanced":
             if ctx is None:
                 raise ConfigError("law.d0", "balanced", "needs the run's graph; give metres")
@@ -121,6 +119,12 @@ def balanced_d0(graph: Graph, radius: float, d: int = 1) -> float:
         rows = [(i, table[i][table[i] >= 0]) for i in range(n)]
     values = []
     for i, js in rows:
+        if len(js) == 0:
+            raise ConfigError(
+                "law.d0",
+                "balanced",
+                f"robot {i} sees no neighbour on this graph; give d0 in metres",
+            )
         s = np.abs(np.sin(np.pi * d * (js - i) / n))
         if np.any(s < 1e-12):
             raise ConfigError("d", d, f"polygon {{{n}/{d}}} puts neighbours at the same point")
