@@ -421,3 +421,32 @@ def test_analyze_ring_flags_are_checked(capsys):
     for flag, value in (("--v", "inf"), ("--kappa", "nan"), ("--omega0", "nan")):
         assert main(["analyze", "ring", "--n", "3", flag, value]) == 2
         assert capsys.readouterr().err.startswith(f"circform: error: {flag}: got")
+
+
+# -- compiled path: memory follows the trials run ---------------------------------------------
+
+
+@pytest.mark.parametrize("batch", [1, 3, 33])
+def test_compiled_records_only_the_trials_run(batch):
+    import tracemalloc
+
+    from circform.config import RunConfig
+    from circform.sim import simulate
+
+    cfg = RunConfig.from_toml(PAPER / "fig8.toml").with_overrides(
+        {"sim.backend": "numba", "init.batch": batch}
+    )
+    x0, kw = cfg.initial_states(), cfg.simulate_kwargs()
+    simulate(x0, **{**kw, "t_final": 0.5})  # compiled (or loaded from the cache) outside
+    tracemalloc.start()
+    try:
+        traj = simulate(x0, **kw)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    records = traj.x.nbytes + traj.omega.nbytes + traj.n_visible.nbytes
+    # 32 lanes per chunk are computed, but only the real trials are stored: before, a single
+    # trial allocated 32 trials' records and a transposed copy (about 64 x `records`)
+    assert peak < 2.5 * records + 2e6, (peak, records)
+    alone = simulate(x0[-1:], **kw)
+    assert np.array_equal(traj.x[-1], alone.x[0])  # a trial's bits do not depend on B

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import shutil
 
 import numpy as np
 import pytest
@@ -39,11 +40,20 @@ def test_profile_supplies_the_paper_figures():
     assert (cfg.data["convergence"]["order_parameter_tol"], cfg.criteria()) == (0.05, LOOSE)
 
 
+def beside_a_profile(tmp_path):
+    """``tmp/paper/`` beside ``tmp/robots/scarab.toml``: a profile is named relative to the
+    config and may not lie outside the folder above it (docs/FILES.md)."""
+    (tmp_path / "robots").mkdir()
+    shutil.copy(SCARAB, tmp_path / "robots" / "scarab.toml")
+    (tmp_path / "paper").mkdir()
+    return tmp_path / "paper"
+
+
 def test_run_config_keys_win_and_another_kind_replaces_the_profile(tmp_path):
     text = TRACKED.read_text().replace('profile = "../robots/scarab.toml"',
-                                       f'profile = "{SCARAB}"\nv = 0.15')  # fmt: skip
+                                       'profile = "../robots/scarab.toml"\nv = 0.15')  # fmt: skip
     text += '\n[sensing]\nkind = "bearing"\nnoise_deg = 2.0\n'
-    path = tmp_path / "mine.toml"
+    path = beside_a_profile(tmp_path) / "mine.toml"
     path.write_text(text)
     cfg = RunConfig.from_toml(path)
     assert cfg.data["robots"]["v"] == 0.15
@@ -111,8 +121,8 @@ def test_fig8_scarab_tracked_is_seeded(tracked_runs):
 def test_paper_configs_take_the_profile_as_an_option(tmp_path, name):
     text = (PAPER / f"{name}.toml").read_text()
     assert '# profile = "../robots/scarab.toml"' in text
-    path = tmp_path / f"{name}.toml"
-    path.write_text(text.replace('# profile = "../robots/scarab.toml"', f'profile = "{SCARAB}"'))
+    path = beside_a_profile(tmp_path) / f"{name}.toml"
+    path.write_text(text.replace("# profile =", "profile ="))
     cfg = RunConfig.from_toml(path)
     assert isinstance(cfg.make_actuator(), DifferentialDrive)
     assert isinstance(cfg.make_sensor(), TrackingSensor)
