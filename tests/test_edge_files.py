@@ -295,6 +295,8 @@ def _corruptions(traj: Trajectory, tmp: Path) -> list[tuple[str, Path, str]]:
                                   ("impulse", float)])  # fmt: skip
     bad_rows["j"] = traj.n
     arrays("contacts_robot", "a trial or robot", contacts=bad_rows)
+    arrays("seen_float", "packed bits", seen=np.zeros((*traj.omega.shape, 1)))
+    arrays("seen_shape", "packed bits", seen=np.zeros((1, 2, 3, 1), dtype=np.uint8))
     arrays("wall_nan", "wall_time_s", wall_time_s=np.array(np.nan))
     arrays("wall_text", "wall_time_s", wall_time_s=np.array("fast"))
     return cases

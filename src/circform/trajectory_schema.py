@@ -187,8 +187,18 @@ CONTACT_FIELDS = ("t", "trial", "i", "j", "impulse")
 
 
 def _optional_arrays(path: Path, arrays: dict, shape: tuple, status: str) -> dict[str, Any]:
-    """``speed`` (B, T, N) and ``contacts`` (rows t, trial, i, j, impulse), when present."""
-    out: dict[str, Any] = {"speed": None, "contacts": None}
+    """``speed`` (B, T, N), ``contacts`` (rows t, trial, i, j, impulse) and ``seen`` (packed bits
+    (B, T, N, ceil(K/8))), when present."""
+    out: dict[str, Any] = {"speed": None, "contacts": None, "seen": None}
+    if "seen" in arrays:
+        seen = arrays["seen"]
+        if seen.ndim != 4 or seen.dtype != np.uint8 or seen.shape[:3] != shape:
+            raise _fail(
+                path,
+                f"'seen' must be packed bits (uint8) of shape {(*shape, 'ceil(K/8)')}; got dtype "
+                f"{seen.dtype}, shape {seen.shape}",
+            )
+        out["seen"] = seen
     if "speed" in arrays:
         speed = _array(path, arrays, "speed", 3, "f")
         if speed.shape != shape:
