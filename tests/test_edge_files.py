@@ -23,17 +23,7 @@ from circform.outputs import MANIFEST, STAGING_PREFIX, OutputDir, check_out_path
 from circform.progress import Progress
 from circform.trajectory import Trajectory
 
-MINIMAL = """
-[robots]
-n = 4
-v = 0.2
-[law]
-kind = "bearing_only"
-omega0 = 0.2
-kappa = 0.08
-[sim]
-t_final = 3.0
-"""
+from .test_config_cli import MINIMAL
 
 
 @pytest.fixture

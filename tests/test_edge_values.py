@@ -23,6 +23,8 @@ from circform.errors import (
     require_protocol,
 )
 
+from .test_config_cli import MINIMAL
+
 NUMBERS = [1.5, 2, np.float32(1.5), np.float64(1.5), np.int64(3), np.int32(3), np.uint8(4),
            np.float16(0.5), np.array(1.5), np.array(3)]  # fmt: skip
 NOT_NUMBERS = [None, "1.5", True, np.bool_(True), [1.0], (1.0,), {"a": 1}, 1j, np.complex128(1),
@@ -233,17 +235,6 @@ def _Stop():
 
 # -- configs: one clear error per bad value ----------------------------------------------------
 
-MINIMAL = """[robots]
-n = 4
-v = 0.2
-[law]
-kind = "bearing_only"
-omega0 = 0.2
-kappa = 0.08
-[sim]
-t_final = 2.0
-"""
-
 
 def _config_error(tmp_path: Path, text: str | bytes, name: str = "c.toml") -> str:
     from circform.config import RunConfig
@@ -269,7 +260,7 @@ def _config_error(tmp_path: Path, text: str | bytes, name: str = "c.toml") -> st
         (MINIMAL + '[sensing]\nkind = "bearing"\nnoise_deg = "x"\n', "sensing.noise_deg"),
         (MINIMAL.replace("n = 4", "n = 100000000000000000000"), "robots.n: got 1000000"),
         (MINIMAL.replace("n = 4", "n = 4.0"), "robots.n: got 4.0; expected an integer"),
-        (MINIMAL.replace("t_final = 2.0", "t_final = 1e400"), "sim.t_final: got inf"),
+        (MINIMAL.replace("t_final = 5.0", "t_final = 1e400"), "sim.t_final: got inf"),
         (MINIMAL + '[graph]\nkind = "complete"\nedges = [[0, 1]]\n', "graph.edges"),
         (MINIMAL + '[graph]\nkind = "edges"\nedges = [[0, 1], [1, 2.0]]\n', "graph.edges[1]"),
         (MINIMAL + '[graph]\nkind = "edges"\nedges = [[0, 1.5]]\n', "must be integers"),
@@ -277,9 +268,9 @@ def _config_error(tmp_path: Path, text: str | bytes, name: str = "c.toml") -> st
         (MINIMAL + "[output]\nsnapshots = ['a']\n", "output.snapshots[0]: got 'a'"),
         (MINIMAL + "[output]\nsnapshots = [-1.0]\n", "output.snapshots[0]: got -1.0"),
         (MINIMAL + "[sim]\n", "Cannot declare"),  # TOML's own error, with the file name
-        (MINIMAL.replace("t_final = 2.0", "t_final = 1e9"), "TiB"),
-        (MINIMAL.replace("t_final = 2.0", "t_final = 2.0\ndt = 1e-12"), "days"),
-        (MINIMAL.replace("n = 4", "n = 1000000").replace("2.0", "200.0"), "time limit"),
+        (MINIMAL.replace("t_final = 5.0", "t_final = 1e9"), "TiB"),
+        (MINIMAL.replace("t_final = 5.0", "t_final = 5.0\ndt = 1e-12"), "days"),
+        (MINIMAL.replace("n = 4", "n = 1000000").replace("5.0", "200.0"), "time limit"),
     ],
 )
 def test_bad_configs_are_one_clear_error(tmp_path, text, words):
