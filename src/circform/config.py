@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import copy
 import math
-import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,8 +23,10 @@ from typing import Any
 import numpy as np
 
 from circform.analysis.metrics import ConvergenceCriteria
+from circform.budget import check_config
+from circform.config_files import read_profile, read_toml_file
 from circform.dynamics import ACTUATORS, Actuator
-from circform.errors import ConfigError
+from circform.errors import ConfigError, as_int
 from circform.graphs import GRAPHS, Graph
 from circform.laws import LAWS, Law
 from circform.plants import PLANTS, Plant
@@ -36,13 +37,23 @@ from circform.sim import INTEGRATORS, check_states, random_initial_states
 _REQUIRED = object()
 
 
-def _number(minimum: float | None = None, *, strict: bool = True, integer: bool = False):
+def _number(
+    minimum: float | None = None,
+    *,
+    strict: bool = True,
+    integer: bool = False,
+    allow_inf: bool = False,
+):
     def check(field: str, value: Any) -> Any:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(field, value, "expected a number")
         if integer and not isinstance(value, int):
             raise ConfigError(field, value, "expected an integer")
-        if not math.isfinite(value):
+        if integer:
+            as_int(field, value)  # within int64: every count and index is an array index
+        elif abs(value) > 1e300 and not math.isinf(value):
+            raise ConfigError(field, value, "is too large")
+        if not (math.isfinite(value) or (allow_inf and value == math.inf)):
             raise ConfigError(field, value, "must be finite")
         if minimum is not None and (value <= minimum if strict else value < minimum):
             raise ConfigError(field, value, f"must be {'>' if strict else '>='} {minimum}")
@@ -72,6 +83,13 @@ def _list(field: str, value: Any) -> list:
     return value
 
 
+def _times(field: str, value: Any) -> list:
+    """A list of finite times >= 0 (seconds), e.g. ``output.snapshots``."""
+    for k, item in enumerate(_list(field, value)):
+        _number(0.0, strict=False)(f"{field}[{k}]", item)
+    return value
+
+
 def _optional_positive(field: str, value: Any) -> Any:
     return _number(0.0)(field, value)
 
@@ -90,6 +108,8 @@ SCHEMA: dict[str, dict[str, tuple[Callable[[str, Any], Any], Any]]] = {
         "t_final": (_number(0.0), _REQUIRED),
         "record_every": (_number(0, integer=True), 1),
         "backend": (_string, "auto"),
+        "memory_limit_gb": (_number(0.0, allow_inf=True), None),
+        "time_limit_s": (_number(0.0, allow_inf=True), None),
     },
     "init": {
         "seed": (_number(-1, integer=True), 0),
@@ -104,7 +124,7 @@ SCHEMA: dict[str, dict[str, tuple[Callable[[str, Any], Any], Any]]] = {
         "dwell_s": (_number(0.0, strict=False), 5.0),
     },
     "output": {
-        "snapshots": (_list, None),
+        "snapshots": (_times, None),
     },
     "analysis": {
         "d0": (_number(0.0), None),
@@ -189,6 +209,7 @@ def _validate(raw: dict) -> dict:
             raise ConfigError(f"{section}.kind", given["kind"], f"allowed: {_allowed(registry)}")
         data[section] = given
     _cross_check(data)
+    check_config(data)  # too big to finish: refused before any kind is built or state drawn
     return data
 
 
@@ -234,12 +255,8 @@ class RunConfig:
             raw.get("robots", {}).get("profile") if isinstance(raw.get("robots"), dict) else None
         )
         if profile is not None:
-            path = Path(_string("robots.profile", profile))
-            if not path.is_absolute() and base_dir is not None:
-                path = base_dir / path
-            if not path.is_file():
-                raise ConfigError("robots.profile", profile, f"no such file: {path}")
-            base = _read_toml(path)
+            # what a profile may name: circform.config_files (docs/FILES.md)
+            path, base = read_profile(profile, base_dir, allow_absolute=base_dir is None)
             for section in FRESH_ON_NEW_KIND:  # a model of another kind replaces the profile's
                 mine, theirs = raw.get(section), base.get(section)
                 if isinstance(mine, dict) and isinstance(theirs, dict):
@@ -274,6 +291,12 @@ class RunConfig:
             section, key = parts
             if section not in SCHEMA and section not in OPEN_SECTIONS:
                 raise ConfigError(dotted, value, "unknown section")
+            if dotted == "robots.profile":
+                raise ConfigError(
+                    dotted,
+                    value,
+                    "a profile is merged when the config is read; name it in the file",
+                )
             raw.setdefault(section, {})[key] = value
         raw["robots"].pop("profile", None)
         return RunConfig(_validate(raw), self.source).check_kinds()
@@ -365,13 +388,7 @@ class RunConfig:
 
 
 def _read_toml(path: Path) -> dict:
-    try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise ConfigError("config", str(path), "no such file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError("config", str(path), f"is not valid TOML ({exc})") from None
+    return read_toml_file(path, field="config")
 
 
 def load_config(path: str | Path) -> RunConfig:

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from circform.budget import Limits
 from circform.dynamics import Actuator
 from circform.errors import ConfigError
 from circform.graphs import Graph
@@ -62,6 +63,7 @@ def simulate(
     backend: str = "auto",
     progress: bool = False,
     config: dict[str, Any] | None = None,
+    limits: Limits | None = None,
 ) -> Trajectory:
     """Simulate ``B`` independent trials of ``N`` unicycles under a bearing law.
 
@@ -88,6 +90,9 @@ def simulate(
             reference), ``"numpy"`` (reference) or a name registered in :data:`BACKENDS`.
         progress: print progress to stderr.
         config: JSON-able description stored in the trajectory.
+        limits: the largest run allowed (memory, time); default
+            :meth:`circform.budget.Limits.default`. A run estimated beyond it is refused before
+            anything is allocated (see docs/FILES.md, "Size limits").
 
     Returns:
         A :class:`~circform.trajectory.Trajectory`.
@@ -109,6 +114,7 @@ def simulate(
         rng=rng,
         progress=progress,
         config=config,
+        limits=limits,
     )
     return run_problem(problem, backend=backend)
 
