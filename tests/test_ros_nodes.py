@@ -250,3 +250,45 @@ def test_tracker_contract_noise_and_lost_neighbour(ros_env):
     lost = [m for m, t in zip(views, stamps, strict=True) if t >= 20.0 + 0.5 + 0.1]
     assert lost and all(np.isnan(m.poses[2].position.x) for m in lost)
     assert all(np.isfinite(m.poses[1].position.x) for m in lost)
+
+
+@pytest.mark.parametrize(
+    "args, expected",
+    [
+        (["--wall-timeout", "-5"], "--wall-timeout: got -5.0; must be a finite number > 0"),
+        (["--lockstep-timeout", "nan"], "--lockstep-timeout: got nan; must be a finite number"),
+        (["--stale-timeout", "0"], "--stale-timeout: got 0.0; must be a finite number > 0"),
+        (["--real-time-factor", "-1"], "--real-time-factor: got -1.0; must be a finite number >="),
+        (["--position-noise", "inf"], "--position-noise: got inf; must be a finite number >= 0"),
+        (["--discovery", "MARS"], "discovery: got 'MARS'; allowed: LOCALHOST, SUBNET"),
+    ],
+)
+def test_bad_launch_option_is_one_line_before_anything_starts(tmp_path, args, expected):
+    out = tmp_path / "o"
+    line = _one_error_line(
+        run_circform("ros", "launch", str(FIG8), "--out", str(out), *args), "circform"
+    )
+    assert expected in line, line
+    assert not (out / "processes.json").exists()
+
+
+def test_out_that_is_a_file_or_in_use_is_one_line(tmp_path):
+    import fcntl
+
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    line = _one_error_line(
+        run_circform("ros", "launch", str(FIG8), "--out", str(afile)), "circform"
+    )
+    assert (
+        line == f"circform: error: --out: got '{afile}'; is a file, not a folder; choose a folder"
+    )
+    out = tmp_path / "busy"
+    (out / "logs").mkdir(parents=True)
+    with open(out / "logs" / "launch.lock", "w") as held:  # what a running launch holds
+        fcntl.flock(held, fcntl.LOCK_EX)
+        line = _one_error_line(
+            run_circform("ros", "launch", str(FIG8), "--out", str(out)), "circform"
+        )
+    assert "another circform ros launch is writing there" in line
+    assert not (out / "processes.json").exists()

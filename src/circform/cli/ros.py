@@ -123,13 +123,6 @@ def handle(args: argparse.Namespace) -> int:
     from circform.sensing import SENSORS
 
     cfg = config_from_args(args)
-    if args.no_tracker and not args.real:
-        raise ConfigError(
-            "--no-tracker",
-            True,
-            "only with --real (an external tracker publishes /<robot>/tracked); a simulated "
-            "run needs the tracker for its measurements",
-        )
     models = (cfg.section("sensing")["kind"], cfg.section("actuation")["kind"])
     if models != (SENSORS.default, ACTUATORS.default):
         print(
@@ -152,6 +145,7 @@ def handle(args: argparse.Namespace) -> int:
         stop_on_convergence=not args.no_stop_on_convergence,
         wall_timeout=args.wall_timeout,
     )
+    opts.check()
     s = launch(cfg, args.out, opts)
     ros = s["ros"]
     t_conv = s["convergence_time_s"]

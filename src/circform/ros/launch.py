@@ -29,6 +29,8 @@ The ROS environment of the children is set here (:func:`ros_environment`), never
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import math
 import os
@@ -36,6 +38,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -43,8 +46,9 @@ from typing import Any
 import numpy as np
 
 from circform.analysis.metrics import convergence
-from circform.errors import ConfigError, StateError
+from circform.errors import ConfigError, StateError, require_positive
 from circform.io import write_json
+from circform.outputs import check_out_path
 from circform.ros import require_ros, robot_names, topic
 from circform.ros.control import law_node_parameters
 from circform.ros.domain import DomainClaim, check_domain_id, claim_domain
@@ -119,6 +123,20 @@ class LaunchOptions:
     wall_timeout: float = 600.0
     extra: dict[str, dict[str, Any]] = field(default_factory=dict)
     """Parameter overrides by node role (``controller``, ``tracker``, ``fleet_sim``)."""
+
+    def check(self) -> None:
+        """Refuse a value no node would take, before anything starts (ConfigError: option)."""
+        for name in ("stale_timeout", "cmd_timeout", "lockstep_timeout", "wall_timeout"):
+            require_positive(f"--{name.replace('_', '-')}", getattr(self, name))
+        for name in ("real_time_factor", "position_noise", "heading_noise"):
+            require_positive(f"--{name.replace('_', '-')}", getattr(self, name), allow_zero=True)
+        if not self.tracker and not self.real:
+            raise ConfigError(
+                "--no-tracker",
+                True,
+                "only with --real (an external tracker); a simulated run needs the tracker: "
+                "without it the controllers get no measurements",
+            )
 
 
 def graph_parameters(described: dict[str, Any]) -> dict[str, Any]:
@@ -310,21 +328,39 @@ def launch(cfg: Any, out: Path, opts: LaunchOptions | None = None) -> dict[str, 
     opts = opts or LaunchOptions()
     if cfg.section("init")["batch"] != 1:
         raise ConfigError("init.batch", cfg.section("init")["batch"], "ROS runs one trial: use 1")
-    if not opts.tracker and not opts.real:
-        raise ConfigError(
-            "--no-tracker",
-            True,
-            "only with --real (an external tracker); a simulated run needs the tracker: "
-            "without it the controllers get no measurements",
-        )
-    out = Path(out)
+    opts.check()
+    out = check_out_path(out, names=LAUNCH_OUTPUTS)
     logs = out / "logs"
     logs.mkdir(parents=True, exist_ok=True)
-    claim = launch_domain(opts)
-    try:
+    with hold_out_dir(out), launch_domain(opts) as claim:
         return _launch(cfg, out, opts, claim)
+
+
+LAUNCH_OUTPUTS = (
+    "summary.json",
+    "trajectory.npz",
+    "recording.mcap",
+    "params.yaml",
+    "processes.json",
+    "logs/launch.lock",
+)
+"""What a launch writes into ``--out`` (checked before anything starts)."""
+
+
+@contextlib.contextmanager
+def hold_out_dir(out: Path) -> Iterator[None]:
+    """An exclusive lock on ``out`` for the launch: a second launch into it is refused."""
+    fd = os.open(out / "logs" / "launch.lock", os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise ConfigError(
+                "--out", str(out), "another circform ros launch is writing there; choose a folder"
+            ) from None
+        yield
     finally:
-        claim.release()
+        os.close(fd)
 
 
 def launch_domain(opts: LaunchOptions) -> DomainClaim:
