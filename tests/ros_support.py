@@ -205,6 +205,15 @@ def read_unfinished(path: Path) -> dict[str, list[tuple[int, object]]]:
     return out
 
 
+def recorded_clock(path) -> float:
+    """The latest ``/clock`` in the recording on disk so far (-1 before there is one)."""
+    try:
+        clocks = [stamp_seconds(m.clock) for t, m in read_unfinished(path).get("/clock", [])]
+    except (OSError, ValueError):
+        return -1.0
+    return max(clocks, default=-1.0)
+
+
 def read_mcap(path: Path) -> dict[str, list[tuple[int, object]]]:
     """Every message of a finished MCAP file decoded: ``topic -> [(log_time_ns, message), ...]``.
 

@@ -26,7 +26,7 @@ import pytest
 
 from circform.angles import wrap
 from circform.ros.domain import busy_port, claim_domain, domain_ports
-from circform.ros.recording import read_messages, recover, scan
+from circform.ros.recording import recover, scan
 from circform.trajectory import Trajectory
 from tests.ros_support import (  # noqa: F401
     ROOT,
@@ -38,6 +38,7 @@ from tests.ros_support import (  # noqa: F401
     processes,
     read_mcap,
     read_unfinished,
+    recorded_clock,
     ros_env,
     run_circform,
     start_launch,
@@ -165,15 +166,10 @@ def test_sigkill_of_the_launcher_ends_every_node_and_keeps_the_recording(process
     procs = launch_processes(out)
     recording = out / "recording.mcap"
 
-    def recorded_clock() -> float:
-        try:
-            got = [m.clock.sec + 1e-9 * m.clock.nanosec for t, _, m in _clocks(recording)]
-        except (OSError, ValueError):
-            return -1.0
-        return max(got, default=-1.0)
-
     # the event: the recording on disk holds /clock past 3 s of simulated time
-    assert wait_for(lambda: recorded_clock() >= 3.0, 120), "the recording never reached 3 s"
+    assert wait_for(lambda: recorded_clock(recording) >= 3.0, 120), (
+        "the recording never reached 3 s"
+    )
     before = read_unfinished(recording)
     proc.send_signal(signal.SIGKILL)
     killed = time.monotonic()
@@ -200,7 +196,3 @@ def test_sigkill_of_the_launcher_ends_every_node_and_keeps_the_recording(process
     assert scan(recording).finished
     finished = read_mcap(recording)
     assert {k: len(v) for k, v in finished.items()} == {k: len(v) for k, v in after.items()}
-
-
-def _clocks(path):
-    return ((t, topic, m) for topic, t, m in read_messages(path) if topic == "/clock")

@@ -31,6 +31,7 @@ from tests.ros_support import (  # noqa: F401
     launch_processes,
     processes,
     read_mcap,
+    recorded_clock,
     ros_env,
     start_launch,
     wait_for,
@@ -88,7 +89,7 @@ def test_stale_measurements_stop_every_robot_and_fresh_ones_resume(
     cfg = RunConfig.from_toml(FIG8)
     opts = LaunchOptions(stale_timeout=STALE, lockstep_timeout=0.2, real_time_factor=4.0)
     params = node_parameters(cfg, opts)
-    params["circform_fleet_sim"].update(odom_subscribers=1, ready_topic="")  # no recorder
+    params["circform_fleet_sim"].update(odom_subscribers=1, recorder_topic="")  # no recorder
     yaml = write_params_yaml(tmp_path / "params.yaml", params)
     logs = tmp_path / "logs"
     logs.mkdir()
@@ -199,6 +200,8 @@ def test_killed_controller_stops_its_robot_others_go_on(processes, launch_observ
     with frozen(pids["circform_fleet_sim"]):
         os.kill(pids["robot2_controller"], signal.SIGKILL)
         assert wait_for(lambda: is_gone(pids["robot2_controller"]), 10)
+        observer.spin_until(lambda: False, 0.2)  # the last /clock before the freeze
+        t_frozen = observer.clock_s
     try:
         stdout, stderr = proc.communicate(timeout=180)
     finally:
@@ -215,7 +218,7 @@ def test_killed_controller_stops_its_robot_others_go_on(processes, launch_observ
     t_kill = max(t for t, _ in messages["/robot2/cmd_vel"]) * 1e-9
     t_end = max(t for t, _ in messages["/robot0/cmd_vel"]) * 1e-9
     # the clock stood still while it was killed (log times: the recorder's clock, a step behind)
-    assert t_fault - 2 * PERIOD <= t_kill <= t_fault + 2 * PERIOD
+    assert t_fault - 2 * PERIOD <= t_kill <= t_frozen + 2 * PERIOD
     assert t_end >= t_final - 0.2
     # the robot without a controller stops (cmd_vel timeout of the fleet simulator, 0.5 s)
     odom = [(stamp_seconds(m.header.stamp), m) for _, m in messages["/robot2/odom"]]
@@ -316,9 +319,7 @@ def test_real_mode_drives_robots_that_publish_odometry(ros_env, processes, tmp_p
 
 
 @pytest.mark.parametrize("node", ["circform_tracker", "circform_fleet_sim"])
-def test_dead_required_node_still_writes_the_run_and_names_the_node(
-    node, processes, launch_observer, tmp_path
-):
+def test_dead_required_node_still_writes_the_run_and_names_the_node(node, processes, tmp_path):
     """A required node killed at t >= 4 s: the run so far is written, the node and status named."""
     out = tmp_path / "out"
     proc = start_launch(
@@ -326,8 +327,10 @@ def test_dead_required_node_still_writes_the_run_and_names_the_node(
         *(str(FIG8), "--out", str(out), "--set", "sim.t_final=60", "--no-stop-on-convergence"),
     )
     processes.append(proc)
-    observer, pids = launch_observer(out)
-    t_fault = observer.wait_clock(4.0)
+    pids = launch_processes(out)["nodes"]
+    # the event: the recording on disk holds the run past 4 s of simulated time
+    t_fault = 4.0
+    assert wait_for(lambda: recorded_clock(out / "recording.mcap") >= t_fault, 120)
     os.kill(pids[node], signal.SIGKILL)
     try:
         stdout, stderr = proc.communicate(timeout=120)
@@ -348,8 +351,14 @@ def test_dead_required_node_still_writes_the_run_and_names_the_node(
     assert traj.status == f"{node} killed by SIGKILL"
     steps = np.rint(traj.t / PERIOD).astype(int)
     assert steps[0] == 0 and np.all(np.diff(steps) == 1)
-    assert traj.t[-1] >= t_fault - PERIOD
-    assert traj.t[-1] < 60.0
+    assert t_fault - PERIOD <= traj.t[-1] < 60.0
+    # ... and it is what the recording holds: its last step with every robot's odometry
+    messages = read_mcap(out / "recording.mcap")
+    per_robot = [
+        {m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in messages[f"/{r}/odom"]}
+        for r in ROBOTS
+    ]
+    assert max(set.intersection(*per_robot)) * 1e-9 == pytest.approx(traj.t[-1], abs=1e-9)
     assert ros["sim_time_s"] == pytest.approx(traj.t[-1])
 
 

@@ -29,6 +29,12 @@ from __future__ import annotations
 
 from circform.errors import MissingExtraError
 
+PUBLISH_DEPTH = 1000
+"""History of every node's publishers. The recorder subscribes reliably and may fall behind on a
+loaded machine; a publisher keeping only the last 10 messages would drop the older ones for it
+(KEEP_LAST), leaving holes in the recording and the trajectory. Subscriptions of the nodes keep
+a depth of 10 (a node that fell behind works on fresh data, not a backlog)."""
+
 ROBOT_PREFIX = "robot"
 """Robots of a config are named ``robot0 .. robot{N-1}``."""
 

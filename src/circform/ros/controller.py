@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from circform.ros import require_ros, topic
+from circform.ros import PUBLISH_DEPTH, require_ros, topic
 from circform.ros.control import ControllerCore, make_settings
 from circform.ros.messages import pose_xyt, stamp_seconds
 from circform.ros.params import REQUIRED, declare, run_node
@@ -62,12 +62,13 @@ def make_node():
             self.last_cmd: Twist | None = None
             s = self.core.settings
             qos = QoSProfile(depth=10)
-            self.cmd_pub = self.create_publisher(Twist, topic(s.robot, "cmd_vel"), qos)
+            pub_qos = QoSProfile(depth=PUBLISH_DEPTH)
+            self.cmd_pub = self.create_publisher(Twist, topic(s.robot, "cmd_vel"), pub_qos)
             self.stamped_pub = self.create_publisher(
-                TwistStamped, topic(s.robot, "cmd_vel_stamped"), qos
+                TwistStamped, topic(s.robot, "cmd_vel_stamped"), pub_qos
             )
             self.stats_pub = self.create_publisher(
-                Float64MultiArray, topic(s.robot, "controller_stats"), qos
+                Float64MultiArray, topic(s.robot, "controller_stats"), pub_qos
             )
             self.create_subscription(PoseArray, topic(s.robot, "tracked"), self.on_tracked, qos)
             self.create_timer(s.control_period_s, self.on_watchdog)

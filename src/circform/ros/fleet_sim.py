@@ -31,10 +31,15 @@ Simulated time advances as fast as the robots are commanded:
 
 Before the first step it publishes the initial state until every robot has sent a first command
 and every ``odom`` topic has ``odom_subscribers`` subscribers (the tracker, a recorder), at most
-``startup_timeout`` seconds of wall time, so that late-starting nodes miss nothing. With
-``ready_topic`` set it also waits for a message there (``std_msgs/Empty``): the launcher's
-recorder sends one once it holds the initial state of every robot (a subscription counted on
-this side may not have matched on the subscriber's side yet: its first messages would be lost).
+``startup_timeout`` seconds of wall time, so that late-starting nodes miss nothing.
+
+With ``recorder_topic`` set (``rosgraph_msgs/Clock``: the newest step a recorder holds for every
+robot) it waits for the recorder too: before the first step until the recorder holds the
+initial state (a subscription counted on this side may not have matched on the subscriber's
+side yet: its first messages would be lost), and before every step until the recorder is
+within ``recorder_lag`` seconds of simulated time (at most ``recorder_timeout`` wall seconds):
+a recorder that falls behind on a loaded machine would otherwise lose messages or stall the
+publishers, and the launcher would see convergence or ``t_final`` late.
 """
 
 from __future__ import annotations
@@ -46,7 +51,7 @@ import numpy as np
 
 from circform.dynamics import arc_step, saturate
 from circform.errors import ConfigError, require_positive
-from circform.ros import require_ros, topic
+from circform.ros import PUBLISH_DEPTH, require_ros, topic
 from circform.ros.messages import set_pose, set_stamp
 from circform.ros.params import REQUIRED, declare, run_node
 
@@ -61,7 +66,9 @@ PARAMETERS = {
     "lockstep_timeout": ("float", 0.5),
     "startup_timeout": ("float", 60.0),
     "odom_subscribers": ("int", 1),
-    "ready_topic": ("str_or_empty", ""),
+    "recorder_topic": ("str_or_empty", ""),
+    "recorder_lag": ("float", 2.0),
+    "recorder_timeout": ("float", 30.0),
     "wall_clock": ("bool", False),
     "t_final": ("float", math.inf),
     "alive_timeout": ("float", 2.0),
@@ -101,7 +108,7 @@ def make_node():
     from rclpy.node import Node
     from rclpy.qos import QoSProfile
     from rosgraph_msgs.msg import Clock
-    from std_msgs.msg import Empty, Float64MultiArray
+    from std_msgs.msg import Float64MultiArray
 
     class FleetSim(Node):
         def __init__(self) -> None:
@@ -121,10 +128,13 @@ def make_node():
             self.lockstep_timeout = require_positive("lockstep_timeout", p["lockstep_timeout"])
             self.startup_timeout = require_positive("startup_timeout", p["startup_timeout"])
             self.odom_subscribers = p["odom_subscribers"]
-            self.gate_open = not p["ready_topic"] or p["wall_clock"]
-            if not self.gate_open:
+            self.follow_recorder = bool(p["recorder_topic"]) and not p["wall_clock"]
+            self.recorder_lag_ns = int(require_positive("recorder_lag", p["recorder_lag"]) * 1e9)
+            self.recorder_timeout = require_positive("recorder_timeout", p["recorder_timeout"])
+            self.recorded_ns = -1
+            if self.follow_recorder:
                 self.create_subscription(
-                    Empty, p["ready_topic"], self.on_ready, QoSProfile(depth=10)
+                    Clock, p["recorder_topic"], self.on_recorded, QoSProfile(depth=10)
                 )
             self.alive_timeout = require_positive("alive_timeout", p["alive_timeout"])
             if not p["t_final"] > 0:
@@ -147,10 +157,11 @@ def make_node():
             self.t_ns = time.time_ns() if self.wall_clock else 0
             self.lockstep_misses = 0
             qos = QoSProfile(depth=10)
-            self.clock_pub = self.create_publisher(Clock, "/clock", qos)
-            self.stats_pub = self.create_publisher(Float64MultiArray, STATS_TOPIC, qos)
+            pub_qos = QoSProfile(depth=PUBLISH_DEPTH)
+            self.clock_pub = self.create_publisher(Clock, "/clock", pub_qos)
+            self.stats_pub = self.create_publisher(Float64MultiArray, STATS_TOPIC, pub_qos)
             self.odom_pubs = [
-                self.create_publisher(Odometry, topic(r, "odom"), qos) for r in self.robots
+                self.create_publisher(Odometry, topic(r, "odom"), pub_qos) for r in self.robots
             ]
             for i, robot in enumerate(self.robots):
                 self.create_subscription(
@@ -235,13 +246,22 @@ def make_node():
                 self.executor_.spin_once(timeout_sec=min(left, 0.01))
             return True
 
-        def on_ready(self, msg: Empty) -> None:
-            self.gate_open = True
+        def on_recorded(self, msg: Clock) -> None:
+            stamp = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+            self.recorded_ns = max(self.recorded_ns, stamp)
+
+        def recorder_keeps_up(self) -> bool:
+            """The recorder holds the initial state and is within ``recorder_lag`` of now."""
+            if not self.follow_recorder:
+                return True
+            return self.recorded_ns >= max(0, self.t_ns - self.recorder_lag_ns)
 
         def ready(self) -> bool:
-            """Every robot answered the initial state; every odom topic has its subscribers."""
+            """Every robot answered the initial state; every odom topic has its subscribers; the
+            recorder (if followed) holds the initial state."""
             subs = min(pub.get_subscription_count() for pub in self.odom_pubs)
-            return bool(self.ever.all()) and subs >= self.odom_subscribers and self.gate_open
+            answered = bool(self.ever.all()) and subs >= self.odom_subscribers
+            return answered and (not self.follow_recorder or self.recorded_ns >= 0)
 
         def run(self) -> None:
             start = time.monotonic()
@@ -272,6 +292,8 @@ def make_node():
                         self.lockstep_misses += 1
                 else:
                     self.executor_.spin_once(timeout_sec=0.0)
+                if not self.recorder_keeps_up():
+                    self.wait_for(self.recorder_keeps_up, self.recorder_timeout)
                 rtf = self.rtf
                 if self.safety_stopped():  # robots stand still in real time
                     rtf = min(rtf, 1.0) if rtf > 0 else 1.0

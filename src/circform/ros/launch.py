@@ -53,7 +53,7 @@ from circform.ros import require_ros, robot_names, topic
 from circform.ros.control import law_node_parameters
 from circform.ros.domain import DomainClaim, check_domain_id, claim_domain
 from circform.ros.lifeline import child_environment
-from circform.ros.recorder import READY_TOPIC
+from circform.ros.recorder import RECORDED_TOPIC
 from circform.ros.tracker import neighbor_names
 
 RMW = "rmw_fastrtps_cpp"
@@ -199,7 +199,7 @@ def node_parameters(cfg: Any, opts: LaunchOptions) -> dict[str, dict[str, Any]]:
             "lockstep_timeout": opts.lockstep_timeout,
             "odom_subscribers": 2 if opts.tracker else 1,
             "t_final": float(sim["t_final"]),
-            "ready_topic": READY_TOPIC,
+            "recorder_topic": RECORDED_TOPIC,
         }
         if robots_cfg["omega_max"] is not None:
             fleet["omega_max"] = float(robots_cfg["omega_max"])
@@ -511,8 +511,6 @@ def supervise(cfg, opts, executor, recorder, children, wall0, stop: _StopRequest
         if now >= next_flush:
             recorder.flush()
             next_flush = now + FLUSH_EVERY_S
-        if not opts.real and record.first_step is None:
-            recorder.announce_ready()  # until the simulator steps
         if now < next_check:
             continue
         next_check = now + CHECK_EVERY_S

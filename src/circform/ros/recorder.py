@@ -28,9 +28,9 @@ RECORDING_CHUNK_BYTES = 256 * 1024
 bound what a SIGKILL loses: the file stays readable up to its last complete chunk
 (:func:`circform.ros.recording.read_messages`)."""
 
-READY_TOPIC = "/circform_recorder/ready"
-"""``std_msgs/Empty``: the recorder holds the initial state of every robot (the fleet simulator's
-``ready_topic``: it does not step before)."""
+RECORDED_TOPIC = "/circform_recorder/recorded"
+"""``rosgraph_msgs/Clock``: the newest step the recorder holds every robot's odometry of (the
+fleet simulator's ``recorder_topic``: it does not run ahead of the recorder)."""
 
 RECORDER_DEPTH = 100_000
 """History of each recorder subscription: the recorder may fall behind a fast simulation (rclpy
@@ -160,7 +160,7 @@ def make_recorder(robots: list[str], path: Path, *, use_sim_time: bool, context:
     from rclpy.qos import QoSProfile
     from rclpy.serialization import deserialize_message
     from rosgraph_msgs.msg import Clock
-    from std_msgs.msg import Empty, Float64MultiArray
+    from std_msgs.msg import Float64MultiArray
 
     class Recorder(Node):
         def __init__(self) -> None:
@@ -174,7 +174,7 @@ def make_recorder(robots: list[str], path: Path, *, use_sim_time: bool, context:
             self.writer = Writer(self.file, chunk_size=RECORDING_CHUNK_BYTES)
             self.writer.start(profile="ros2", library="circform")
             self.schemas: dict[str, int] = {}
-            self.ready_pub = self.create_publisher(Empty, READY_TOPIC, QoSProfile(depth=10))
+            self.recorded_pub = self.create_publisher(Clock, RECORDED_TOPIC, QoSProfile(depth=10))
             qos = QoSProfile(depth=RECORDER_DEPTH)
             self.watch("/clock", Clock, None, qos)
             self.watch(STATS_TOPIC, Float64MultiArray, self.on_fleet_stats, qos)
@@ -216,6 +216,11 @@ def make_recorder(robots: list[str], path: Path, *, use_sim_time: bool, context:
             xyt = pose_xyt(msg.pose.pose)
             twist = msg.twist.twist
             self.record.add_odom(i, stamp, xyt, twist.angular.z, time.monotonic(), v=twist.linear.x)
+            row = self.record.states.get(stamp)
+            if row is not None and np.all(np.isfinite(row)):  # every robot of this step is in
+                done = Clock()
+                done.clock.sec, done.clock.nanosec = divmod(stamp, 1_000_000_000)
+                self.recorded_pub.publish(done)
 
         def on_cmd(self, i: int, msg: Any) -> None:
             self.record.add_cmd(i, time.monotonic())
@@ -232,14 +237,6 @@ def make_recorder(robots: list[str], path: Path, *, use_sim_time: bool, context:
 
         def on_fleet_stats(self, msg: Any) -> None:
             self.record.fleet_stats = list(msg.data)
-
-        def announce_ready(self) -> bool:
-            """Tell the fleet simulator the initial state is in; False while it is not."""
-            state = self.record.states.get(0)
-            if state is None or not np.all(np.isfinite(state)):
-                return False
-            self.ready_pub.publish(Empty())
-            return True
 
         def flush(self) -> None:
             """Close the chunk in progress and hand it to the OS (survives a SIGKILL)."""

@@ -21,7 +21,7 @@ import numpy as np
 
 from circform.errors import ConfigError, require_positive
 from circform.graphs import make_graph
-from circform.ros import require_ros, topic
+from circform.ros import PUBLISH_DEPTH, require_ros, topic
 from circform.ros.messages import pose_xyt, set_pose
 from circform.ros.params import REQUIRED, declare, run_node
 
@@ -80,8 +80,9 @@ def make_node():
             self.pose = np.full((n, 3), np.nan)
             self.arrived = np.zeros(n, dtype=bool)
             qos = QoSProfile(depth=10)
+            pub_qos = QoSProfile(depth=PUBLISH_DEPTH)
             self.pubs = [
-                self.create_publisher(PoseArray, topic(r, "tracked"), qos) for r in self.robots
+                self.create_publisher(PoseArray, topic(r, "tracked"), pub_qos) for r in self.robots
             ]
             for i, robot in enumerate(self.robots):
                 self.create_subscription(
