@@ -166,8 +166,12 @@ def _wait_for(condition, what: str, timeout: float = 60.0) -> None:
         time.sleep(0.01)
 
 
-@pytest.mark.parametrize("signum", [signal.SIGKILL, signal.SIGTERM])
-def test_pool_workers_die_with_the_sweep(tmp_path, signum):
+@pytest.mark.parametrize(
+    ("signum", "executor"),
+    [(signal.SIGKILL, []), (signal.SIGTERM, []), (signal.SIGKILL, ["--dask", "local"])],
+    ids=["pool-SIGKILL", "pool-SIGTERM", "dask-local-SIGKILL"],
+)
+def test_pool_workers_die_with_the_sweep(tmp_path, signum, executor):
     import tomli_w
 
     spec = tmp_path / "slow.toml"
@@ -175,7 +179,7 @@ def test_pool_workers_die_with_the_sweep(tmp_path, signum):
     out = tmp_path / "out"
     proc = subprocess.Popen(
         [sys.executable, "-m", "circform.cli.main", "sweep", str(spec), "--out", str(out),
-         "--workers", "2", "--no-plots", "--quiet"],
+         "--workers", "2", "--no-plots", "--quiet", *executor],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
     )  # fmt: skip
@@ -199,3 +203,21 @@ def test_pool_workers_die_with_the_sweep(tmp_path, signum):
     assert proc.returncode == -signum
     done = len(list((out / "parts").glob("part-*.parquet")))
     assert 1 <= done < 40  # stopped mid-sweep; what was finished stays
+
+
+def test_sweeps_too_large_and_too_many_workers_are_refused(tmp_path, capsys):
+    from circform.cli.main import main
+    from circform.sweep.executors import MAX_WORKERS_PER_CORE, default_workers, process_executor
+
+    with pytest.raises(ConfigError, match=r"sweep.trials: .*2,000,000,000 trials"):
+        sweep_from_dict(spec_dict(trials=10**9))  # 2 points: refused before any point is made
+    grid = {"law.kappa": [0.1] * 10_000, "robots.n": [3] * 10_000}
+    with pytest.raises(ConfigError, match="100,000,000 trials"):
+        sweep_from_dict(spec_dict(trials=1, grid=grid))
+    too_many = MAX_WORKERS_PER_CORE * default_workers() + 1
+    with pytest.raises(ConfigError, match="--workers"):
+        process_executor(too_many)
+    assert main(["analyze", "roa", "--n", "3..5", "--trials", str(10**9)]) == 2
+    assert "at most 10,000,000" in capsys.readouterr().err
+    assert main(["analyze", "roa", "--n", "3", "--trials", "1", "--workers", str(too_many)]) == 2
+    assert "--workers: got" in capsys.readouterr().err

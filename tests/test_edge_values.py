@@ -441,3 +441,38 @@ def test_compiled_records_only_the_trials_run(batch):
     assert peak < 2.5 * records + 2e6, (peak, records)
     alone = simulate(x0[-1:], **kw)
     assert np.array_equal(traj.x[-1], alone.x[0])  # a trial's bits do not depend on B
+
+
+def test_api_values_are_checked_where_users_pass_them():
+    from circform import graphs
+    from circform.analysis import metrics
+    from circform.errors import StateError
+    from circform.sim import random_initial_states
+    from circform.trajectory import Trajectory
+
+    rng = np.random.default_rng(0)
+    x = random_initial_states(rng, np.int64(2), np.int64(5), arena=np.float32(3.0))
+    assert x.shape == (2, 5, 3)
+    for kwargs, field in (({"batch": 2.5}, "init.batch"), ({"n": None}, "robots.n"),
+                          ({"rng": None}, "rng")):  # fmt: skip
+        args = {"rng": rng, "batch": 1, "n": 5} | kwargs
+        with pytest.raises(ConfigTypeError, match=f"^{field}: got"):
+            random_initial_states(args["rng"], args["batch"], args["n"], arena=3.0)
+    bad = x.copy()
+    bad[1, 3, 0] = np.nan
+    for call in (
+        lambda: metrics.center_spread(bad, 0.2, 0.2),
+        lambda: metrics.min_pairwise_distance(bad),
+        lambda: metrics.potential_energy(bad, graphs.complete(5), 1.0),
+        lambda: metrics.convergence(np.arange(1.0), bad[:, None], v=0.2, omega0=0.2),
+    ):
+        with pytest.raises(StateError, match=r"x\[.*\]: got nan; every entry must be finite"):
+            call()
+    with pytest.raises(StateError, match=r"theta\[2\]: got inf"):
+        metrics.order_parameter(np.array([0.0, 1.0, np.inf]))
+    with pytest.raises(ConfigError, match="d0"):
+        metrics.potential_energy(x, graphs.complete(5), np.nan)
+    with pytest.raises(ConfigError, match=r"graph.adjacency\[0\]\[1\]: got .*2.5"):
+        graphs.from_adjacency(np.array([[0, 2.5], [1, 0]]))
+    with pytest.raises(ConfigTypeError, match="^path: got None"):
+        Trajectory.load(None)

@@ -276,6 +276,10 @@ def from_adjacency(adjacency: Any) -> Graph:
         raise ConfigError("graph.adjacency", a.shape, "expected a square (n, n) matrix")
     if not np.all(np.isfinite(a)):
         raise ConfigError("graph.adjacency", "non-finite entries", "entries must be 0 or 1")
+    other = (a != 0) & (a != 1)
+    if other.any():  # weights are not a graph: never read 2.5 silently as an edge
+        i, j = (int(k) for k in np.argwhere(other)[0])
+        raise ConfigError(f"graph.adjacency[{i}][{j}]", a[i, j], "entries must be 0 or 1")
     if np.any(np.diag(a) != 0):
         i = int(np.flatnonzero(np.diag(a))[0])
         raise ConfigError(f"graph.adjacency[{i}][{i}]", a[i, i], "self loops are not allowed")

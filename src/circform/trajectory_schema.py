@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import stat
 import zipfile
 from pathlib import Path
@@ -19,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from circform.errors import TrajectoryFileError
+from circform.errors import ConfigTypeError, TrajectoryFileError
 
 SCHEMA = "circform.trajectory/1"
 
@@ -116,6 +117,8 @@ def read_trajectory_arrays(path: str | Path) -> dict[str, Any]:
     Raises:
         TrajectoryFileError: naming the file and what is wrong with it.
     """
+    if not isinstance(path, str | os.PathLike):
+        raise ConfigTypeError("path", path, "expected a trajectory file path (.npz)")
     path = Path(path)
     arrays = _open(path)
     if "schema" not in arrays:

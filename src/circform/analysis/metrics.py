@@ -11,20 +11,33 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from circform.errors import require_positive
+from circform.errors import StateError, require_finite, require_positive
 from circform.graphs import Graph
 from circform.laws import potential
 
 
+def finite_array(name: str, value: np.ndarray) -> np.ndarray:
+    """``value`` as a float array, or :class:`~circform.errors.StateError` naming ``name`` and
+    the first non-finite entry: a metric of a NaN state would be a silent NaN."""
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise StateError(f"{name}: expected an array of numbers") from None
+    if not np.isfinite(a).all():
+        index = tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0])
+        raise StateError(f"{name}{list(index)}: got {a[index]}; every entry must be finite")
+    return a
+
+
 def order_parameter(theta: np.ndarray) -> np.ndarray:
     """``|p| = |(1/N) sum_i exp(i theta_i)|``: 0 balanced (splay), 1 synchronised."""
-    theta = np.asarray(theta, dtype=float)
+    theta = finite_array("theta", theta)
     return np.abs(np.exp(1j * theta).mean(axis=-1))
 
 
 def lyapunov_w(theta: np.ndarray) -> np.ndarray:
     """Eq. (5): ``w(z) = N/2 |p|^2``, minimised (0) by balanced formations."""
-    theta = np.asarray(theta, dtype=float)
+    theta = finite_array("theta", theta)
     return 0.5 * theta.shape[-1] * order_parameter(theta) ** 2
 
 
@@ -33,15 +46,15 @@ def ring_s(theta: np.ndarray, graph: Graph) -> np.ndarray:
 
     The function of the proof of Theorem 3.5, maximised by balanced formations of the ring.
     """
-    theta = np.asarray(theta, dtype=float)
+    theta = finite_array("theta", theta)
     e = graph.undirected_edges()
     return (1.0 - np.cos(theta[..., e[:, 0]] - theta[..., e[:, 1]])).sum(axis=-1)
 
 
 def circle_centers(x: np.ndarray, v: float, omega0: float) -> np.ndarray:
     """``c_i = r_i + (v/omega0) v_i_perp`` (Fig. 1): circle centres, ``(..., N, 2)``."""
-    x = np.asarray(x, dtype=float)
-    radius = v / omega0
+    x = finite_array("x", x)
+    radius = require_finite("v", v) / require_finite("omega0", omega0)
     theta = x[..., 2]
     return np.stack(
         [x[..., 0] - radius * np.sin(theta), x[..., 1] + radius * np.cos(theta)], axis=-1
@@ -59,7 +72,8 @@ def potential_energy(x: np.ndarray, graph: Graph, d0: float) -> np.ndarray:
 
     ``f_ij = d0/r + log r``; each undirected pair counts twice, as in the paper's ``sum_i f_i``.
     """
-    x = np.asarray(x, dtype=float)
+    x = finite_array("x", x)
+    d0 = require_positive("d0", d0)
     table = graph.neighbor_table()
     slot = table >= 0
     safe = np.where(slot, table, np.arange(graph.n)[:, None])
@@ -72,7 +86,7 @@ def potential_energy(x: np.ndarray, graph: Graph, d0: float) -> np.ndarray:
 
 def min_pairwise_distance(x: np.ndarray) -> np.ndarray:
     """Smallest distance (m) between any two robots, over the last two axes ``(N, 3)``."""
-    x = np.asarray(x, dtype=float)
+    x = finite_array("x", x)
     xy = x[..., :2]
     n = xy.shape[-2]
     iu, ju = np.triu_indices(n, k=1)
@@ -89,7 +103,7 @@ def ring_polygon(theta: np.ndarray, *, tol: float = 1e-2) -> tuple[int | None, f
     Returns:
         ``(d, phi0)`` with ``d`` in ``1..N-1`` and ``phi0`` in ``[0, 2 pi)``, or ``(None, None)``.
     """
-    theta = np.asarray(theta, dtype=float)
+    theta = finite_array("theta", theta)
     n = theta.shape[-1]
     phi = np.mod(np.roll(theta, -1) - theta, 2 * np.pi)
     mean = np.angle(np.exp(1j * phi).mean())
@@ -143,6 +157,8 @@ def convergence(
         converged), and ``(B, T)`` arrays ``order_parameter`` and ``center_spread_m``.
     """
     criteria = criteria or ConvergenceCriteria()
+    t = finite_array("t", t)
+    x = finite_array("x", x)
     p = order_parameter(x[..., 2])
     spread = center_spread(x, v, omega0)
     ok = (p <= criteria.order_parameter_tol) & (spread <= criteria.center_spread_tol_m)

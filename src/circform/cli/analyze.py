@@ -162,10 +162,16 @@ def handle_roa(args: argparse.Namespace) -> int:
     from circform.progress import Progress
     from circform.studies.roa import default_horizon, roa_study
     from circform.sweep.executors import process_executor
+    from circform.sweep.spec import MAX_SWEEP_TRIALS
 
     ns = parse_n_range(args.n)
     if args.trials < 1:
         raise CLIError(f"--trials: got {args.trials}; expected an integer >= 1")
+    if args.trials * len(ns) > MAX_SWEEP_TRIALS:
+        raise CLIError(
+            f"--trials: got {args.trials}; {args.trials * len(ns):,} trials in all, at most "
+            f"{MAX_SWEEP_TRIALS:,} (use circform sweep in several folders)"
+        )
     out = None if args.out is None else OutputDir.prepare(args.out, names=ROA_FILES)
     executor = process_executor(args.workers)
     total = args.trials * len(ns)

@@ -115,8 +115,13 @@ def random_initial_states(
     Returns:
         ``(batch, n, 3)`` states.
     """
+    if not isinstance(rng, np.random.Generator):
+        raise ConfigTypeError("rng", rng, "expected a numpy.random.Generator (default_rng(seed))")
+    batch = as_int("init.batch", batch, minimum=1)
+    n = as_int("robots.n", n)
     arena = require_positive("init.arena", arena)
     min_separation = require_positive("init.min_separation", min_separation, allow_zero=True)
+    max_tries = as_int("max_tries", max_tries, minimum=1)
     if n < 2:
         raise ConfigError("n", n, "need at least 2 robots")
     out = np.empty((batch, n, 3))

@@ -18,7 +18,7 @@ try:
 except ImportError:  # pragma: no cover - exercised by the missing-extra test
     raise MissingExtraError("Dask sweeps", "sweep") from None
 
-from circform.sweep.executors import Executor, Task, default_workers
+from circform.sweep.executors import Executor, Task, check_worker_count, default_workers
 
 CONNECT_TIMEOUT_S = 10.0
 """How long to wait for a scheduler given by address."""
@@ -28,6 +28,10 @@ def dask_executor(address: str, *, workers: int | None = None) -> Executor:
     """An executor submitting every task to Dask and yielding results as they complete."""
     if not isinstance(address, str) or not address:
         raise ConfigError("--dask", address, "expected a scheduler address or 'local'")
+    if address == "local" and workers is not None:
+        if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+            raise ConfigError("--workers", workers, "expected an integer >= 1")
+        check_worker_count(workers)
 
     def run(fn: Callable[..., Any], tasks: Sequence[Task]) -> Iterator[tuple[Task, Any]]:
         if not tasks:

@@ -62,6 +62,20 @@ def die_with_parent(parent_pid: int) -> None:
         threading.Thread(target=watch, daemon=True, name="circform-parent-watchdog").start()
 
 
+MAX_WORKERS_PER_CORE = 8
+
+
+def check_worker_count(workers: int, field: str = "--workers") -> int:
+    """Refuse more worker processes than :data:`MAX_WORKERS_PER_CORE` per core of this machine
+    (each is a Python process of some 100 MB; a thousand would exhaust memory)."""
+    limit = MAX_WORKERS_PER_CORE * default_workers()
+    if workers > limit:
+        raise ConfigError(
+            field, workers, f"at most {limit} on this machine ({default_workers()} cores)"
+        )
+    return workers
+
+
 def stop_workers(pool: ProcessPoolExecutor) -> None:
     """Kill a pool's worker processes and drop its queued tasks."""
     processes = list((getattr(pool, "_processes", None) or {}).values())
@@ -85,6 +99,7 @@ def process_executor(workers: int | None = None) -> Executor:
         workers = default_workers()
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ConfigError("--workers", workers, "expected an integer >= 1")
+    check_worker_count(workers)
     if workers == 1:
         return serial_executor
 

@@ -45,6 +45,8 @@ from circform.errors import ConfigError
 from circform.studies.roa import COLLISION_DISTANCE_M
 
 SWEEP_KEYS = ("name", "seed", "trials", "chunk", "collision_distance_m", "grid", "random")
+MAX_SWEEP_TRIALS = 10_000_000
+"""The most trials one sweep folder may hold (its chunks, seeds and table live in memory)."""
 RANDOM_SPAWN_KEY = 2**32 - 1
 """``spawn_key`` of the generator that draws the random axes (distinct from every trial's)."""
 
@@ -112,6 +114,16 @@ class SweepSpec:
             )
         if self.random and "samples" not in self.random:
             raise ConfigError("sweep.random.samples", None, "a random axis needs `samples`")
+        total = self.trials * self.random.get("samples", 1)
+        for values in self.grid.values():
+            total *= len(values)
+        if total > MAX_SWEEP_TRIALS:  # counted before any point or seed is made
+            raise ConfigError(
+                "sweep.trials",
+                self.trials,
+                f"the sweep has {total:,} trials (points x trials); at most "
+                f"{MAX_SWEEP_TRIALS:,} per sweep: split it into several sweeps",
+            )
 
     @staticmethod
     def _check_field(where: str, key: str) -> None:
