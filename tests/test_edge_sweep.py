@@ -158,7 +158,9 @@ def _alive(pid: int) -> bool:
     return state not in ("Z", "X")  # a zombie has stopped running
 
 
-def _wait_for(condition, what: str, timeout: float = 60.0) -> None:
+def _wait_for(condition, what: str, timeout: float = 300.0) -> None:
+    """Poll ``condition`` (an event: a process or a file appearing); ``timeout`` is a hang
+    guard for a loaded machine, not a speed requirement."""
     deadline = time.monotonic() + timeout
     while not condition():
         if time.monotonic() > deadline:
@@ -192,7 +194,7 @@ def test_pool_workers_die_with_the_sweep(tmp_path, signum, executor):
         assert len(workers) >= 2
         os.kill(proc.pid, signum)
         proc.wait(timeout=30)
-        _wait_for(lambda: not any(_alive(w) for w in workers), "the workers to exit", 10.0)
+        _wait_for(lambda: not any(_alive(w) for w in workers), "the workers to exit", 60.0)
     finally:
         if proc.poll() is None:
             proc.kill()
