@@ -169,3 +169,10 @@ def test_folder_of_runs_gets_one_page(tmp_path, capsys):
     assert len(re.findall(r'src="data:image/png;base64,', text)) == 1 + 3 * 2
     dom, console = browser.dump_dom(tmp_path / "report.html", tmp_path / "profile")
     assert console == [] and 'data-images="7/7"' in dom
+
+
+def test_unknown_report_option_is_a_type_error(tmp_path):
+    balanced_circle(3, t_final=2.0).save(tmp_path / "trajectory.npz")
+    with pytest.raises(TypeError, match="fsp"):
+        write_report(tmp_path, fsp=10)
+    assert not (tmp_path / "report.html").exists()

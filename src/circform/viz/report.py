@@ -19,6 +19,7 @@ import html
 import io
 import json
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -149,35 +150,34 @@ def _write(out: Path, text: str) -> Path:
     return out
 
 
-def run_report(
-    run_dir: str | Path,
-    out: str | Path | None = None,
-    *,
-    animation: bool = True,
-    video: str = ".mp4",
-    size: str | tuple[int, int] = (854, 480),
-    fps: float = 20.0,
-    speed: float = 10.0,
-) -> Path:
+@dataclass(frozen=True)
+class VideoOptions:
+    """The embedded animation of a run page: whether, format (``.mp4``, ``.webm``, ``.gif``),
+    size, frames per second and speed-up (see :func:`circform.viz.animation.animate`)."""
+
+    animation: bool = True
+    video: str = ".mp4"
+    size: str | tuple[int, int] = (854, 480)
+    fps: float = 20.0
+    speed: float = 10.0
+
+
+def run_report(run_dir: str | Path, out: str | Path | None = None, **options: Any) -> Path:
     """Write the page of a run folder (``trajectory.npz``, optionally ``summary.json``) to
-    ``out`` (default ``RUN_DIR/report.html``)."""
+    ``out`` (default ``RUN_DIR/report.html``); ``options`` are :class:`VideoOptions` fields."""
     run_dir = Path(run_dir)
     out = Path(out) if out is not None else run_dir / "report.html"
-    title, sections = run_sections(
-        run_dir, animation=animation, video=video, size=size, fps=fps, speed=speed
-    )
+    title, sections = run_sections(run_dir, VideoOptions(**options))
     return _write(out, page(title, sections))
 
 
-def run_sections(
-    run_dir: Path, *, animation: bool, video: str, size: Any, fps: float, speed: float
-) -> tuple[str, list[tuple[str, str]]]:
+def run_sections(run_dir: Path, options: VideoOptions) -> tuple[str, list[tuple[str, str]]]:
     """The title and ``(heading, html)`` sections of one run's page."""
     from circform import viz
     from circform.analysis.summary import summarize_all
     from circform.trajectory import Trajectory
 
-    suffix = _video_suffix(video)
+    suffix = _video_suffix(options.video)
     traj = Trajectory.load(run_dir / "trajectory.npz")
     view = viz.view_of(traj)
     rows = summarize_all(traj)
@@ -201,8 +201,8 @@ def run_sections(
         (viz.plot_energy(traj), "Potential energy (eq. 18) against time"),
     ]  # fmt: skip
     sections.append(("Figures", "".join(figure_html(figure_uri(f), c) for f, c in figures)))
-    if animation:
-        sections.append(("Animation", _animation_html(traj, suffix, size, fps, speed)))
+    if options.animation:
+        sections.append(("Animation", _animation_html(traj, suffix, options)))
     user = traj.config.get("user_config")
     resolved = {k: v for k, v in traj.config.items() if k != "user_config"}
     config_html = ""
@@ -215,18 +215,11 @@ def run_sections(
     return view.title, sections
 
 
-def runs_report(
-    folder: str | Path,
-    out: str | Path | None = None,
-    *,
-    animation: bool = True,
-    video: str = ".mp4",
-    size: str | tuple[int, int] = (854, 480),
-    fps: float = 20.0,
-    speed: float = 10.0,
-) -> Path:
+def runs_report(folder: str | Path, out: str | Path | None = None, **options: Any) -> Path:
     """Write one page for a folder of run folders (e.g. ``circform paper --out DIR``): its
-    ``table.json`` rows and top-level figures (Fig. 7), then every run's sections."""
+    ``table.json`` rows and top-level figures (Fig. 7), then every run's sections;
+    ``options`` are :class:`VideoOptions` fields."""
+    video = VideoOptions(**options)
     folder = Path(folder)
     out = Path(out) if out is not None else folder / "report.html"
     runs = sorted(p for p in folder.iterdir() if (p / "trajectory.npz").is_file())
@@ -242,9 +235,7 @@ def runs_report(
         sections.append(("Figures", "".join(
             figure_html(data_uri(p.read_bytes(), "image/png"), p.name) for p in pngs)))  # fmt: skip
     for run in runs:
-        title, parts = run_sections(
-            run, animation=animation, video=video, size=size, fps=fps, speed=speed
-        )
+        title, parts = run_sections(run, video)
         sections.append((f"{run.name}: {title}", ""))
         sections.extend((f"{run.name}: {heading}", html_) for heading, html_ in parts)
     return _write(out, page(f"runs in {folder.name}", sections))
@@ -257,9 +248,10 @@ def _video_suffix(video: str) -> str:
     return suffix
 
 
-def _animation_html(traj: Any, suffix: str, size: Any, fps: float, speed: float) -> str:
+def _animation_html(traj: Any, suffix: str, options: VideoOptions) -> str:
     from circform.viz.animation import animate
 
+    fps, speed, size = options.fps, options.speed, options.size
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / f"run{suffix}"
         result = animate(traj, path, fps=fps, speed=speed, size=size, compact=True)
@@ -321,21 +313,13 @@ def sweep_report(sweep_dir: str | Path, out: str | Path | None = None) -> Path:
     return _write(out, page(f"sweep {summary.get('name', sweep_dir.name)}", sections))
 
 
-def write_report(
-    source: str | Path,
-    out: str | Path | None = None,
-    *,
-    animation: bool = True,
-    video: str = ".mp4",
-    size: str | tuple[int, int] = (854, 480),
-    fps: float = 20.0,
-    speed: float = 10.0,
-) -> Path:
-    """The page of ``source``: a sweep folder (``sweep.json``; it has no animation, so the video
-    options do not apply), a run folder (``trajectory.npz``, see :func:`run_report`) or a folder
-    of run folders such as ``circform paper``'s (see :func:`runs_report`)."""
+def write_report(source: str | Path, out: str | Path | None = None, **options: Any) -> Path:
+    """The page of ``source``: a sweep folder (``sweep.json``; it has no animation, so the
+    :class:`VideoOptions` do not apply), a run folder (``trajectory.npz``, see
+    :func:`run_report`) or a folder of run folders such as ``circform paper``'s (see
+    :func:`runs_report`). An unknown option is a TypeError."""
     source = Path(source)
-    options = {"animation": animation, "video": video, "size": size, "fps": fps, "speed": speed}
+    VideoOptions(**options)  # unknown keywords fail here, for every kind of folder
     if (source / "sweep.json").is_file():
         return sweep_report(source, out)
     if (source / "trajectory.npz").is_file():
