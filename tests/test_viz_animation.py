@@ -195,3 +195,13 @@ def test_mp4_without_the_video_extra_names_it(tmp_path, monkeypatch, capsys):
     traj.save(tmp_path / "run" / "trajectory.npz")
     assert main(["animate", str(tmp_path / "run"), "--out", str(tmp_path / "a.mp4")]) == 2
     assert "circform[video]" in capsys.readouterr().err
+
+
+def test_result_plays_inline_in_a_notebook(tmp_path):
+    import base64
+
+    result = animate(balanced_circle(3, t_final=2.0), tmp_path / "a.gif", size="160x120")
+    markup = result._repr_html_()
+    assert markup.startswith('<img src="data:image/gif;base64,')
+    payload = base64.b64decode(markup.split(",", 1)[1].rstrip('">'))
+    assert payload == (tmp_path / "a.gif").read_bytes()

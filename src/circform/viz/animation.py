@@ -35,6 +35,8 @@ MAX_TRAIL_POINTS = 160
 """Trails are thinned to at most this many points per robot (a trail of 20 s at 100 Hz would be
 2000 segments per robot per frame)."""
 MAX_SIDE_PX = 3840
+INLINE_MAX_BYTES = 20_000_000
+"""Largest video a notebook embeds inline (larger ones are shown as a link)."""
 TRAIL_SHADES = 10
 """A trail fades in this many steps of opacity."""
 
@@ -50,6 +52,21 @@ class AnimationResult:
     sim_start_s: float
     sim_end_s: float
     wall_time_s: float
+
+    def _repr_html_(self) -> str:
+        """In Jupyter the result plays inline (embedded up to :data:`INLINE_MAX_BYTES`)."""
+        import base64
+        import html
+
+        from circform.viz.report import MIME
+
+        mime = MIME[self.path.suffix.lower()]
+        if not self.path.is_file() or self.path.stat().st_size > INLINE_MAX_BYTES:
+            return f"<a href={html.escape(str(self.path))!r}>{html.escape(str(self.path))}</a>"
+        uri = f"data:{mime};base64,{base64.b64encode(self.path.read_bytes()).decode('ascii')}"
+        if mime.startswith("image/"):
+            return f'<img src="{uri}">'
+        return f'<video src="{uri}" controls loop muted playsinline></video>'
 
 
 def frame_times(
