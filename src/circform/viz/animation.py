@@ -215,6 +215,9 @@ class FrameRenderer:
                 color="tab:green", fontsize=fs * 0.85,
             )  # fmt: skip
         self._p, self._spread = np.maximum(p, 1e-12), np.maximum(spread, 1e-12)
+        # the growing curves: at most about two points per pixel column of their axes
+        columns = max(50, int(2 * side_w * self.width))
+        self._curve_idx = np.unique(np.linspace(0, len(view.t) - 1, columns).round().astype(int))
 
         # moving artists, drawn by hand each frame
         lw = max(0.6, 1.3 * scale)
@@ -315,8 +318,11 @@ class FrameRenderer:
         self.design.set_center(mean)
         self.mean.set_data([mean[0]], [mean[1]])
         k = int(np.searchsorted(view.t, when, side="right"))
-        self.p_line.set_data(view.t[:k], self._p[:k])
-        self.s_line.set_data(view.t[:k], self._spread[:k])
+        idx = self._curve_idx[self._curve_idx < k]
+        if k > 0 and (len(idx) == 0 or idx[-1] != k - 1):
+            idx = np.append(idx, k - 1)  # the curve reaches the current sample
+        self.p_line.set_data(view.t[idx], self._p[idx])
+        self.s_line.set_data(view.t[idx], self._spread[idx])
         self.p_dot.set_xdata([when, when])
         self.s_dot.set_xdata([when, when])
         for artist in (self.edges, self.trails, self.design, self.centres, self.mean,
