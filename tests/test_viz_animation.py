@@ -205,3 +205,15 @@ def test_result_plays_inline_in_a_notebook(tmp_path):
     assert markup.startswith('<img src="data:image/gif;base64,')
     payload = base64.b64decode(markup.split(",", 1)[1].rstrip('">'))
     assert payload == (tmp_path / "a.gif").read_bytes()
+
+
+def test_metric_curves_grow_to_the_frame_time_and_stay_thin():
+    traj = balanced_circle(4, t_final=200.0)  # 2001 samples
+    view = view_of(traj)
+    renderer = FrameRenderer(view, size=(640, 360))
+    renderer.render(123.45, view.states_at([123.45])[0])
+    xs = renderer.p_line.get_xdata()
+    assert xs[-1] == pytest.approx(123.4)  # the last sample at or before the frame
+    assert np.all(np.diff(xs) > 0) and len(xs) < 2 * 640
+    assert renderer.s_line.get_xdata()[-1] == xs[-1]
+    renderer.close()
