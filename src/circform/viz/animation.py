@@ -26,7 +26,7 @@ import numpy as np
 
 from circform.analysis.metrics import circle_centers
 from circform.errors import ConfigError
-from circform.viz.encoding import FrameWriter, check_output
+from circform.viz.encoding import MIME, FrameWriter, check_output
 from circform.viz.figures import robot_triangle
 from circform.viz.run_view import RunView, robot_colors, view_of
 from circform.viz.sprites import Clock, paste, text_sprite
@@ -57,8 +57,6 @@ class AnimationResult:
         """In Jupyter the result plays inline (embedded up to :data:`INLINE_MAX_BYTES`)."""
         import base64
         import html
-
-        from circform.viz.report import MIME
 
         mime = MIME[self.path.suffix.lower()]
         if not self.path.is_file() or self.path.stat().st_size > INLINE_MAX_BYTES:

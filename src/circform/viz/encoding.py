@@ -12,6 +12,8 @@ from circform.errors import ConfigError, MissingExtraError
 
 FORMATS = {".mp4": "libx264", ".webm": "libvpx-vp9", ".gif": "gif"}
 """Output suffixes and their encoders."""
+MIME = {".mp4": "video/mp4", ".webm": "video/webm", ".gif": "image/gif", ".png": "image/png"}
+"""Media types of the outputs (for data URIs and notebooks)."""
 
 
 class FrameWriter:

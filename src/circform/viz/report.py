@@ -24,8 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from circform.errors import ConfigError
-
-MIME = {".mp4": "video/mp4", ".webm": "video/webm", ".gif": "image/gif", ".png": "image/png"}
+from circform.viz.encoding import MIME
 
 STYLE = """
 body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1200px; color: #222;
