@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 
 from circform.angles import wrap
-from circform.ros.domain import busy_port, claim_domain, domain_ports
+from circform.ros.domain import busy_port, claim_domain, domain_ports, lock_dir
 from circform.ros.recording import recover, scan
 from circform.trajectory import Trajectory
 from tests.ros_support import (  # noqa: F401
@@ -179,9 +179,14 @@ def test_sigkill_of_the_launcher_ends_every_node_and_keeps_the_recording(process
     gone_after = time.monotonic() - killed
     print(f"FIGURE SIGKILL of the launcher: {len(nodes)} nodes gone after {gone_after:.3f} s")
     assert gone_after < 2.0, f"nodes outlived the launcher by {gone_after:.2f} s"
-    # the domain is free again once the last process of the launch has ended
-    with claim_domain(procs["domain_id"]) as again:
-        assert again.domain_id == procs["domain_id"]
+    # the domain is free again once the last process of the launch has ended (or another launch
+    # on this busy machine has claimed it since: then the lock file names that one's pid)
+    try:
+        with claim_domain(procs["domain_id"]) as again:
+            assert again.domain_id == procs["domain_id"]
+    except ValueError:
+        holder = int((lock_dir() / f"domain-{procs['domain_id']}.lock").read_text())
+        assert holder not in {procs["launcher"], *nodes.values()}
     # the file has no footer; it reads up to its last complete chunk, which holds all we saw
     extent = scan(recording)
     assert not extent.finished
