@@ -52,8 +52,10 @@ def _drop_stale_cache() -> None:
 _drop_stale_cache()
 
 from circform.fast.backend import run, unsupported  # noqa: E402
+from circform.fast.camera_loop import run_camera  # noqa: E402
 from circform.sim import BACKENDS  # noqa: E402
 
 BACKENDS["numba"] = run
+BACKENDS["camera"] = run_camera  # the camera sensor fused with its laws (issue 13)
 
 __all__ = ["run", "unsupported"]

@@ -1,0 +1,112 @@
+"""Anonymous bearing pursuit: a balancing law for cameras with a narrow field of view.
+
+The law of the paper's future work (Section VI): every robot steers on the bearing of one
+robot it sees, the *first one counter-clockwise from a cut direction* (for ``omega0 > 0``; the
+mirror image for ``omega0 < 0``), and turns so that this robot sits at ``pi/N``::
+
+    omega_i = omega0 + kappa wrap(beta_i* - pi/N)         if robot i sees anyone,
+    omega_i = omega_search                                otherwise,
+    beta_i* = the seen bearing beta that minimises (beta - cut) mod 2 pi
+
+On the counter-clockwise balanced circle, the regular polygon ``{N/1}`` of radius ``v/omega0``,
+robot ``i + 1`` (the next one ahead) is seen at bearing ``pi/N`` and every other robot at
+``k pi/N``, ``k = 2..N-1``: with the cut behind-right (``-90 deg``) the first one counter-clockwise
+from it is robot ``i + 1``, the command is ``omega0`` and the polygon is an equilibrium. It needs no
+identities (the camera's anonymous detections suffice), no ranges, and only a camera that sees
+the direction ``pi/N`` (36 deg for five robots): a 60 deg pinhole yawed by ``pi/N`` does.
+
+Which robot is pursued changes with the state; near the polygon it is always ``i + 1`` (as long as
+the field of view holds ``pi/N`` and the cut is away from ``(0, pi)``), so the local dynamics are
+those of cyclic pursuit on the directed ring, linearised in
+:mod:`circform.analysis.pursuit_theory`: stable for ``kappa`` above a threshold (``N = 5``,
+``v = omega0 = 0.2``: between 0.05 and 0.1), fastest near ``kappa = 0.5``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from circform.angles import wrap
+from circform.errors import ConfigError, require_finite, require_positive
+from circform.sensing import Measurements
+
+
+@dataclass(frozen=True)
+class BearingPursuitLaw:
+    """Anonymous bearing pursuit (module docstring).
+
+    Attributes:
+        omega0: nominal turn rate, rad/s (radius ``v/|omega0|``; the sign sets the direction).
+        kappa: pursuit gain, rad/s per rad of bearing error.
+        n: number of robots (the pursued robot's bearing at the polygon is ``pi/n``).
+        cut_deg: direction (body frame, degrees) from which the first robot counter-clockwise is
+            pursued; mirrored for ``omega0 < 0``.
+        omega_search: turn rate while nobody is seen, rad/s (None: ``omega0``).
+    """
+
+    omega0: float
+    kappa: float
+    n: int
+    cut_deg: float = -90.0
+    omega_search: float | None = None
+    needs_range = False
+
+    def __post_init__(self) -> None:
+        omega0 = require_finite("law.omega0", self.omega0)
+        if omega0 == 0:
+            raise ConfigError("law.omega0", self.omega0, "must be non-zero: radius v/|omega0|")
+        object.__setattr__(self, "omega0", omega0)
+        object.__setattr__(self, "kappa", require_positive("law.kappa", self.kappa))
+        n = self.n
+        if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 2:
+            raise ConfigError("law.n", n, "an integer number of robots >= 2")
+        object.__setattr__(self, "n", int(n))
+        object.__setattr__(self, "cut_deg", require_finite("law.cut_deg", self.cut_deg))
+        if self.omega_search is not None:
+            search = require_finite("law.omega_search", self.omega_search)
+            object.__setattr__(self, "omega_search", search)
+
+    @property
+    def target_bearing(self) -> float:
+        """Bearing of the pursued robot at the balanced polygon, ``sgn(omega0) pi/n``."""
+        return math.copysign(math.pi / self.n, self.omega0)
+
+    def pursued(self, bearing: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The pursued bearing ``(...)`` and whether there is one, from ``(..., K)`` slots."""
+        s = math.copysign(1.0, self.omega0)
+        key = np.mod(s * np.asarray(bearing) - math.radians(self.cut_deg), 2 * math.pi)
+        key = np.where(valid, key, np.inf)
+        k = np.argmin(key, axis=-1)[..., None]
+        return np.take_along_axis(bearing, k, -1)[..., 0], np.any(valid, axis=-1)
+
+    def omega(
+        self, bearing: np.ndarray, valid: np.ndarray, range: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Turn rate from ``(..., K)`` bearings and validity (slot order is irrelevant)."""
+        bearing = np.asarray(bearing, dtype=float)
+        valid = np.asarray(valid, dtype=bool)
+        if bearing.shape[-1] == 0:
+            return np.full(bearing.shape[:-1], self.search_rate)
+        target, seen = self.pursued(bearing, valid)
+        steer = self.omega0 + self.kappa * wrap(target - self.target_bearing)
+        return np.where(seen, steer, self.search_rate)
+
+    @property
+    def search_rate(self) -> float:
+        return self.omega0 if self.omega_search is None else self.omega_search
+
+    def __call__(self, meas: Measurements) -> np.ndarray:
+        return self.omega(meas.bearing, meas.valid)
+
+    def describe(self) -> dict:
+        return {
+            "kind": "bearing_pursuit",
+            "omega0": self.omega0,
+            "kappa": self.kappa,
+            "n": self.n,
+            "cut_deg": self.cut_deg,
+            "omega_search": self.omega_search,
+        }

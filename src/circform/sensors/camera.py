@@ -1,0 +1,244 @@
+"""Camera sensor: what an on-board camera reports, as :class:`~circform.sensing.Measurements`.
+
+Per image, robot ``i``'s camera (:class:`~circform.sensors.camera_model.CameraModel`) sees the
+markers that are in view and not occluded (:mod:`circform.sensors.camera_view`), detects each
+with a probability that falls with its blob size, measures its centroid (noise, pixel
+quantisation) and, when the law needs ranges (eq. 21), its blob width (monocular range). Optional
+false detections appear uniformly over the image. Then the detections are given identities:
+
+| ``identity`` | what the camera knows | graphs it works for |
+|---|---|---|
+| ``"anonymous"`` | bearings only; slots hold the detections right to left, ``neighbors = -1`` | complete graph (laws 17, 21 use the set of bearings), and the anonymous pursuit law |
+| ``"marker"`` | each marker's colour code, read wrong with probability ``misid_rate`` (then a uniformly random other robot's code) | any graph; a wrong read feeds a wrong neighbour |
+| ``"associate"`` | identities known at the start (a start-up handshake), then kept by matching detections to tracks predicted from the last estimate and the robot's odometry | any graph, while a neighbour is not lost for long (a track coasts on its constant-velocity prediction) |
+| ``"identified"`` | the true identities (reference for tests) | any graph |
+
+On the complete graph laws (17) and (21) sum over neighbours, so anonymous detections give the
+same command as identified ones (tested). Ring and other graphs need identities.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from circform.angles import wrap
+from circform.errors import ConfigError
+from circform.graphs import Graph
+from circform.sensing import Measurements
+from circform.sensors.base import SlotSensor
+from circform.sensors.camera_association import Associator
+from circform.sensors.camera_model import CameraModel
+from circform.sensors.camera_view import camera_view
+from circform.sensors.visibility import check_probability
+
+IDENTITIES = ("anonymous", "marker", "associate", "identified")
+
+
+class CameraSensor(SlotSensor):
+    """An on-board camera per robot (all alike), measuring the markers of the other robots.
+
+    Args:
+        camera: the camera model.
+        identity: how detections get identities (module docstring).
+        misid_rate: probability that a marker's colour code is read as another robot's.
+        gate_deg, gate_log_range: association gates (``identity = "associate"``).
+    """
+
+    streams = 6  # detection, centroid, extra noise, width, false detections, marker IDs
+
+    def __init__(
+        self,
+        camera: CameraModel | None = None,
+        *,
+        identity: str = "anonymous",
+        misid_rate: float = 0.0,
+        gate_deg: float = 15.0,
+        gate_log_range: float = 0.4,
+    ) -> None:
+        super().__init__()
+        self.camera = camera if camera is not None else CameraModel()
+        if identity not in IDENTITIES:
+            raise ConfigError("sensing.identity", identity, f"allowed: {', '.join(IDENTITIES)}")
+        self.identity = identity
+        self.misid_rate = check_probability("sensing.misid_rate", misid_rate)
+        if self.misid_rate > 0 and identity != "marker":
+            raise ConfigError(
+                "sensing.misid_rate", misid_rate, "applies to identity = 'marker' only"
+            )
+        self.associator = Associator(gate_deg=gate_deg, gate_log_range=gate_log_range)
+        cam = self.camera
+        self.stateless = (
+            identity != "associate"
+            and cam.centroid_noise_px == 0
+            and cam.noise_deg == 0
+            and cam.detect_half_px == 0
+            and cam.false_rate == 0
+            and cam.width_noise_px == 0
+            and self.misid_rate == 0
+        )
+        self._n = 0
+
+    def reset(
+        self,
+        x0: np.ndarray,
+        graph: Graph,
+        rng: np.random.Generator | None = None,
+        *,
+        with_range: bool,
+    ) -> None:
+        if self.identity == "anonymous" and graph.kind != "complete":
+            raise ConfigError(
+                "sensing.identity",
+                "anonymous",
+                f"anonymous detections carry no identity, so they serve the complete graph only "
+                f"(graph is '{graph.kind}'); use identity = 'marker' or 'associate'",
+            )
+        self._n = graph.n
+        super().reset(x0, graph, rng, with_range=with_range)
+
+    def start(self, x0: np.ndarray) -> None:
+        if self.identity == "associate":
+            self.associator.start(np.asarray(x0, dtype=float), self.table())
+
+    @property
+    def slots(self) -> int:
+        """Slots per robot in the measurements: the graph's, or detections when anonymous."""
+        if self.identity == "anonymous":
+            extra = self.camera.max_false if self.camera.false_rate > 0 else 0
+            return self._n - 1 + extra
+        return self.table().shape[1]
+
+    # -- one image per robot ----------------------------------------------------------------
+    def detect(self, x: np.ndarray) -> dict[str, np.ndarray]:
+        """Detections of one image per robot, ``(B, N, D)`` with ``D = N + max_false``.
+
+        Column ``j < N`` is robot ``j``'s marker, the rest false detections. Keys: ``valid``,
+        ``bearing`` (body frame, measured), ``angle`` (camera frame, measured), ``width_px``
+        (measured), ``truth`` (robot index, -1 for a false detection).
+        """
+        cam = self.camera
+        det_rng, cen_rng, noise_rng, width_rng, false_rng, _ = self._rngs
+        view = camera_view(x, cam)
+        b, n = x.shape[0], x.shape[1]
+        valid = view.visible.copy()
+        if cam.detect_half_px > 0:
+            valid &= det_rng.random(valid.shape) < cam.detection_probability(view.width_px)
+        u = cam.project(view.angle)
+        if cam.centroid_noise_px > 0:
+            u = u + cen_rng.normal(0.0, cam.centroid_noise_px, size=u.shape)
+        width = view.width_px
+        if cam.width_noise_px > 0 and self._with_range:
+            width = width + width_rng.normal(0.0, cam.width_noise_px, size=width.shape)
+        truth = np.broadcast_to(np.arange(n), (b, n, n))
+        if cam.false_rate > 0 and cam.max_false > 0:
+            f = cam.max_false
+            count = np.minimum(false_rng.poisson(cam.false_rate, size=(b, n)), f)
+            fvalid = np.arange(f)[None, None] < count[..., None]
+            fu = false_rng.uniform(0.0, cam.resolution_px, size=(b, n, f))
+            fw = false_rng.uniform(cam.detect_half_px, cam.detect_half_px + 10.0, size=(b, n, f))
+            valid = np.concatenate([valid, fvalid], axis=-1)
+            u = np.concatenate([u, fu], axis=-1)
+            width = np.concatenate([width, fw], axis=-1)
+            truth = np.concatenate([truth, np.full((b, n, f), -1)], axis=-1)
+        uq = cam.quantise(u)
+        if cam.full_circle:
+            uq = np.mod(uq, cam.resolution_px)
+        else:
+            valid &= (uq >= 0) & (uq <= cam.resolution_px)
+        angle = wrap(cam.unproject(uq))
+        bearing = angle + cam.yaw
+        if cam.noise_deg > 0:
+            bearing = bearing + noise_rng.normal(0.0, math.radians(cam.noise_deg), angle.shape)
+        bearing = wrap(bearing)
+        return {
+            "valid": valid,
+            "bearing": np.where(valid, bearing, 0.0),
+            "angle": np.where(valid, angle, 0.0),
+            "width_px": np.where(valid, np.maximum(width, 1e-3), 0.0),
+            "truth": np.asarray(truth),
+        }
+
+    def noise_streams(self) -> list[np.random.Generator]:
+        """The child generators ``[detection, centroid, noise, width, false, marker]`` (the
+        compiled path draws from them what :meth:`detect` would)."""
+        return list(self._rngs)
+
+    def measure(self, t: float, x: np.ndarray, u_applied: np.ndarray | None = None) -> Measurements:
+        table = self.table()
+        x = np.asarray(x, dtype=float)
+        det = self.detect(x)
+        rho = None
+        if self._with_range or self.identity == "associate":
+            rho = np.where(
+                det["valid"],
+                self.camera.range_from_width(det["angle"], np.where(det["valid"], det["width_px"], 1.0)),
+                np.inf,
+            )
+        if self.identity == "anonymous":
+            bearing, valid, srho, neighbors = self._anonymous(det, rho)
+        elif self.identity == "associate":
+            bearing, valid, srho = self.associator.update(t, det, rho, u_applied)
+            neighbors = table
+        else:
+            read = det["truth"]
+            if self.identity == "marker":
+                read = self._read_markers(det["truth"])
+            bearing, valid, srho = _by_identity(det, rho, read, table)
+            neighbors = table
+        out_rho = srho if self._with_range else None
+        return Measurements(bearing, valid, out_rho, neighbors, np.zeros(x.shape[0], np.int64))
+
+    def _anonymous(self, det: dict, rho: np.ndarray | None):
+        k = self.slots
+        key = np.where(det["valid"], det["angle"], np.inf)
+        order = np.argsort(key, axis=-1, kind="stable")[..., :k]
+        valid = np.take_along_axis(det["valid"], order, -1)
+        bearing = np.where(valid, np.take_along_axis(det["bearing"], order, -1), 0.0)
+        srho = None
+        if rho is not None:
+            srho = np.where(valid, np.take_along_axis(rho, order, -1), np.inf)
+        neighbors = np.full((self._n, k), -1, dtype=np.int64)
+        return bearing, valid, srho, neighbors
+
+    def _read_markers(self, truth: np.ndarray) -> np.ndarray:
+        """The colour code each detection is read as: right, or another robot's."""
+        id_rng = self._rngs[5]
+        b, n, d = truth.shape
+        observer = np.arange(n)[None, :, None]
+        wrong = id_rng.random(truth.shape) < self.misid_rate
+        # a uniformly random robot other than the observer (and than the truth when wrong)
+        draw = id_rng.integers(0, n - 1, size=truth.shape)
+        other = np.where(draw >= observer, draw + 1, draw)  # != observer
+        false = truth < 0
+        alt = id_rng.integers(0, max(n - 2, 1), size=truth.shape)
+        lo = np.minimum(observer, truth)
+        hi = np.maximum(observer, truth)
+        alt = alt + (alt >= lo) + ((alt + (alt >= lo)) >= hi)
+        alt = np.where(n > 2, alt, truth)
+        read = np.where(wrong, alt, truth)
+        return np.where(false, other, read)
+
+    def describe(self) -> dict[str, Any]:
+        out = {"kind": "camera", **self.camera.describe(), "identity": self.identity}
+        if self.identity == "marker":
+            out["misid_rate"] = self.misid_rate
+        if self.identity == "associate":
+            out.update(self.associator.describe())
+        return out
+
+
+def _by_identity(det: dict, rho: np.ndarray | None, read: np.ndarray, table: np.ndarray):
+    """Slot ``k`` of robot ``i`` takes the widest detection read as ``table[i, k]``."""
+    match = det["valid"][:, :, None, :] & (read[:, :, None, :] == table[None, :, :, None])
+    match &= (table >= 0)[None, :, :, None]
+    score = np.where(match, det["width_px"][:, :, None, :], -1.0)
+    pick = np.argmax(score, axis=-1)  # (B, N, K)
+    valid = np.take_along_axis(match, pick[..., None], -1)[..., 0]
+    bearing = np.where(valid, np.take_along_axis(det["bearing"], pick, -1), 0.0)
+    srho = None
+    if rho is not None:
+        srho = np.where(valid, np.take_along_axis(rho, pick, -1), np.inf)
+    return bearing, valid, srho
