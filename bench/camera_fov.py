@@ -12,7 +12,7 @@ from 180 deg. Detections are anonymous (the complete graph). Cases:
 - ``law17``: eq. (17), kappa = 0.08, camera yawed +90 deg (facing into the circle);
 - ``law21``: eq. (21), kappa = 0.08, kappa_s = 0.1, d0 balanced, same camera, monocular ranges
   from the marker's width (0.5 px width noise);
-- ``pursuit``: :class:`circform.pursuit_law.BearingPursuitLaw`, kappa = 0.5, search turn
+- ``pursuit``: :class:`circform.laws.bearing_pursuit.BearingPursuitLaw`, kappa = 0.5, search turn
   1 rad/s, camera yawed by pi/N = 36 deg.
 
 Balanced: ``|p| <= 0.05`` and circle-centre spread <= 0.1 m, held to the end for >= 10 s (the
@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import time
 from pathlib import Path
@@ -33,13 +32,13 @@ from pathlib import Path
 import numpy as np
 
 from circform.analysis.metrics import ConvergenceCriteria, convergence
-from circform.analysis.roa import wilson_interval
 from circform.graphs import complete
 from circform.laws import BearingAvoidanceLaw, BearingOnlyLaw, balanced_d0
-from circform.pursuit_law import BearingPursuitLaw
-from circform.sensors.camera import CameraSensor
-from circform.sensors.camera_model import CameraModel
+from circform.laws.bearing_pursuit import BearingPursuitLaw
+from circform.sensing.camera import CameraSensor
+from circform.sensing.camera_model import CameraModel
 from circform.sim import random_initial_states, simulate
+from circform.studies.roa import wilson_interval
 
 N = 5
 V = 0.2

@@ -10,9 +10,9 @@ import pytest
 from circform.errors import ConfigError
 from circform.graphs import complete, ring
 from circform.laws import BearingAvoidanceLaw, BearingOnlyLaw, balanced_d0
-from circform.sensors.camera import CameraSensor
-from circform.sensors.camera_model import CameraModel
-from circform.sensors.camera_view import camera_view
+from circform.sensing.camera import CameraSensor
+from circform.sensing.camera_model import CameraModel
+from circform.sensing.camera_view import camera_view
 from circform.sim import random_initial_states
 
 IDEAL = {
@@ -62,7 +62,12 @@ def test_mounting_offset_moves_the_viewpoint():
 
 @pytest.mark.parametrize(
     "lens, fov, angle_deg",
-    [("pinhole", 90.0, 0.0), ("pinhole", 90.0, 35.0), ("pinhole", 60.0, 20.0), ("omni", 360.0, 100.0)],
+    [
+        ("pinhole", 90.0, 0.0),
+        ("pinhole", 90.0, 35.0),
+        ("pinhole", 60.0, 20.0),
+        ("omni", 360.0, 100.0),
+    ],
 )
 @pytest.mark.parametrize("sigma_px", [0.0, 0.3, 1.5])
 def test_pixel_model_bearing_noise_matches_its_derivation(lens, fov, angle_deg, sigma_px):
@@ -101,9 +106,12 @@ def test_sensor_bearing_noise_over_moving_targets_matches_derivation():
 
 
 def test_monocular_range_noise_matches_derivation():
-    cam = CameraModel(fov_deg=90.0, resolution_px=640, width_noise_px=0.5, **{
-        k: v for k, v in IDEAL.items() if k != "width_noise_px"
-    })
+    cam = CameraModel(
+        fov_deg=90.0,
+        resolution_px=640,
+        width_noise_px=0.5,
+        **{k: v for k, v in IDEAL.items() if k != "width_noise_px"},
+    )
     sensor = CameraSensor(cam, identity="identified")
     b = 20000
     x = np.zeros((b, 2, 3))

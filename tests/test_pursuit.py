@@ -18,9 +18,9 @@ from circform.analysis.ring_theory import balanced_circle_state
 from circform.errors import ConfigError
 from circform.graphs import complete
 from circform.laws import BearingOnlyLaw
-from circform.pursuit_law import BearingPursuitLaw
-from circform.sensors.camera import CameraSensor
-from circform.sensors.camera_model import CameraModel
+from circform.laws.bearing_pursuit import BearingPursuitLaw
+from circform.sensing.camera import CameraSensor
+from circform.sensing.camera_model import CameraModel
 from circform.sim import simulate
 
 N = 5

@@ -31,8 +31,8 @@ from circform.analysis.ring_theory import (
     stability_verdict,
 )
 from circform.errors import ConfigError, require_positive
-from circform.sensors.camera_model import CameraModel
-from circform.sensors.camera_view import camera_view
+from circform.sensing.camera_model import CameraModel
+from circform.sensing.camera_view import camera_view
 
 
 def ideal_camera(camera: CameraModel) -> CameraModel:

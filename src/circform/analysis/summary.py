@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from circform.analysis.energy import energy_rise
 from circform.analysis.metrics import (
     ConvergenceCriteria,
     convergence,
@@ -13,7 +14,7 @@ from circform.analysis.metrics import (
     potential_energy,
     ring_polygon,
 )
-from circform.graphs import Graph, make_graph
+from circform.graphs import Graph, graph_from_description
 from circform.laws import balanced_d0
 
 SUMMARY_KEYS = (
@@ -26,27 +27,15 @@ SUMMARY_KEYS = (
     "min_pairwise_distance_m",
     "final_polygon_d",
     "potential_energy_monotone",
+    "potential_energy_rise",
     "steps",
     "wall_time_s",
 )
 
-ENERGY_TRANSIENT_FRACTION = 0.2
-"""The first fifth of a run is the transient the monotone-energy check ignores."""
-
-ENERGY_INCREASE_TOL = 0.01
-"""Largest rise of the potential energy between samples, relative to its range over the run,
-that still counts as 'monotone'. Under (21) the approach to the formation is oscillatory, so the
-energy wobbles by a fraction of a percent around a decreasing envelope (see README)."""
-
 
 def graph_of(traj: Any) -> Graph:
-    g = traj.config["graph"]
-    return make_graph(
-        "edges" if g["kind"] == "custom" else g["kind"],
-        g["n"],
-        g.get("edges"),
-        directed=g.get("directed", False),
-    )
+    """The graph a trajectory ran on, rebuilt from its description."""
+    return graph_from_description(traj.config["graph"])
 
 
 def criteria_of(traj: Any) -> ConvergenceCriteria:
@@ -61,17 +50,6 @@ def energy_d0(traj: Any, graph: Graph) -> float:
     if "d0" in traj.config.get("analysis", {}):
         return float(traj.config["analysis"]["d0"])
     return balanced_d0(graph, traj.config["sim"]["v"] / abs(law["omega0"]))
-
-
-def energy_monotone(energy: np.ndarray, t: np.ndarray) -> bool:
-    """Whether ``energy`` ``(T,)`` never rises by more than ``ENERGY_INCREASE_TOL`` of its range
-    between two samples after the transient (the first ``ENERGY_TRANSIENT_FRACTION`` of the run)."""
-    start = np.searchsorted(t, t[0] + ENERGY_TRANSIENT_FRACTION * (t[-1] - t[0]))
-    tail = energy[start:]
-    if len(tail) < 2:
-        return True
-    scale = max(float(np.ptp(energy)), 1e-12)
-    return bool(np.max(np.diff(tail)) <= ENERGY_INCREASE_TOL * scale)
 
 
 def summarize(
@@ -93,12 +71,11 @@ def summarize_all(traj: Any, *, criteria: ConvergenceCriteria | None = None) -> 
     out = []
     for b in range(traj.batch):
         polygon_d = None
-        if graph.kind in ("ring", "directed_ring") and conv["converged"][b]:
+        if graph.is_cycle and conv["converged"][b]:
             polygon_d, _ = ring_polygon(final[b, :, 2])
-        monotone = None
-        if law["kind"] == "bearing_avoidance":
-            energy = potential_energy(traj.x[b], graph, d0)
-            monotone = energy_monotone(energy, traj.t)
+        rise = None
+        if law.get("d0") is not None:  # a law with a spacing potential (eq. 18)
+            rise = energy_rise(potential_energy(traj.x[b], graph, d0), traj.t)
         t_conv = conv["convergence_time_s"][b]
         out.append(
             {
@@ -110,7 +87,8 @@ def summarize_all(traj: Any, *, criteria: ConvergenceCriteria | None = None) -> 
                 "final_center_spread_m": float(conv["center_spread_m"][b, -1]),
                 "min_pairwise_distance_m": float(min_pairwise_distance(traj.x[b]).min()),
                 "final_polygon_d": polygon_d,
-                "potential_energy_monotone": monotone,
+                "potential_energy_monotone": None if rise is None else rise.monotone,
+                "potential_energy_rise": None if rise is None else rise.as_dict(),
                 "steps": int(round(traj.t[-1] / traj.config["sim"]["dt"])),
                 "wall_time_s": float(traj.wall_time_s),
             }

@@ -1,10 +1,10 @@
 """Compiled twin of the camera sensor fused with laws (17), (21) and the bearing pursuit law.
 
 :func:`run_camera` runs ``simulate`` problems whose sensor is a
-:class:`~circform.sensors.camera.CameraSensor` (identity ``anonymous`` or ``identified``, on the
+:class:`~circform.sensing.camera.CameraSensor` (identity ``anonymous`` or ``identified``, on the
 complete graph; no false detections), whose law is :class:`~circform.laws.BearingOnlyLaw`,
-:class:`~circform.laws.BearingAvoidanceLaw` or :class:`~circform.pursuit_law.BearingPursuitLaw`,
-with the ``|omega| <= omega_max`` limit and the sampled integrator. Anything else returns None
+:class:`~circform.laws.BearingAvoidanceLaw` or
+:class:`~circform.laws.bearing_pursuit.BearingPursuitLaw`, with the ``|omega| <= omega_max`` limit and the sampled integrator. Anything else returns None
 (the reference path runs it).
 
 Random numbers: the camera's draws (detection, centroid, width and bearing noise) are made by
@@ -14,7 +14,7 @@ equals ``m`` successive draws of ``s``; tested), and handed to the kernel. So th
 equals the reference run to round-off, noise included.
 
 Per evaluation the kernel does, for every observer and target, what
-:func:`~circform.sensors.camera_view.camera_view` and ``CameraSensor.detect`` do (in the same
+:func:`~circform.sensing.camera_view.camera_view` and ``CameraSensor.detect`` do (in the same
 order of operations), then the law on the detected bearings; trials run in parallel.
 """
 
@@ -27,11 +27,12 @@ import numpy as np
 from numba import njit, prange
 
 from circform.dynamics import ARC_SMALL_TURN, OmegaLimit
+from circform.fast.cache import ensure_fresh_cache
 from circform.laws import BearingAvoidanceLaw, BearingOnlyLaw
-from circform.pursuit_law import BearingPursuitLaw
-from circform.sensing import COINCIDENT_DISTANCE
-from circform.sensors.camera import CameraSensor
-from circform.sensors.visibility import BOUNDARY_TOL
+from circform.laws.bearing_pursuit import BearingPursuitLaw
+from circform.sensing.base import COINCIDENT_DISTANCE
+from circform.sensing.camera import CameraSensor
+from circform.sensing.visibility import BOUNDARY_TOL
 from circform.trajectory import Trajectory
 
 LAW17, LAW21, PURSUIT = 0, 1, 2
@@ -55,8 +56,9 @@ def camera_block(
     """Advance every trial from step ``k0`` to ``k1`` (exclusive), recording where asked.
 
     ``cam``: ``[fov, yaw, fwd, left, body_radius, marker_d, f, c, W, quantum, detect_half,
-    detect_slope, full_circle, pinhole, omax, fov_tol]``; ``flags``: ``[occlusion, detect, centroid,
-    width, noise, limit, anonymous]``; ``lawp``: ``[omega0, kappa, kappa_s, d0, target, cut, search, sgn]``.
+    detect_slope, full_circle, pinhole, omax, fov_tol]``; ``flags``: ``[occlusion, detect,
+    centroid, width, noise, limit, anonymous]``; ``lawp``: ``[omega0, kappa, kappa_s, d0,
+    target, cut, search, sgn]``.
     Noise arrays are ``(E, B, N, N)``, evaluation ``e`` at index ``e - e0``.
     """
     batch, n = x.shape[0], x.shape[1]
@@ -233,7 +235,8 @@ def supported(problem) -> bool:
     """Whether :func:`run_camera` runs this problem (else the reference path does)."""
     s, law = problem.sensor, problem.law
     return (
-        type(s) is CameraSensor
+        getattr(problem.plant, "stateless_kinematic", False)
+        and type(s) is CameraSensor
         and s.identity in ("anonymous", "identified")
         and problem.graph.kind == "complete"
         and s.camera.false_rate == 0
@@ -247,6 +250,7 @@ def run_camera(problem) -> Trajectory | None:
     """Run a camera problem compiled; None when :func:`supported` says no."""
     if not supported(problem):
         return None
+    ensure_fresh_cache()
     started = time.perf_counter()
     p = problem
     sensor, law, cam = p.sensor, p.law, p.sensor.camera
