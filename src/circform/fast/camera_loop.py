@@ -4,8 +4,9 @@
 :class:`~circform.sensing.camera.CameraSensor` (identity ``anonymous`` or ``identified``, on the
 complete graph; no false detections), whose law is :class:`~circform.laws.BearingOnlyLaw`,
 :class:`~circform.laws.BearingAvoidanceLaw` or
-:class:`~circform.laws.bearing_pursuit.BearingPursuitLaw`, with the ``|omega| <= omega_max`` limit and the sampled integrator. Anything else returns None
-(the reference path runs it).
+:class:`~circform.laws.bearing_pursuit.BearingPursuitLaw`, with the ``|omega| <= omega_max``
+limit, the kinematic plant and the sampled integrator. Anything else returns None (the reference
+path runs it).
 
 Random numbers: the camera's draws (detection, centroid, width and bearing noise) are made by
 NumPy from the sensor's own child streams, in blocks of evaluations, exactly the numbers the
