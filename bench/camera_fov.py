@@ -134,7 +134,8 @@ def plot(rows: list[dict], path: Path) -> None:
         y = np.array([r["rate"] for r in pts])
         lo = np.array([r["wilson95"][0] for r in pts])
         hi = np.array([r["wilson95"][1] for r in pts])
-        ax.errorbar(f, y, yerr=[y - lo, hi - y], marker="o", capsize=3, label=label)
+        err = np.clip([y - lo, hi - y], 0.0, None)
+        ax.errorbar(f, y, yerr=err, marker="o", capsize=3, label=label)
     ax.axhline(0.95, color="grey", lw=0.8, ls="--")
     ax.set_xlabel("camera field of view (deg)")
     ax.set_ylabel("balanced within 600 s")
@@ -172,7 +173,14 @@ def main() -> None:
     ap.add_argument("--noise-deg", type=float, default=1.0)
     ap.add_argument("--out", default="bench/results/camera_fov.json")
     ap.add_argument("--plot", default=None, help="write the figure here (e.g. docs/camera_fov.png)")
+    ap.add_argument("--from-json", default=None, help="only redraw table and figure from a run")
     args = ap.parse_args()
+    if args.from_json:
+        rows = json.loads(Path(args.from_json).read_text())["rows"]
+        print(markdown(rows))
+        if args.plot:
+            plot(rows, Path(args.plot))
+        return
     rows = []
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

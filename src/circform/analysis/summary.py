@@ -47,7 +47,7 @@ def energy_d0(traj: Any, graph: Graph) -> float:
     law = traj.config["law"]
     if "d0" in law:
         return float(law["d0"])
-    if "d0" in traj.config.get("analysis", {}):
+    if traj.config.get("analysis", {}).get("d0") is not None:
         return float(traj.config["analysis"]["d0"])
     return balanced_d0(graph, traj.config["sim"]["v"] / abs(law["omega0"]))
 

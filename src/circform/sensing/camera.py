@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from circform.angles import wrap
-from circform.errors import ConfigError
+from circform.errors import ConfigError, require_positive
 from circform.graphs import Graph
 from circform.registry import take_params
 from circform.sensing.base import Measurements
@@ -65,6 +65,8 @@ class CameraSensor(SlotSensor):
         identity: how detections get identities (module docstring).
         misid_rate: probability that a marker's colour code is read as another robot's.
         gate_deg, gate_log_range: association gates (``identity = "associate"``).
+        speed_mps: the robots' common forward speed, which the association's start-up
+            handshake assumes along each robot's initial heading (config: ``robots.v``).
     """
 
     streams = 6  # detection, centroid, extra noise, width, false detections, marker IDs
@@ -77,6 +79,7 @@ class CameraSensor(SlotSensor):
         misid_rate: float = 0.0,
         gate_deg: float = 15.0,
         gate_log_range: float = 0.4,
+        speed_mps: float = 0.0,
     ) -> None:
         super().__init__()
         self.camera = camera if camera is not None else CameraModel()
@@ -89,6 +92,7 @@ class CameraSensor(SlotSensor):
                 "sensing.misid_rate", misid_rate, "applies to identity = 'marker' only"
             )
         self.associator = Associator(gate_deg=gate_deg, gate_log_range=gate_log_range)
+        self.speed_mps = require_positive("sensing.speed_mps", speed_mps, allow_zero=True)
         cam = self.camera
         self.stateless = (
             identity != "associate"
@@ -118,6 +122,8 @@ class CameraSensor(SlotSensor):
             radius = footprint_radius(ctx)
             if radius is not None:
                 p["body_radius_m"] = radius
+        if sensor_kw.get("identity") == "associate":
+            sensor_kw["speed_mps"] = ctx.v
         return with_delay(cls(CameraModel(**p), **sensor_kw), delay)
 
     def reset(
@@ -140,7 +146,8 @@ class CameraSensor(SlotSensor):
 
     def start(self, x0: np.ndarray) -> None:
         if self.identity == "associate":
-            self.associator.start(np.asarray(x0, dtype=float), self.table())
+            x0 = np.asarray(x0, dtype=float)
+            self.associator.start(x0, self.table(), self.speed_mps)
 
     @property
     def slots(self) -> int:
