@@ -27,6 +27,7 @@ from circform.analysis.ring_theory import (
     BEARING_NEUTRAL_MODES,
     STABILITY_TOL,
     balanced_circle_state,
+    co_rotating_rhs,
     numerical_jacobian,
     stability_verdict,
 )
@@ -61,12 +62,7 @@ def camera_loop_rhs(y: np.ndarray, law: Any, camera: CameraModel, n: int, v: flo
     view = camera_view(x, camera)
     rho = np.where(view.visible, view.rho, np.inf) if law.needs_range else None
     omega = law.omega(view.bearing, view.visible, rho)
-    w0 = law.omega0
-    out = np.empty_like(x)
-    out[..., 0] = v * np.cos(x[..., 2]) + w0 * x[..., 1]
-    out[..., 1] = v * np.sin(x[..., 2]) - w0 * x[..., 0]
-    out[..., 2] = omega - w0
-    return out.reshape(np.shape(y))
+    return co_rotating_rhs(x, omega, v, law.omega0).reshape(np.shape(y))
 
 
 @dataclass(frozen=True)

@@ -86,14 +86,18 @@ def bearing_loop_rhs(y: np.ndarray, law: BearingOnlyLaw, graph: Graph, v: float)
         y: ``(..., 3N)`` flattened states ``[qx, qy, psi]`` per robot.
     """
     x = np.asarray(y, dtype=float).reshape(-1, graph.n, 3)
-    meas = ideal_measurements(x, graph)
-    omega = law(meas)
-    w0 = law.omega0
+    omega = law(ideal_measurements(x, graph))
+    return co_rotating_rhs(x, omega, v, law.omega0).reshape(np.shape(y))
+
+
+def co_rotating_rhs(x: np.ndarray, omega: np.ndarray, v: float, omega0: float) -> np.ndarray:
+    """``(q', psi')`` of unicycles ``x`` ``(..., N, 3)`` turning at ``omega`` ``(..., N)``, in the
+    frame rotating at ``omega0`` (see :func:`bearing_loop_rhs`)."""
     out = np.empty_like(x)
-    out[..., 0] = v * np.cos(x[..., 2]) + w0 * x[..., 1]
-    out[..., 1] = v * np.sin(x[..., 2]) - w0 * x[..., 0]
-    out[..., 2] = omega - w0
-    return out.reshape(np.shape(y))
+    out[..., 0] = v * np.cos(x[..., 2]) + omega0 * x[..., 1]
+    out[..., 1] = v * np.sin(x[..., 2]) - omega0 * x[..., 0]
+    out[..., 2] = omega - omega0
+    return out
 
 
 def balanced_circle_state(n: int, d: int, *, v: float, omega0: float) -> np.ndarray:
