@@ -74,12 +74,12 @@ def test_registry_refuses_a_second_entry_point_for_a_name():
 
 
 def test_every_layer_owns_its_registry():
-    assert LAWS.names() == ("bearing_only", "bearing_avoidance")
+    assert LAWS.names() == ("bearing_only", "bearing_avoidance", "bearing_pursuit")
     assert GRAPHS.names() == ("complete", "ring", "directed_ring", "edges")
-    assert SENSORS.names() == ("ideal", "bearing", "tracking")
+    assert SENSORS.names() == ("ideal", "bearing", "tracking", "camera")
     assert ACTUATORS.names() == ("unicycle", "differential_drive")
     assert PLANTS.names() == ("kinematic",)
-    assert BACKENDS.names() == ("numpy", "numba")
+    assert BACKENDS.names() == ("numpy", "numba", "camera")
 
 
 @pytest.mark.parametrize(
@@ -95,6 +95,7 @@ def test_every_registered_kind_rejects_an_unknown_key(section, kind):
     extra = {
         "bearing_avoidance": {"omega0": 0.2, "kappa": 0.1, "kappa_s": 0.05, "d0": 1.0},
         "bearing_only": {"omega0": 0.2, "kappa": 0.1},
+        "bearing_pursuit": {"omega0": 0.2, "kappa": 0.5},
         "edges": {"edges": [[0, 1], [1, 2]]},
         "differential_drive": {"wheel_base_m": 0.2, "wheel_radius_m": 0.05},
     }.get(kind, {})
