@@ -51,10 +51,15 @@ def test_bad_camera_keys_name_the_field(key, value, field):
         RunConfig.from_dict(raw).make_sensor()
 
 
-def test_unknown_pursuit_key_is_refused():
+def test_pursuit_n_is_the_run_robot_count():
     raw = load_config(EXAMPLES / "fov90.toml").to_dict()
-    raw["law"]["n"] = 4  # n is the run's robots.n, not a law key
+    raw["law"]["n"] = 4  # n is the run's robots.n
     with pytest.raises(ConfigError, match=r"law\.n"):
+        RunConfig.from_dict(raw).make_law()
+    raw["law"]["n"] = 5
+    assert RunConfig.from_dict(raw).make_law().n == 5
+    raw["law"]["bogus"] = 1
+    with pytest.raises(ConfigError, match=r"law\.bogus"):
         RunConfig.from_dict(raw).make_law()
 
 

@@ -81,7 +81,8 @@ def test_stability_threshold_of_the_gain():
 
 @pytest.mark.parametrize("kappa", [0.15, 1.0])
 def test_decay_rate_of_the_linearisation_matches_simulation(kappa):
-    """Centre spread near the polygon decays at the slowest eigenvalue's rate."""
+    """Centre spread near the polygon decays at the slowest eigenvalue's rate (sampled at 20 Hz,
+    close to the continuous loop the linearisation describes)."""
     cam = ideal_camera(CameraModel(fov_deg=90.0, yaw_deg=36.0))
     law = BearingPursuitLaw(OMEGA0, kappa, N)
     predicted = camera_equilibrium(law, cam, N, v=V).decay_rate
@@ -92,12 +93,12 @@ def test_decay_rate_of_the_linearisation_matches_simulation(kappa):
         graph=complete(N),
         law=law,
         v=V,
-        dt=0.1,
+        dt=0.05,
         t_final=180.0,
-        integrator="rk4",
+        integrator="sampled",
         sensor=CameraSensor(cam),
-        record_every=10,
-        backend="numpy",
+        record_every=20,
+        backend="camera",  # the compiled loop (equal to the reference, tests/test_camera_fast.py)
     )
     spread = center_spread(traj.x, V, OMEGA0)[0]
     i1, i2 = np.searchsorted(traj.t, [80.0, 180.0])

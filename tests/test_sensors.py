@@ -210,7 +210,7 @@ def test_config_errors_name_the_key(sensing, field):
 
 def test_every_registered_sensor_rejects_unknown_keys():
     cfg = RunConfig.from_dict(BASE)
-    assert SENSORS.names() == ("ideal", "bearing", "tracking")
+    assert SENSORS.names() == ("ideal", "bearing", "tracking", "camera")
     for kind in SENSORS.names():
         with pytest.raises(ConfigError, match="sensing.bogus"):
             SENSORS.build({"kind": kind, "bogus": 1}, cfg)

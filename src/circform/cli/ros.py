@@ -104,7 +104,8 @@ def handle(args: argparse.Namespace) -> int:
 
     cfg = config_from_args(args)
     models = (cfg.section("sensing")["kind"], cfg.section("actuation")["kind"])
-    if models != (SENSORS.default, ACTUATORS.default):
+    modelled = (SENSORS.default, "camera")  # the camera node runs a [sensing] camera
+    if models[0] not in modelled or models[1] != ACTUATORS.default:
         print(
             f"circform ros launch: note: sensing '{models[0]}' and actuation '{models[1]}' of the "
             "config are not modelled by the ROS nodes (tracker noise: --position-noise, "

@@ -74,15 +74,23 @@ class BearingPursuitLaw:
     @classmethod
     def from_config(cls, params: dict[str, Any], ctx: Any) -> BearingPursuitLaw:
         """``[law] kind = "bearing_pursuit"``: ``omega0``, ``kappa``, ``cut_deg``,
-        ``omega_search``; ``n`` is the run's ``robots.n``."""
+        ``omega_search``; ``n`` is the run's ``robots.n`` (given explicitly only without a run
+        config, e.g. by a ROS controller, or equal to it)."""
         p = take_params(
             params,
             "law",
             "bearing_pursuit",
-            ("omega0", "kappa", "cut_deg", "omega_search"),
+            ("omega0", "kappa", "cut_deg", "omega_search", "n"),
             required=("omega0", "kappa"),
         )
-        return cls(n=ctx.n, **p)
+        n_run = getattr(ctx, "n", None)
+        if "n" in p and n_run is not None and p["n"] != n_run:
+            raise ConfigError("law.n", p["n"], f"is robots.n = {n_run} (leave it out)")
+        if "n" not in p:
+            if n_run is None:
+                raise ConfigError("law.n", None, "required without a run config")
+            p["n"] = n_run
+        return cls(**p)
 
     @property
     def target_bearing(self) -> float:

@@ -171,6 +171,8 @@ class ControllerCore:
     last_tick_s: float | None = None
     stopped: bool = True
     stats: ControllerStats = field(default_factory=ControllerStats)
+    detections: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    """``(bearing, valid, range)`` from a camera (``input = "detections"``), else None."""
 
     def measure(self, stamp_s: float, pose: np.ndarray, neighbor_xy: np.ndarray) -> bool:
         """Store a measurement; True when it starts a new control tick (compute a command now).
@@ -200,6 +202,24 @@ class ControllerCore:
             self.last_tick_s = stamp_s
         return due
 
+    def measure_detections(
+        self, stamp_s: float, bearing: np.ndarray, valid: np.ndarray, rng: np.ndarray
+    ) -> bool:
+        """Store a camera's detections (:func:`circform.ros.camera_node.decode_detections`)
+        instead of tracked positions; True when they start a new control tick."""
+        stamp_s = require_finite("detections.header.stamp", stamp_s)
+        if self.stamp_s is not None and stamp_s <= self.stamp_s:
+            return False
+        self.stamp_s = stamp_s
+        self.detections = (np.asarray(bearing, float), np.asarray(valid, bool), np.asarray(rng))
+        period = self.settings.control_period_s
+        due = self.last_tick_s is None or stamp_s - self.last_tick_s >= period * (
+            1 - TICK_TOLERANCE
+        )
+        if due:
+            self.last_tick_s = stamp_s
+        return due
+
     def is_repeat(self, stamp_s: float) -> bool:
         """Whether ``stamp_s`` is the stamp of the last tick again (a re-sent measurement).
 
@@ -217,6 +237,11 @@ class ControllerCore:
 
     def omega(self) -> float:
         """Turn rate of the law on the last measurement, saturated (rad/s)."""
+        law = self.settings.law
+        if self.detections is not None:
+            bearing, valid, rng = self.detections
+            w = law.omega(bearing[None, None], valid[None, None], rng[None, None])[0, 0]
+            return float(saturate(np.asarray(w), self.settings.omega_max))
         if self.pose is None or self.neighbor_xy is None:
             raise RuntimeError("ControllerCore.omega before any measurement")
         seen = np.all(np.isfinite(self.neighbor_xy), axis=1)
@@ -226,7 +251,6 @@ class ControllerCore:
         if seen.any():
             b, r, ok = bearings_from_positions(self.pose, self.neighbor_xy[seen])
             bearing[seen], rng[seen], valid[seen] = b, r, ok
-        law = self.settings.law
         w = law.omega(bearing[None, None], valid[None, None], rng[None, None])[0, 0]
         return float(saturate(np.asarray(w), self.settings.omega_max))
 

@@ -19,7 +19,9 @@ import time
 
 import numpy as np
 
+from circform.errors import ConfigError
 from circform.ros import require_ros, topic
+from circform.ros.camera_node import decode_detections
 from circform.ros.control import ControllerCore, make_settings
 from circform.ros.messages import pose_xyt, stamp_seconds
 from circform.ros.params import REQUIRED, declare, run_node
@@ -39,12 +41,17 @@ PARAMETERS = {
     "control_rate": ("float", 10.0),
     "stale_timeout": ("float", 0.5),
     "stats_period": ("float", 1.0),
+    "input": ("str", "tracked"),
 }
 """name -> (kind, default). ``law`` is a kind of :data:`circform.laws.LAWS` (``bearing_only``
 (17), ``bearing_avoidance`` (21)) or a ``"package.module:Class"``, given the parameters among
 ``omega0, kappa, kappa_s, d0`` its constructor takes, and ``law_params`` (a JSON object of
 further parameters for a law of your own);
-``control_rate`` in Hz, ``stale_timeout`` and ``stats_period`` in seconds of the node's clock."""
+``control_rate`` in Hz, ``stale_timeout`` and ``stats_period`` in seconds of the node's clock;
+``input`` is ``"tracked"`` (the tracker's poses) or ``"detections"`` (a camera's bearings on
+``/<robot>/detections``, :mod:`circform.ros.camera_node`)."""
+
+INPUTS = ("tracked", "detections")
 
 
 def make_node():
@@ -69,7 +76,15 @@ def make_node():
             self.stats_pub = self.create_publisher(
                 Float64MultiArray, topic(s.robot, "controller_stats"), qos
             )
-            self.create_subscription(PoseArray, topic(s.robot, "tracked"), self.on_tracked, qos)
+            source = self.get_parameter("input").value
+            if source not in INPUTS:
+                raise ConfigError("input", source, f"allowed: {', '.join(INPUTS)}")
+            if source == "detections":
+                self.create_subscription(
+                    PoseArray, topic(s.robot, "detections"), self.on_detections, qos
+                )
+            else:
+                self.create_subscription(PoseArray, topic(s.robot, "tracked"), self.on_tracked, qos)
             self.create_timer(s.control_period_s, self.on_watchdog)
             self.create_timer(self.get_parameter("stats_period").value, self.on_stats)
             self.get_logger().info(
@@ -90,6 +105,21 @@ def make_node():
                 due = self.core.measure(stamp, pose, xy)
             except ValueError as exc:
                 self.get_logger().warning(f"ignoring measurement: {exc}")
+                return
+            if due:
+                self.publish(self.now_s(), received, msg.header.stamp)
+            elif self.core.is_repeat(stamp) and self.last_cmd is not None:
+                self.send(self.last_cmd, msg.header.stamp)
+
+        def on_detections(self, msg: PoseArray) -> None:
+            received = time.perf_counter()
+            rows = [(p.position.x, p.position.y, p.position.z) for p in msg.poses]
+            bearing, valid, rng = decode_detections(rows)
+            stamp = stamp_seconds(msg.header.stamp)
+            try:
+                due = self.core.measure_detections(stamp, bearing, valid, rng)
+            except ValueError as exc:
+                self.get_logger().warning(f"ignoring detections: {exc}")
                 return
             if due:
                 self.publish(self.now_s(), received, msg.header.stamp)

@@ -33,6 +33,7 @@ from circform.analysis.metrics import convergence
 from circform.errors import ConfigError, StateError
 from circform.io import write_json
 from circform.ros import require_ros, robot_names, topic
+from circform.ros.camera_node import use_camera
 from circform.ros.control import law_node_parameters
 from circform.ros.tracker import neighbor_names
 
@@ -137,6 +138,7 @@ def node_parameters(cfg: Any, opts: LaunchOptions) -> dict[str, dict[str, Any]]:
         "rate": 0.0,
     }
     params["circform_tracker"] = {**tracker, **opts.extra.get("tracker", {})}
+    use_camera(params, cfg, common)  # [sensing] kind = "camera": the camera node, not the tracker
     if not opts.real:
         x0 = cfg.initial_states()[0]
         fleet = {
@@ -241,6 +243,7 @@ def launch(cfg: Any, out: Path, opts: LaunchOptions | None = None) -> dict[str, 
     roles = {
         "circform_fleet_sim": "circform.ros.fleet_sim",
         "circform_tracker": "circform.ros.tracker",
+        "circform_camera": "circform.ros.camera_node",
     }
     if not opts.tracker:
         roles.pop("circform_tracker")
@@ -311,7 +314,8 @@ def wait_for_publishers(executor, node, robots, children, opts, stop) -> None:
     """Spin until the recorder sees a publisher on every robot's command and tracker topic."""
     topics = [topic(r, "cmd_vel") for r in robots]
     if opts.tracker:
-        topics += [topic(r, "tracked") for r in robots]
+        camera = any(c.name == "circform_camera" for c in children)
+        topics += [topic(r, "detections" if camera else "tracked") for r in robots]
     deadline = time.monotonic() + STARTUP_TIMEOUT_S
     while time.monotonic() < deadline:
         if stop.requested or all(node.count_publishers(t) > 0 for t in topics):
