@@ -49,6 +49,17 @@ def _wrap(a):
     return np.pi if w == -np.pi else w
 
 
+@njit(cache=True, inline="always")
+def _wrap_near(a):
+    """Wrap an angle within one turn of (-pi, pi] (cheaper than :func:`_wrap`; equal to it up
+    to round-off)."""
+    if a > np.pi:
+        return a - 2.0 * np.pi
+    if a <= -np.pi:
+        return a + 2.0 * np.pi
+    return a
+
+
 @njit(cache=True, parallel=True)
 def camera_block(
     x, hold, k0, k1, control_every, e0, cam, flags, law_kind, lawp, v, dt,
@@ -70,6 +81,8 @@ def camera_block(
     cyaw = math.cos(yaw)
     syaw = math.sin(yaw)
     cos_lim = math.cos(min(math.pi, 0.5 * fov + tol))
+    cos_lim2 = cos_lim * cos_lim
+    coincident2 = COINCIDENT_DISTANCE * COINCIDENT_DISTANCE
     ranges = law_kind == LAW21
     occlusion, detect, centroid, widthn, noise, limit, anonymous = (
         flags[0], flags[1], flags[2], flags[3], flags[4], flags[5], flags[6],
@@ -82,6 +95,9 @@ def camera_block(
         dxs = np.empty(n)
         dys = np.empty(n)
         rhos = np.empty(n)
+        r2s = np.empty(n)
+        cts = np.empty(n)
+        sts = np.empty(n)
         dots = np.empty(n)
         crs = np.empty(n)
         axc = np.empty(n)
@@ -92,12 +108,15 @@ def camera_block(
         det_a = np.empty(n)
         det_b = np.empty(n)
         det_w = np.empty(n)
+        for i in range(n):  # the headings' cosines, then carried by angle addition
+            cts[i] = math.cos(x[b, i, 2])
+            sts[i] = math.sin(x[b, i, 2])
         for k in range(k0, k1):
             if k % control_every == 0:
                 e = k // control_every - e0
                 for i in range(n):
-                    ct = math.cos(x[b, i, 2])
-                    st = math.sin(x[b, i, 2])
+                    ct = cts[i]
+                    st = sts[i]
                     cx[i] = x[b, i, 0] + fwd * ct - left * st
                     cy[i] = x[b, i, 1] + fwd * st + left * ct
                     axc[i] = ct * cyaw - st * syaw
@@ -110,12 +129,23 @@ def camera_block(
                         dy = x[b, j, 1] - cy[i]
                         dxs[j] = dx
                         dys[j] = dy
-                        r = math.sqrt(dx * dx + dy * dy)
-                        other = j != i and r >= COINCIDENT_DISTANCE
-                        rhos[j] = r if other else np.inf
-                        dots[j] = dx * ca + dy * sa
+                        r2 = dx * dx + dy * dy
+                        other = j != i and r2 >= coincident2
+                        r2s[j] = r2 if other else np.inf
+                        dot = dx * ca + dy * sa
+                        dots[j] = dot
                         crs[j] = dy * ca - dx * sa
-                        vis[j] = other and (full or dots[j] >= cos_lim * r)
+                        # dot >= cos_lim * r without the square root
+                        if not other:
+                            inside = False
+                        elif full:
+                            inside = True
+                        elif cos_lim >= 0:
+                            inside = dot >= 0 and dot * dot >= cos_lim2 * r2
+                        else:
+                            inside = dot >= 0 or dot * dot <= cos_lim2 * r2
+                        vis[j] = inside
+                        rhos[j] = math.sqrt(r2) if inside else np.inf
                     if occlusion and n > 2:
                         for j in range(n):
                             if not vis[j]:
@@ -123,7 +153,7 @@ def camera_block(
                             r = rhos[j]
                             inv = 1.0 / r
                             for m in range(n):
-                                if m == j or m == i or rhos[m] == np.inf:
+                                if m == j or m == i or r2s[m] == np.inf:
                                     continue
                                 t = (dxs[j] * dxs[m] + dys[j] * dys[m]) * inv
                                 p = (dxs[j] * dys[m] - dys[j] * dxs[m]) * inv
@@ -160,7 +190,7 @@ def camera_block(
                             u = np.mod(u, width_px)
                         elif not (u >= 0 and u <= width_px):
                             continue
-                        am = _wrap(math.atan((u - c) / f) if pinhole else (u - c) / f)
+                        am = _wrap_near(math.atan((u - c) / f) if pinhole else (u - c) / f)
                         bm = am + yaw
                         if noise:
                             bm = bm + noi_z[e, b, i, j]
@@ -173,7 +203,7 @@ def camera_block(
                                 det_w[pos] = det_w[pos - 1]
                                 pos -= 1
                         det_a[pos] = am
-                        det_b[pos] = _wrap(bm)
+                        det_b[pos] = _wrap_near(bm)
                         det_w[pos] = wpx
                         count += 1
                     sum_c = 0.0
@@ -224,12 +254,21 @@ def camera_block(
                 h = 0.5 * a
                 if abs(a) < ARC_SMALL_TURN:
                     fac = 1.0 - h * h / 6.0
+                    sh = h * fac
+                    ch = 1.0 - 0.5 * h * h
                 else:
-                    fac = math.sin(h) / h
+                    sh = math.sin(h)
+                    ch = math.cos(h)
+                    fac = sh / h
                 chord = v * dt * fac
-                x[b, i, 0] = x[b, i, 0] + chord * math.cos(th + h)
-                x[b, i, 1] = x[b, i, 1] + chord * math.sin(th + h)
+                # cos, sin of th + h and of th + a by angle addition from those of th
+                cm = cts[i] * ch - sts[i] * sh
+                sm = sts[i] * ch + cts[i] * sh
+                x[b, i, 0] = x[b, i, 0] + chord * cm
+                x[b, i, 1] = x[b, i, 1] + chord * sm
                 x[b, i, 2] = _wrap(th + a)
+                cts[i] = cm * ch - sm * sh
+                sts[i] = sm * ch + cm * sh
 
 
 def supported(problem) -> bool:
