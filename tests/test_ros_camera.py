@@ -76,25 +76,30 @@ def test_camera_launch_converges_as_circform_run_does(tmp_path):
     text = FOV90.read_text().replace("t_final = 600.0", "t_final = 80.0")
     config = tmp_path / "fov90_short.toml"
     config.write_text(text)
-    env = isolated_env(tmp_path / "roslog")
-    ros = start_launch(
-        env,
-        *(str(config), "--out", str(tmp_path / "ros"), "--lockstep-timeout", "5"),
-        *("--wall-timeout", "200"),
-    )
+    env, claim = isolated_env(tmp_path / "roslog")
     try:
-        _, stderr = ros.communicate(timeout=260)
+        ros = start_launch(
+            env,
+            *(str(config), "--out", str(tmp_path / "ros"), "--lockstep-timeout", "5"),
+            *("--wall-timeout", "200"),
+        )
+        try:
+            _, stderr = ros.communicate(timeout=260)
+        finally:
+            kill_tree(ros)
+        assert ros.returncode == 0, stderr
+        sim = subprocess.run(
+            circform_cmd(
+                "run", str(config), "--out", str(tmp_path / "run"), "--no-plots", "--quiet"
+            ),
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
     finally:
-        kill_tree(ros)
-    assert ros.returncode == 0, stderr
+        claim.release()
     summary = json.loads((tmp_path / "ros" / "summary.json").read_text())
-    sim = subprocess.run(
-        circform_cmd("run", str(config), "--out", str(tmp_path / "run"), "--no-plots", "--quiet"),
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
     assert sim.returncode == 0, sim.stderr
     run = json.loads((tmp_path / "run" / "summary.json").read_text())
     run = run[0] if isinstance(run, list) else run
