@@ -14,7 +14,8 @@ as the median of ``--repeat`` runs after a warm-up run (compilation excluded):
   (random numbers drawn by NumPy from the sensor's streams);
 - ``pursuit90``: the bearing pursuit law with the 90 deg pinhole of ``fov90.toml``.
 
-Prints one line per case with trials/s and the ratio to ``ideal``, and the load average.
+Prints one line per case with trials/s (wall) and the ratio to ``ideal``, the same per CPU second
+of this process (less sensitive to a shared machine's load), and the load average.
 """
 
 from __future__ import annotations
@@ -54,8 +55,9 @@ def cases() -> dict:
     }
 
 
-def time_case(x0, law, camera, backend) -> float:
-    started = time.perf_counter()
+def time_case(x0, law, camera, backend) -> tuple[float, float]:
+    """``(wall seconds, CPU seconds of this process)`` of one run."""
+    started, cpu = time.perf_counter(), time.process_time()
     simulate(
         x0,
         graph=complete(N),
@@ -71,7 +73,7 @@ def time_case(x0, law, camera, backend) -> float:
         rng=np.random.default_rng(1),
         backend=backend,
     )
-    return time.perf_counter() - started
+    return time.perf_counter() - started, time.process_time() - cpu
 
 
 def main() -> None:
@@ -82,17 +84,19 @@ def main() -> None:
     args = ap.parse_args()
     x0 = random_initial_states(np.random.default_rng(0), args.batch, N, arena=3.0)
     table = cases()
-    rates = {}
+    rates, cpu_rates = {}, {}
     for name in args.cases.split(","):
         law, camera, backend = table[name]
         time_case(x0[:64], law, camera, backend)  # compile / load the kernels
-        times = [time_case(x0, law, camera, backend) for _ in range(args.repeat)]
-        rates[name] = args.batch / statistics.median(times)
+        runs = [time_case(x0, law, camera, backend) for _ in range(args.repeat)]
+        rates[name] = args.batch / statistics.median(w for w, _ in runs)
+        cpu_rates[name] = args.batch / statistics.median(c for _, c in runs)
         ratio = rates[name] / rates["ideal"] if "ideal" in rates else float("nan")
+        cpu_ratio = cpu_rates[name] / cpu_rates["ideal"] if "ideal" in rates else float("nan")
         print(
             f"{name:16s} B={args.batch} N={N} steps={STEPS}: {rates[name]:9.0f} trials/s "
-            f"({ratio:.0%} of ideal) times={[round(t, 2) for t in times]} "
-            f"load={os.getloadavg()[0]:.1f}",
+            f"({ratio:.0%} of ideal; per CPU second {cpu_rates[name]:.0f}, {cpu_ratio:.0%}) "
+            f"wall={[round(w, 2) for w, _ in runs]} load={os.getloadavg()[0]:.1f}",
             flush=True,
         )
 
