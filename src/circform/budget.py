@@ -27,7 +27,11 @@ import math
 import os
 from dataclasses import dataclass
 
+from circform.dynamics import ACTUATORS
 from circform.errors import ConfigError, as_number
+from circform.graphs import GRAPHS
+from circform.plants import PLANTS
+from circform.sensing import SENSORS
 
 GIB = 1024**3
 RECORD_BYTES_PER_ROBOT_SAMPLE = 3 * 8 + 8 + 8 + 4
@@ -212,12 +216,9 @@ def estimate_config(data: dict) -> Estimate:
     robots, graph, sim, init = data["robots"], data["graph"], data["sim"], data["init"]
     n = int(robots["n"])
     kind = graph.get("kind")
-    if kind == "complete":
-        degree = n - 1.0
-    elif kind == "ring":
-        degree = 2.0
-    elif kind == "directed_ring":
-        degree = 1.0
+    counted = GRAPHS.meta(kind).get("degree") if kind in GRAPHS else None
+    if counted is not None:  # a kind the robot count determines (circform.graphs.GRAPHS)
+        degree = float(counted(n))
     else:  # an edge list: at most every edge in both directions, spread over the robots
         edges = graph.get("edges") or []
         degree = max(1.0, min(n - 1.0, 2.0 * len(edges) / max(n, 1)))
@@ -231,9 +232,9 @@ def estimate_config(data: dict) -> Estimate:
     control_every = max(1, round(float(control_dt) / dt)) if control_dt else 1
     compiled = (
         sim.get("backend", "auto") != "numpy"
-        and data.get("sensing", {}).get("kind", "ideal") == "ideal"
-        and data.get("actuation", {}).get("kind", "unicycle") == "unicycle"
-        and (data.get("plant") or {}).get("kind", "kinematic") == "kinematic"
+        and data.get("sensing", {}).get("kind", SENSORS.default) == SENSORS.default
+        and data.get("actuation", {}).get("kind", ACTUATORS.default) == ACTUATORS.default
+        and (data.get("plant") or {}).get("kind", PLANTS.default) == PLANTS.default
     )
     return estimate_run(
         batch=batch,

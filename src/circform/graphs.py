@@ -349,10 +349,12 @@ class EdgeListGraph:
 
 GRAPHS = Registry("graph", default="complete")
 """Graph kinds by ``[graph] kind``: each builds a :class:`Graph` by ``from_config(params, ctx)``
-(``ctx.n`` robots). A new kind is one class (or function with a ``from_config``) and one line."""
-GRAPHS.register("complete", CountedGraph("complete", complete))
-GRAPHS.register("ring", CountedGraph("ring", ring))
-GRAPHS.register("directed_ring", CountedGraph("directed_ring", directed_ring))
+(``ctx.n`` robots). A new kind is one class (or function with a ``from_config``) and one line.
+``meta``: ``degree(n)`` the out-degree before the graph is built (size estimates);
+``required`` the keys a kind cannot do without."""
+GRAPHS.register("complete", CountedGraph("complete", complete), degree=lambda n: n - 1)
+GRAPHS.register("ring", CountedGraph("ring", ring), degree=lambda n: 2)
+GRAPHS.register("directed_ring", CountedGraph("directed_ring", directed_ring), degree=lambda n: 1)
 GRAPHS.register("edges", EdgeListGraph, required=("edges",))
 
 
