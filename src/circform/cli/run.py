@@ -8,6 +8,12 @@ import tomllib
 from pathlib import Path
 
 from circform.cli.main import CLIError
+from circform.cli.scene_options import (
+    add_scene_arguments,
+    check_scene_arguments,
+    live_server,
+    write_scene_outputs,
+)
 from circform.config import RunConfig, run_config
 from circform.io import write_run_outputs
 
@@ -24,10 +30,10 @@ def parse_override(text: str) -> tuple[str, object]:
     return key.strip(), value
 
 
-def add_config_arguments(p: argparse.ArgumentParser) -> None:
+def add_config_arguments(p: argparse.ArgumentParser, *, out_required: bool = True) -> None:
     """The arguments every command that runs a config takes: CONFIG, --out DIR, --set F=V."""
     p.add_argument("config", type=Path, help="run config (TOML)")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    p.add_argument("--out", type=Path, required=out_required, metavar="DIR", help="output folder")
     p.add_argument(
         "--set",
         action="append",
@@ -55,16 +61,30 @@ def register(sub: argparse._SubParsersAction) -> None:
             "energy.png)."
         ),
     )
-    add_config_arguments(p)
+    add_config_arguments(p, out_required=False)
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    add_scene_arguments(p)
     p.set_defaults(func=handle)
 
 
 def handle(args: argparse.Namespace) -> int:
+    if args.out is None and args.mcap is None and not args.live:
+        raise CLIError("run: --out DIR is required (unless --mcap FILE or --live is given)")
     cfg = config_from_args(args)
-    traj = run_config(cfg, progress=not args.quiet and sys.stderr.isatty())
-    summary = write_run_outputs(traj, args.out, plots=not args.no_plots)
+    check_scene_arguments(args, cfg)
+    with live_server(args) as live:
+        traj = run_config(cfg, progress=not args.quiet and sys.stderr.isatty())
+        if args.out is not None:
+            summary = write_run_outputs(traj, args.out, plots=not args.no_plots)
+        else:
+            summary = traj.summary()
+        print_summary_line(args, summary)
+        write_scene_outputs(args, traj, live)
+    return 0 if traj.status == "ok" else 1
+
+
+def print_summary_line(args: argparse.Namespace, summary: dict) -> None:
     t_conv = summary["convergence_time_s"]
     print(
         f"{args.config}: converged={summary['converged']} "
@@ -72,6 +92,5 @@ def handle(args: argparse.Namespace) -> int:
         f"|p|={summary['final_order_parameter']:.2e} "
         f"spread={summary['final_center_spread_m']:.3f} m "
         f"min_dist={summary['min_pairwise_distance_m']:.3f} m "
-        f"polygon={summary['final_polygon_d']} -> {args.out}"
+        f"polygon={summary['final_polygon_d']} -> {args.out or args.mcap or 'live'}"
     )
-    return 0 if traj.status == "ok" else 1

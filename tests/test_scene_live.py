@@ -1,0 +1,179 @@
+"""`circform run --live`: the scene over Foxglove's WebSocket protocol, read by a loopback client.
+
+Every wait is bounded (an asyncio timeout, a process timeout); the client talks to 127.0.0.1 only.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import base64
+import json
+import math
+import signal
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import psutil
+import pytest
+
+pytest.importorskip("foxglove", reason="needs circform[foxglove]")
+websockets = pytest.importorskip("websockets", reason="needs circform[foxglove]")
+
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory  # noqa: E402
+
+from circform.scene.live import LiveServer  # noqa: E402
+from circform.scene.model import trajectory_frames  # noqa: E402
+from circform.trajectory import Trajectory  # noqa: E402
+
+PAPER = Path(__file__).resolve().parents[1] / "examples" / "paper"
+SUBPROTOCOL = "foxglove.sdk.v1"  # what foxglove-sdk 0.30 accepts (foxglove.websocket.v1: HTTP 400)
+CLIENT_TIMEOUT_S = 60.0
+
+
+def message_class(channel: dict):
+    """The protobuf class of an advertised channel, built from its schema (FileDescriptorSet)."""
+    assert channel["encoding"] == "protobuf" and channel["schemaEncoding"] == "protobuf"
+    fds = descriptor_pb2.FileDescriptorSet.FromString(base64.b64decode(channel["schema"]))
+    pool = descriptor_pool.DescriptorPool()
+    for proto in fds.file:
+        pool.Add(proto)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(channel["schemaName"]))
+
+
+async def collect(url: str, topics: list[str]) -> dict[str, list[tuple[int, object]]]:
+    """Subscribe to ``topics`` (in one request, in that order) and read until the server closes."""
+    received: dict[str, list[tuple[int, object]]] = {name: [] for name in topics}
+    async with websockets.connect(url, subprotocols=[SUBPROTOCOL]) as ws:
+        assert ws.subprotocol == SUBPROTOCOL
+        channels: dict[str, dict] = {}
+        while not set(topics) <= set(channels):
+            msg = json.loads(await ws.recv())
+            if msg["op"] == "serverInfo":
+                assert "time" in msg["capabilities"]
+            if msg["op"] == "advertise":
+                channels.update({c["topic"]: c for c in msg["channels"]})
+        subs = [{"id": k, "channelId": channels[name]["id"]} for k, name in enumerate(topics)]
+        await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+        decoders = {}
+        for k, name in enumerate(topics):
+            if channels[name]["encoding"] == "json":
+                decoders[k] = (name, lambda data: json.loads(data))
+            else:
+                decoders[k] = (name, message_class(channels[name]).FromString)
+        try:
+            async for msg in ws:
+                if isinstance(msg, bytes) and msg[0] == 1:  # MessageData
+                    sub = int.from_bytes(msg[1:5], "little")
+                    log_time = int.from_bytes(msg[5:13], "little")
+                    name, decode = decoders[sub]
+                    received[name].append((log_time, decode(msg[13:])))
+        except websockets.ConnectionClosed:
+            pass
+    return received
+
+
+def read_url(proc: subprocess.Popen) -> str:
+    for line in proc.stdout:
+        if line.startswith("live: ws://"):
+            return line.split()[1]
+    raise AssertionError(f"no live line; stderr: {proc.stderr.read()}")
+
+
+def yaw(q) -> float:
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def check_poses(received, traj: Trajectory, trial: int = 0) -> None:
+    stamps = {round(s * 1e9): k for k, s in enumerate(traj.t)}
+    x = traj.x[trial]
+    for log_time, update in received["/scene"]:
+        k = stamps[log_time]  # every message is stamped with a sample's simulated time
+        robots = {e.id: e for e in update.entities if e.id.startswith("robot")}
+        for i in range(traj.n):
+            pose = robots[f"robot{i}"].cylinders[0].pose
+            assert abs(pose.position.x - x[k, i, 0]) < 1e-12
+            assert abs(pose.position.y - x[k, i, 1]) < 1e-12
+            assert abs(np.angle(np.exp(1j * (yaw(pose.orientation) - x[k, i, 2])))) < 1e-12
+    for log_time, tf in received["/tf"]:
+        k = stamps[log_time]
+        for i, f in enumerate(tf.transforms):
+            assert f.child_frame_id == f"robot{i}" and f.parent_frame_id == "world"
+            assert abs(f.translation.x - x[k, i, 0]) < 1e-12
+
+
+def port_closed(port: int) -> bool:
+    with socket.socket() as s:
+        s.settimeout(1.0)
+        return s.connect_ex(("127.0.0.1", port)) != 0
+
+
+def test_cli_live_streams_the_scene_and_stops(tmp_path):
+    out = tmp_path / "run"
+    cmd = [
+        sys.executable, "-m", "circform.cli.main", "run", str(PAPER / "fig8.toml"),
+        "--out", str(out), "--no-plots", "--quiet", "--set", "sim.t_final=8.0",
+        "--live", "--port", "0", "--wait", "30", "--speed", "40",
+    ]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        url = read_url(proc)
+        port = int(url.rsplit(":", 1)[1])
+        topics = ["/tf", "/metrics", "/scene"]
+        received = asyncio.run(asyncio.wait_for(collect(url, topics), CLIENT_TIMEOUT_S))
+        stdout, stderr = proc.communicate(timeout=CLIENT_TIMEOUT_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, stderr
+    sent = next(line for line in stdout.splitlines() if line.startswith("live: sent"))
+    n_sent = int(sent.split()[2])
+    traj = Trajectory.load(out / "trajectory.npz")
+    assert len(received["/scene"]) == n_sent  # the client saw every frame the server sent
+    assert 2 <= n_sent <= len(traj.t)
+    assert received["/scene"][-1][0] == round(traj.t[-1] * 1e9)  # the last frame always goes
+    check_poses(received, traj)
+    last = received["/metrics"][-1][1]
+    assert last["t"] == pytest.approx(traj.t[-1])
+    assert last["order_parameter"] == pytest.approx(
+        float(np.abs(np.exp(1j * traj.x[0, -1, :, 2]).mean())), abs=1e-12
+    )
+    assert port_closed(port)
+
+
+def test_cli_live_ends_on_sigterm_while_waiting(tmp_path):
+    cmd = [
+        sys.executable, "-m", "circform.cli.main", "run", str(PAPER / "fig6.toml"),
+        "--no-plots", "--quiet", "--set", "sim.t_final=2.0",
+        "--live", "--port", "0", "--wait", "120",
+    ]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        port = int(read_url(proc).rsplit(":", 1)[1])
+        children = psutil.Process(proc.pid).children(recursive=True)
+        proc.send_signal(signal.SIGTERM)
+        _, stderr = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, stderr
+    assert "interrupted" in stderr
+    assert port_closed(port)
+    assert not [c for c in children if c.is_running() and c.status() != psutil.STATUS_ZOMBIE]
+
+
+def test_stream_rate_limit_bounds_the_frames_sent():
+    """As fast as possible: at most max_rate frames per wall second (plus the first and last)."""
+    from circform.config import RunConfig, run_config
+
+    cfg = RunConfig.from_toml(PAPER / "fig6.toml").with_overrides({"sim.t_final": 30.0})
+    traj = run_config(cfg)
+    with LiveServer(port=0) as server:
+        stats = server.stream(trajectory_frames(traj), speed=math.inf, max_rate_hz=5.0)
+    assert stats.frames == len(traj.t)
+    assert 2 <= stats.sent <= 2 + 5.0 * stats.wall_s
+    assert not stats.subscribed
