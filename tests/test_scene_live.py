@@ -43,8 +43,11 @@ def message_class(channel: dict):
     return message_factory.GetMessageClass(pool.FindMessageTypeByName(channel["schemaName"]))
 
 
-async def collect(url: str, topics: list[str]) -> dict[str, list[tuple[int, object]]]:
-    """Subscribe to ``topics`` (in one request, in that order) and read until the server closes."""
+async def collect(
+    url: str, topics: list[str], end: tuple[str, int] | None = None
+) -> dict[str, list[tuple[int, object]]]:
+    """Subscribe to ``topics`` (in one request, in that order) and read until the server closes,
+    or until the message ``end = (topic, log_time)`` arrived (then the client leaves)."""
     received: dict[str, list[tuple[int, object]]] = {name: [] for name in topics}
     async with websockets.connect(url, subprotocols=[SUBPROTOCOL]) as ws:
         assert ws.subprotocol == SUBPROTOCOL
@@ -70,6 +73,8 @@ async def collect(url: str, topics: list[str]) -> dict[str, list[tuple[int, obje
                     log_time = int.from_bytes(msg[5:13], "little")
                     name, decode = decoders[sub]
                     received[name].append((log_time, decode(msg[13:])))
+                    if (name, log_time) == end:
+                        break
         except websockets.ConnectionClosed:
             pass
     return received
@@ -115,14 +120,17 @@ def test_cli_live_streams_the_scene_and_stops(tmp_path):
     cmd = [
         sys.executable, "-m", "circform.cli.main", "run", str(PAPER / "fig8.toml"),
         "--out", str(out), "--no-plots", "--quiet", "--set", "sim.t_final=8.0",
-        "--live", "--port", "0", "--wait", "30", "--speed", "40",
+        "--live", "--port", "0", "--wait", "30", "--speed", "40", "--linger", "30",
     ]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         url = read_url(proc)
         port = int(url.rsplit(":", 1)[1])
+        # the stream starts once /scene is subscribed: subscribe to it last; a frame is logged
+        # as /tf, /scene, /metrics, so the last frame's /metrics message is the last one
         topics = ["/tf", "/metrics", "/scene"]
-        received = asyncio.run(asyncio.wait_for(collect(url, topics), CLIENT_TIMEOUT_S))
+        run = collect(url, topics, end=("/metrics", 8_000_000_000))
+        received = asyncio.run(asyncio.wait_for(run, CLIENT_TIMEOUT_S))
         stdout, stderr = proc.communicate(timeout=CLIENT_TIMEOUT_S)
     finally:
         if proc.poll() is None:
@@ -132,7 +140,9 @@ def test_cli_live_streams_the_scene_and_stops(tmp_path):
     sent = next(line for line in stdout.splitlines() if line.startswith("live: sent"))
     n_sent = int(sent.split()[2])
     traj = Trajectory.load(out / "trajectory.npz")
-    assert len(received["/scene"]) == n_sent  # the client saw every frame the server sent
+    assert "still subscribed" not in sent  # the client left, the server did not wait it out
+    for name in topics:  # the client saw every frame the server sent
+        assert len(received[name]) == n_sent, name
     assert 2 <= n_sent <= len(traj.t)
     assert received["/scene"][-1][0] == round(traj.t[-1] * 1e9)  # the last frame always goes
     check_poses(received, traj)

@@ -54,6 +54,13 @@ def add_scene_arguments(p: argparse.ArgumentParser) -> None:
         metavar="S",
         help="--live: wait up to S seconds for Foxglove to subscribe before streaming",
     )
+    g.add_argument(
+        "--linger",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="--live: after the last frame, serve until clients leave, at most S s (default 1)",
+    )
 
 
 def check_scene_arguments(args: argparse.Namespace, cfg: Any) -> None:
@@ -75,8 +82,10 @@ def check_scene_arguments(args: argparse.Namespace, cfg: Any) -> None:
         check_speed(args.speed)
         if not (args.max_rate > 0 and math.isfinite(args.max_rate)):
             raise CLIError(f"--max-rate: got {args.max_rate}; must be a finite number > 0")
-        if not (args.wait >= 0 and math.isfinite(args.wait)):
-            raise CLIError(f"--wait: got {args.wait}; must be a finite number of seconds >= 0")
+        for name in ("wait", "linger"):
+            value = getattr(args, name)
+            if not (value >= 0 and math.isfinite(value)):
+                raise CLIError(f"--{name}: got {value}; must be a finite number of seconds >= 0")
 
 
 def _raise_interrupt(signum: int, frame: Any) -> None:
@@ -120,4 +129,8 @@ def write_scene_outputs(args: argparse.Namespace, traj: Any, live: Any = None) -
         stats = live.stream(
             trajectory_frames(traj, trial=args.trial), speed=args.speed, max_rate_hz=args.max_rate
         )
-        print(f"live: sent {stats.sent} of {stats.frames} frames in {stats.wall_s:.1f} s")
+        left = live.linger(args.linger)
+        print(
+            f"live: sent {stats.sent} of {stats.frames} frames in {stats.wall_s:.1f} s"
+            + ("" if left else f"; a client was still subscribed after --linger {args.linger:g} s")
+        )

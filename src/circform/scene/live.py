@@ -23,6 +23,7 @@ from circform.scene.model import SceneFrame, SceneStyle, trajectory_frames
 
 DEFAULT_PORT = 8765
 DEFAULT_MAX_RATE_HZ = 30.0
+DEFAULT_LINGER_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -119,6 +120,17 @@ class LiveServer:
                 lambda: self.subscriptions.count > 0, timeout=max(0.0, timeout_s)
             )
 
+    def linger(self, timeout_s: float) -> bool:
+        """Keep serving until no client is subscribed to the scene, at most ``timeout_s`` seconds.
+
+        The server sends from its own queue; stopping right after the last frame could drop the
+        tail of that queue, so the stream ends with a linger. True if every client left.
+        """
+        with self.subscriptions.changed:
+            return self.subscriptions.changed.wait_for(
+                lambda: self.subscriptions.count == 0, timeout=max(0.0, timeout_s)
+            )
+
     def publish(self, frame: SceneFrame) -> None:
         """Send one frame now (server time = the frame's simulated time)."""
         self.server.broadcast_time(frame.stamp_ns)
@@ -187,13 +199,17 @@ def stream_live(
     speed: float = 1.0,
     max_rate_hz: float = DEFAULT_MAX_RATE_HZ,
     wait_s: float = 0.0,
+    linger_s: float = DEFAULT_LINGER_S,
     style: SceneStyle | None = None,
 ) -> LiveStats:
     """Stream trial ``trial`` of a recorded run to Foxglove; returns when the stream ends.
 
-    ``wait_s``: first wait up to this many seconds for a client to subscribe to the scene.
+    ``wait_s``: first wait up to this many seconds for a client to subscribe to the scene;
+    ``linger_s``: after the last frame, serve until the clients leave, at most this long.
     """
     frames = trajectory_frames(traj, trial=trial, style=style)
     with LiveServer(host=host, port=port) as server:
         server.wait_for_subscriber(wait_s)
-        return server.stream(frames, speed=speed, max_rate_hz=max_rate_hz)
+        stats = server.stream(frames, speed=speed, max_rate_hz=max_rate_hz)
+        server.linger(linger_s)
+        return stats
