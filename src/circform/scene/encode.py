@@ -36,9 +36,6 @@ METRICS_SCHEMA = {
     },
 }
 
-CIRCLE_POINTS = 72
-
-
 def sdk() -> Any:
     """The ``foxglove`` module, or MissingExtraError naming ``circform[foxglove]``."""
     try:
@@ -165,12 +162,8 @@ def scene_update(frame: SceneFrame) -> Any:
             )
         )
     entities.append(SceneEntity(timestamp=stamp, frame_id=ROOT_FRAME, id="edges", lines=edge_lines))
-    angles = [2 * math.pi * k / CIRCLE_POINTS for k in range(CIRCLE_POINTS)]
     cx, cy = frame.design_center
-    circle = [
-        (cx + frame.design_radius * math.cos(a), cy + frame.design_radius * math.sin(a))
-        for a in angles
-    ]
+    circle = frame.circle_points()
     centres = [
         SpherePrimitive(
             pose=_pose(c[0], c[1]),

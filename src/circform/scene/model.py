@@ -40,6 +40,9 @@ MAX_DRAWN_EDGES = 2000
 
 METRIC_NAMES = ("order_parameter", "center_spread_m", "potential_energy")
 
+CIRCLE_POINTS = 72
+"""Points of the drawn design circle."""
+
 
 def robot_frame(i: int) -> str:
     """The frame id of robot ``i``: its name in the ROS launch (``robot{i}``)."""
@@ -96,6 +99,13 @@ class SceneFrame:
     def stamp_ns(self) -> int:
         """Simulated time in integer nanoseconds (the log time of every message of the frame)."""
         return time_ns(self.t)
+
+    def circle_points(self, count: int = CIRCLE_POINTS) -> np.ndarray:
+        """``(count, 2)`` points of the design circle, counter-clockwise from angle 0."""
+        angle = 2 * np.pi * np.arange(count) / count
+        return self.design_center + self.design_radius * np.column_stack(
+            [np.cos(angle), np.sin(angle)]
+        )
 
 
 def time_ns(t: float) -> int:
