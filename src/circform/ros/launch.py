@@ -253,6 +253,7 @@ def launch(cfg: Any, out: Path, opts: LaunchOptions | None = None) -> dict[str, 
     from rclpy.signals import SignalHandlerOptions
 
     from circform.ros.recorder import make_recorder
+    from circform.scene.ros import scene_builder_for_config as recording_scene
 
     robots = robot_names(cfg.section("robots")["n"])
     context = rclpy.Context()
@@ -265,7 +266,11 @@ def launch(cfg: Any, out: Path, opts: LaunchOptions | None = None) -> dict[str, 
     wall0 = time.monotonic()
     try:
         recorder, record = make_recorder(
-            robots, out / "recording.mcap", use_sim_time=not opts.real, context=context
+            robots,
+            out / "recording.mcap",
+            use_sim_time=not opts.real,
+            context=context,
+            scene=recording_scene(cfg),
         )
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(recorder)

@@ -114,11 +114,16 @@ class RunRecord:
         return t, x, np.nan_to_num(omega), vis
 
 
-def make_recorder(robots: list[str], path: Path, *, use_sim_time: bool, context: Any = None):
+def make_recorder(
+    robots: list[str], path: Path, *, use_sim_time: bool, context: Any = None, scene: Any = None
+):
     """A node recording ``/clock`` and every robot's topics to ``path`` (after ``rclpy.init``).
 
     Without ``use_sim_time`` (real robots) the steps are snapshots of the latest odometry of every
     robot, taken by the caller with ``record.snapshot(t_ns)``.
+
+    ``scene``: a :class:`~circform.scene.SceneBuilder`; the recorder then also writes the scene
+    (``/scene``, ``/tf``, ``/metrics/*``, see :mod:`circform.scene.ros`) of every complete step.
 
     Returns ``(node, record)``; call ``node.close()`` to finish the MCAP file.
     """
@@ -143,6 +148,7 @@ def make_recorder(robots: list[str], path: Path, *, use_sim_time: bool, context:
             self.file = open(path, "wb")
             self.writer = Writer(self.file)
             self.writer.start(profile="ros2", library="circform")
+            self.scene = attach_scene(self.writer, scene)
             self.schemas: dict[str, int] = {}
             qos = QoSProfile(depth=RECORDER_DEPTH)
             self.watch("/clock", Clock, None, qos)
@@ -184,6 +190,8 @@ def make_recorder(robots: list[str], path: Path, *, use_sim_time: bool, context:
             stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             xyt = pose_xyt(msg.pose.pose)
             self.record.add_odom(i, stamp, xyt, msg.twist.twist.angular.z, time.monotonic())
+            if self.scene is not None:
+                write_scene_step(self.scene, self.record, stamp, self.get_clock().now().nanoseconds)
 
         def on_cmd(self, i: int, msg: Any) -> None:
             self.record.add_cmd(i, time.monotonic())
@@ -209,3 +217,23 @@ def make_recorder(robots: list[str], path: Path, *, use_sim_time: bool, context:
 
     node = Recorder()
     return node, node.record
+
+
+def attach_scene(writer: Any, scene: Any) -> Any:
+    """A :class:`~circform.scene.ros.RosSceneWriter` on the recorder's MCAP writer (or None)."""
+    if scene is None:
+        return None
+    from circform.scene.ros import RosSceneWriter
+
+    return RosSceneWriter(writer, scene)
+
+
+def write_scene_step(scene: Any, record: RunRecord, stamp_ns: int, now_ns: int) -> None:
+    """After an odometry message: the scene of its step once every robot reported it (simulated
+    time), or of the latest poses at most ten times a second (real robots, at ``now_ns``)."""
+    if record.by_stamp:
+        state = record.states.get(stamp_ns)
+        if state is not None:
+            scene.write(stamp_ns, state)
+    elif record.latest is not None:
+        scene.write_limited(now_ns, record.latest)

@@ -36,6 +36,7 @@ METRICS_SCHEMA = {
     },
 }
 
+
 def sdk() -> Any:
     """The ``foxglove`` module, or MissingExtraError naming ``circform[foxglove]``."""
     try:

@@ -1,0 +1,78 @@
+"""A small little-endian CDR (XCDR1) writer: what ROS 2 puts on the wire, for the scene's types.
+
+Alignment is relative to the start of the body (after the 4-byte encapsulation header), as
+Fast-CDR aligns: each primitive on a multiple of its size, 8 bytes at most. Strings are a
+``uint32`` length counting the NUL, the bytes, then the NUL; sequences a ``uint32`` count, then
+the elements. The tests read what this writes with mcap-ros2-support's decoder.
+"""
+
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+
+ENCAPSULATION = b"\x00\x01\x00\x00"
+"""CDR_LE: plain CDR, little-endian."""
+
+
+class CdrWriter:
+    """Appends primitives, strings and sequences to a CDR body."""
+
+    def __init__(self) -> None:
+        self.parts: list[bytes] = []
+        self.size = 0
+
+    def _put(self, data: bytes) -> None:
+        self.parts.append(data)
+        self.size += len(data)
+
+    def align(self, n: int) -> None:
+        pad = -self.size % n
+        if pad:
+            self._put(b"\x00" * pad)
+
+    def pack(self, fmt: str, *values: float | int, align: int) -> None:
+        """``struct`` format ``fmt`` (little-endian added) after aligning to ``align`` bytes."""
+        self.align(align)
+        self._put(struct.pack("<" + fmt, *values))
+
+    def int32(self, value: int) -> None:
+        self.pack("i", value, align=4)
+
+    def uint32(self, value: int) -> None:
+        self.pack("I", value, align=4)
+
+    def boolean(self, value: bool) -> None:
+        self._put(b"\x01" if value else b"\x00")
+
+    def float64s(self, *values: float) -> None:
+        self.pack(f"{len(values)}d", *values, align=8)
+
+    def float32s(self, *values: float) -> None:
+        self.pack(f"{len(values)}f", *values, align=4)
+
+    def string(self, text: str) -> None:
+        data = text.encode()
+        self.uint32(len(data) + 1)
+        self._put(data + b"\x00")
+
+    def float64_rows(self, rows: np.ndarray) -> None:
+        """A sequence of structs of float64s (``geometry_msgs/Point[]``): count, then the rows."""
+        rows = np.ascontiguousarray(rows, dtype="<f8")
+        self.uint32(len(rows))
+        if len(rows):
+            self.align(8)
+            self._put(rows.tobytes())
+
+    def float32_rows(self, rows: np.ndarray) -> None:
+        """A sequence of structs of float32s (``std_msgs/ColorRGBA[]``)."""
+        rows = np.ascontiguousarray(rows, dtype="<f4")
+        self.uint32(len(rows))
+        if len(rows):
+            self.align(4)
+            self._put(rows.tobytes())
+
+    def message(self) -> bytes:
+        """The serialized message: encapsulation header and body."""
+        return ENCAPSULATION + b"".join(self.parts)
