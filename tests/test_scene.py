@@ -248,7 +248,7 @@ def test_cli_scene_options_rejected_with_one_line(tmp_path, capsys, extra, messa
 def test_cli_run_needs_out_or_a_scene(capsys):
     assert main(["run", str(PAPER / "fig6.toml")]) == 2
     err = capsys.readouterr().err
-    assert "--out DIR is required (unless --mcap FILE or --live is given)" in err
+    assert "--out DIR is required (unless --mcap, --live or --animate is given)" in err
 
 
 def test_cli_mcap_into_a_folder_is_rejected(tmp_path, capsys):

@@ -64,21 +64,36 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_config_arguments(p, out_required=False)
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument(
+        "--animate",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="also render the run as a video (.mp4, .webm or .gif; see `circform animate`)",
+    )
     add_scene_arguments(p)
     p.set_defaults(func=handle)
 
 
 def handle(args: argparse.Namespace) -> int:
-    if args.out is None and args.mcap is None and not args.live:
-        raise CLIError("run: --out DIR is required (unless --mcap FILE or --live is given)")
+    if args.out is None and args.mcap is None and not args.live and args.animate is None:
+        raise CLIError("run: --out DIR is required (unless --mcap, --live or --animate is given)")
     cfg = config_from_args(args)
     check_scene_arguments(args, cfg)
+    if args.animate is not None:
+        from circform.viz.animation import check_output
+
+        check_output(args.animate)  # before simulating
     with live_server(args) as live:
         traj = run_config(cfg, progress=not args.quiet and sys.stderr.isatty())
         if args.out is not None:
             summary = write_run_outputs(traj, args.out, plots=not args.no_plots)
         else:
             summary = traj.summary()
+        if args.animate is not None:
+            from circform.viz.animation import animate
+
+            animate(traj, args.animate, progress=not args.quiet and sys.stderr.isatty())
         print_summary_line(args, summary)
         write_scene_outputs(args, traj, live)
     return 0 if traj.status == "ok" else 1
@@ -92,5 +107,5 @@ def print_summary_line(args: argparse.Namespace, summary: dict) -> None:
         f"|p|={summary['final_order_parameter']:.2e} "
         f"spread={summary['final_center_spread_m']:.3f} m "
         f"min_dist={summary['min_pairwise_distance_m']:.3f} m "
-        f"polygon={summary['final_polygon_d']} -> {args.out or args.mcap or 'live'}"
+        f"polygon={summary['final_polygon_d']} -> {args.out or args.mcap or args.animate or 'live'}"
     )
