@@ -10,13 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from circform.analysis.metrics import center_spread, order_parameter, potential_energy
-from circform.analysis.summary import energy_d0, graph_of
 from circform.cli.main import main
 from circform.config import RunConfig, run_config
 from circform.errors import ConfigError, MissingExtraError, StateError
 from circform.graphs import make_graph
 from circform.scene import SceneBuilder, SceneStyle, trajectory_frames
+from tests.scene_support import analysis_metrics, angle_error, yaw
 
 pytest.importorskip("foxglove", reason="needs circform[foxglove]")
 
@@ -26,14 +25,6 @@ from mcap_protobuf.decoder import DecoderFactory  # noqa: E402
 from circform.scene import write_mcap  # noqa: E402
 
 PAPER = Path(__file__).resolve().parents[1] / "examples" / "paper"
-
-
-def yaw(q) -> float:
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-
-
-def angle_diff(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.abs(np.angle(np.exp(1j * (np.asarray(a) - np.asarray(b)))))
 
 
 @pytest.fixture(scope="module")
@@ -89,7 +80,7 @@ def test_mcap_scene_poses_tf_and_metrics_match_the_trajectory(batch_run, tmp_pat
             for prim in (entity.cylinders[0], entity.arrows[0]):
                 p = prim.pose.position
                 assert abs(p.x - x[k, i, 0]) < 1e-12 and abs(p.y - x[k, i, 1]) < 1e-12
-                assert angle_diff(yaw(prim.pose.orientation), x[k, i, 2]) < 1e-12
+                assert angle_error(yaw(prim.pose.orientation), x[k, i, 2]) < 1e-12
             assert entity.texts[0].text == str(i)
         trails = next(e for e in update.entities if e.id == "trails").lines
         for i, line in enumerate(trails):  # every trail ends at the robot
@@ -102,15 +93,9 @@ def test_mcap_scene_poses_tf_and_metrics_match_the_trajectory(batch_run, tmp_pat
             assert f.parent_frame_id == "world"
             assert abs(f.translation.x - x[k, i, 0]) < 1e-12
             assert abs(f.translation.y - x[k, i, 1]) < 1e-12
-            assert angle_diff(yaw(f.rotation), x[k, i, 2]) < 1e-12
+            assert angle_error(yaw(f.rotation), x[k, i, 2]) < 1e-12
 
-    graph = graph_of(traj)
-    v, omega0 = traj.config["sim"]["v"], traj.config["law"]["omega0"]
-    expected = {
-        "order_parameter": order_parameter(x[..., 2]),
-        "center_spread_m": center_spread(x, v, omega0),
-        "potential_energy": potential_energy(x, graph, energy_d0(traj, graph)),
-    }
+    expected = analysis_metrics(traj, trial)
     metrics = [r[2] for r in topics["/metrics"]]
     np.testing.assert_allclose([m["t"] for m in metrics], t, rtol=0, atol=1e-12)
     for name, values in expected.items():

@@ -27,6 +27,7 @@ from google.protobuf import descriptor_pb2, descriptor_pool, message_factory  # 
 from circform.scene.live import LiveServer  # noqa: E402
 from circform.scene.model import trajectory_frames  # noqa: E402
 from circform.trajectory import Trajectory  # noqa: E402
+from tests.scene_support import angle_error, yaw  # noqa: E402
 
 PAPER = Path(__file__).resolve().parents[1] / "examples" / "paper"
 SUBPROTOCOL = "foxglove.sdk.v1"  # what foxglove-sdk 0.30 accepts (foxglove.websocket.v1: HTTP 400)
@@ -87,10 +88,6 @@ def read_url(proc: subprocess.Popen) -> str:
     raise AssertionError(f"no live line; stderr: {proc.stderr.read()}")
 
 
-def yaw(q) -> float:
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-
-
 def check_poses(received, traj: Trajectory, trial: int = 0) -> None:
     stamps = {round(s * 1e9): k for k, s in enumerate(traj.t)}
     x = traj.x[trial]
@@ -101,7 +98,7 @@ def check_poses(received, traj: Trajectory, trial: int = 0) -> None:
             pose = robots[f"robot{i}"].cylinders[0].pose
             assert abs(pose.position.x - x[k, i, 0]) < 1e-12
             assert abs(pose.position.y - x[k, i, 1]) < 1e-12
-            assert abs(np.angle(np.exp(1j * (yaw(pose.orientation) - x[k, i, 2])))) < 1e-12
+            assert angle_error(yaw(pose.orientation), x[k, i, 2]) < 1e-12
     for log_time, tf in received["/tf"]:
         k = stamps[log_time]
         for i, f in enumerate(tf.transforms):

@@ -4,7 +4,6 @@ with their ros2msg schemas (mcap-ros2-support's decoder, independent of circform
 from __future__ import annotations
 
 import io
-import math
 
 import numpy as np
 import pytest
@@ -15,24 +14,15 @@ from mcap.reader import make_reader  # noqa: E402
 from mcap.writer import Writer  # noqa: E402
 from mcap_ros2.decoder import DecoderFactory  # noqa: E402
 
-from circform.analysis.metrics import center_spread, order_parameter, potential_energy  # noqa: E402
-from circform.analysis.summary import energy_d0, graph_of  # noqa: E402
 from circform.config import RunConfig  # noqa: E402
 from circform.graphs import make_graph  # noqa: E402
 from circform.scene.model import SceneBuilder  # noqa: E402
 from circform.scene.ros import RosSceneWriter, scene_builder_for_config  # noqa: E402
 from circform.trajectory import Trajectory  # noqa: E402
 from tests.ros_support import ROOT, isolated_env, kill_tree, read_mcap, start_launch  # noqa: E402
+from tests.scene_support import analysis_metrics, angle_error, yaw  # noqa: E402
 
 FIG8 = ROOT / "examples" / "paper" / "fig8.toml"
-
-
-def yaw(q) -> float:
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-
-
-def wrapped(a: float) -> float:
-    return abs(math.atan2(math.sin(a), math.cos(a)))
 
 
 @pytest.fixture(scope="module")
@@ -72,7 +62,7 @@ def test_recording_tf_and_markers_match_the_recorded_run(launched):
             assert f.header.stamp.sec * 10**9 + f.header.stamp.nanosec == stamps[k]
             assert abs(f.transform.translation.x - x[k, i, 0]) < 1e-12
             assert abs(f.transform.translation.y - x[k, i, 1]) < 1e-12
-            assert wrapped(yaw(f.transform.rotation) - x[k, i, 2]) < 1e-12
+            assert angle_error(yaw(f.transform.rotation), x[k, i, 2]) < 1e-12
     for k, (_, array) in enumerate(topics["/scene"][: len(stamps)]):
         by_ns: dict[str, list] = {}
         for m in array.markers:
@@ -83,7 +73,7 @@ def test_recording_tf_and_markers_match_the_recorded_run(launched):
             for m in (by_ns["robots"][i], by_ns["headings"][i]):
                 assert abs(m.pose.position.x - x[k, i, 0]) < 1e-12
                 assert abs(m.pose.position.y - x[k, i, 1]) < 1e-12
-                assert wrapped(yaw(m.pose.orientation) - x[k, i, 2]) < 1e-12
+                assert angle_error(yaw(m.pose.orientation), x[k, i, 2]) < 1e-12
             assert by_ns["labels"][i].text == str(i)
             trail = by_ns["trails"][i]
             if trail.action == 0:
@@ -96,15 +86,7 @@ def test_recording_tf_and_markers_match_the_recorded_run(launched):
 
 def test_recording_metrics_match_circform_analysis(launched):
     traj, topics = launched
-    x = traj.x[0]
-    graph = graph_of(traj)
-    v, omega0 = traj.config["sim"]["v"], traj.config["law"]["omega0"]
-    expected = {
-        "order_parameter": order_parameter(x[..., 2]),
-        "center_spread_m": center_spread(x, v, omega0),
-        "potential_energy": potential_energy(x, graph, energy_d0(traj, graph)),
-    }
-    for name, values in expected.items():
+    for name, values in analysis_metrics(traj).items():
         got = topics[f"/metrics/{name}"][: len(traj.t)]
         assert [s for s, _ in got] == [round(t * 1e9) for t in traj.t]
         np.testing.assert_allclose([m.data for _, m in got], values, rtol=1e-12, atol=1e-12)

@@ -57,20 +57,13 @@ class CdrWriter:
         self.uint32(len(data) + 1)
         self._put(data + b"\x00")
 
-    def float64_rows(self, rows: np.ndarray) -> None:
-        """A sequence of structs of float64s (``geometry_msgs/Point[]``): count, then the rows."""
-        rows = np.ascontiguousarray(rows, dtype="<f8")
+    def rows(self, rows: np.ndarray, dtype: str) -> None:
+        """A sequence of structs of one float type: ``"<f8"`` for ``geometry_msgs/Point[]``,
+        ``"<f4"`` for ``std_msgs/ColorRGBA[]``. The count, then the rows, aligned to the type."""
+        rows = np.ascontiguousarray(rows, dtype=dtype)
         self.uint32(len(rows))
         if len(rows):
-            self.align(8)
-            self._put(rows.tobytes())
-
-    def float32_rows(self, rows: np.ndarray) -> None:
-        """A sequence of structs of float32s (``std_msgs/ColorRGBA[]``)."""
-        rows = np.ascontiguousarray(rows, dtype="<f4")
-        self.uint32(len(rows))
-        if len(rows):
-            self.align(4)
+            self.align(rows.itemsize)
             self._put(rows.tobytes())
 
     def message(self) -> bytes:

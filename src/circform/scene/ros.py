@@ -101,14 +101,14 @@ class Marker:
         w.uint32(0)
         w.boolean(False)  # frame_locked
         empty = np.zeros((0, 3))
-        w.float64_rows(self.points if self.action == ADD and self.points is not None else empty)
+        w.rows(self.points if self.action == ADD and self.points is not None else empty, "<f8")
         colors = self.colors if self.colors is not None and self.action == ADD else np.zeros((0, 4))
-        w.float32_rows(colors)
+        w.rows(colors, "<f4")
         w.string("")  # texture_resource
         _header(w, 0, "")  # texture: sensor_msgs/CompressedImage, empty
         w.string("")
         w.uint32(0)
-        w.float32_rows(np.zeros((0, 2)))  # uv_coordinates
+        w.rows(np.zeros((0, 2)), "<f4")  # uv_coordinates
         w.string(self.text)
         w.string("")  # mesh_resource
         w.string("")  # mesh_file: filename, data
