@@ -198,10 +198,10 @@ def test_cli_run_mcap_writes_the_chosen_trial(tmp_path, capsys):
     out = tmp_path / "scene.mcap"
     config = str(PAPER / "fig6.toml")
     args = ["run", config, "--mcap", str(out), "--set", "sim.t_final=3.0", "--quiet"]
-    assert main([*args, "--set", "init.batch=2", "--trial", "1"]) == 0
+    assert main([*args, "--set", "init.batch=2", "--trial", "1", "--scene-every", "4"]) == 0
     assert f"scene: trial 1 -> {out}" in capsys.readouterr().out
     topics = read_topics(out)
-    assert len(topics["/tf"]) == 31
+    assert [s for s, _, _ in topics["/tf"]] == [round(k * 0.4e9) for k in range(8)] + [3 * 10**9]
     cfg = RunConfig.from_toml(PAPER / "fig6.toml").with_overrides(
         {"sim.t_final": 3.0, "init.batch": 2}
     )
@@ -215,6 +215,7 @@ def test_cli_run_mcap_writes_the_chosen_trial(tmp_path, capsys):
     [
         (["--trial", "2"], "--trial: got 2; allowed: 0..0 (init.batch = 1)"),
         (["--trial", "-1"], "--trial: got -1"),
+        (["--scene-every", "0"], "--scene-every: got 0; allowed: an integer >= 1"),
         (["--live", "--port", "70000"], "port: got 70000; allowed: an integer in 0..65535"),
         (["--live", "--speed", "0"], "speed: got 0.0; must be > 0"),
         (["--live", "--max-rate", "inf"], "--max-rate: got inf"),

@@ -27,6 +27,13 @@ def add_scene_arguments(p: argparse.ArgumentParser) -> None:
         "--trial", type=int, default=0, metavar="K", help="trial of a batch to show (default 0)"
     )
     g.add_argument(
+        "--scene-every",
+        type=int,
+        default=1,
+        metavar="K",
+        help="--mcap: every K-th recorded sample (and the last) goes into the file (default 1)",
+    )
+    g.add_argument(
         "--live",
         action="store_true",
         help="stream the scene to Foxglove over WebSocket (ws://HOST:PORT) after the run",
@@ -73,6 +80,8 @@ def check_scene_arguments(args: argparse.Namespace, cfg: Any) -> None:
     batch = int(cfg.initial_states().shape[0]) if scene_wanted else 1
     if not 0 <= args.trial < max(batch, 1):
         raise CLIError(f"--trial: got {args.trial}; allowed: 0..{batch - 1} (init.batch = {batch})")
+    if args.scene_every < 1:
+        raise CLIError(f"--scene-every: got {args.scene_every}; allowed: an integer >= 1")
     if args.mcap is not None and args.mcap.is_dir():
         raise CLIError(f"--mcap: got {str(args.mcap)!r}; expected a file path, not a folder")
     if args.live:
@@ -118,7 +127,7 @@ def write_scene_outputs(args: argparse.Namespace, traj: Any, live: Any = None) -
     if args.mcap is not None:
         from circform.scene.mcap import write_mcap
 
-        write_mcap(traj, args.mcap, trial=args.trial)
+        write_mcap(traj, args.mcap, trial=args.trial, every=args.scene_every)
         print(f"scene: trial {args.trial} -> {args.mcap}")
     if live is not None:
         from circform.scene.model import check_trial, trajectory_frames
