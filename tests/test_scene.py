@@ -181,6 +181,9 @@ def test_builder_rejects_bad_states_and_parameters(batch_run):
         next(trajectory_frames(batch_run, trial=3))
     with pytest.raises(ConfigError, match="every"):
         next(trajectory_frames(batch_run, every=0))
+    no_circle = {**batch_run.config, "law": {"kind": "mypkg.laws:Custom"}}
+    with pytest.raises(ConfigError, match="law: got 'mypkg.laws:Custom'; a scene needs"):
+        SceneBuilder.from_description(no_circle)
 
 
 def test_missing_extra_names_the_install_command(monkeypatch, batch_run, tmp_path):

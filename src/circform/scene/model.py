@@ -162,6 +162,9 @@ class SceneBuilder:
     def from_description(cls, config: dict[str, Any], *, style: SceneStyle | None = None):
         """A builder for a run from its description (a Trajectory's ``config``)."""
         holder = SimpleNamespace(config=config)
+        if "omega0" not in config.get("law", {}):
+            law = config.get("law", {}).get("kind")
+            raise ConfigError("law", law, "a scene needs the law's omega0 (the circle's turn rate)")
         graph = graph_of(holder)
         sensor = config.get("sensor") or {}
         max_range = sensor.get("max_range_m")
@@ -232,7 +235,7 @@ class SceneBuilder:
         The geometric part of the sensor (field of view, range); random dropouts are not known
         after the fact and are not shown.
         """
-        from circform.sensors.visibility import visible_mask
+        from circform.sensing.visibility import visible_mask
 
         table = self.graph.neighbor_table()
         slot = table >= 0
