@@ -16,35 +16,46 @@ ENCAPSULATION = b"\x00\x01\x00\x00"
 """CDR_LE: plain CDR, little-endian."""
 
 
+_INT32 = struct.Struct("<i")
+_UINT32 = struct.Struct("<I")
+
+
 class CdrWriter:
     """Appends primitives, strings and sequences to a CDR body."""
 
     def __init__(self) -> None:
-        self.parts: list[bytes] = []
-        self.size = 0
+        self.buffer = bytearray()
 
-    def _put(self, data: bytes) -> None:
-        self.parts.append(data)
-        self.size += len(data)
+    @property
+    def size(self) -> int:
+        return len(self.buffer)
 
     def align(self, n: int) -> None:
-        pad = -self.size % n
+        pad = -len(self.buffer) % n
         if pad:
-            self._put(b"\x00" * pad)
+            self.buffer += bytes(pad)
+
+    def raw(self, data: bytes, *, align: int = 1) -> None:
+        """Bytes already in CDR, which must start on a multiple of ``align`` (checked)."""
+        if len(self.buffer) % align:
+            raise ValueError(f"CDR: raw bytes at offset {len(self.buffer)}, need {align}-aligned")
+        self.buffer += data
 
     def pack(self, fmt: str, *values: float | int, align: int) -> None:
         """``struct`` format ``fmt`` (little-endian added) after aligning to ``align`` bytes."""
         self.align(align)
-        self._put(struct.pack("<" + fmt, *values))
+        self.buffer += struct.pack("<" + fmt, *values)
 
     def int32(self, value: int) -> None:
-        self.pack("i", value, align=4)
+        self.align(4)
+        self.buffer += _INT32.pack(value)
 
     def uint32(self, value: int) -> None:
-        self.pack("I", value, align=4)
+        self.align(4)
+        self.buffer += _UINT32.pack(value)
 
     def boolean(self, value: bool) -> None:
-        self._put(b"\x01" if value else b"\x00")
+        self.buffer.append(1 if value else 0)
 
     def float64s(self, *values: float) -> None:
         self.pack(f"{len(values)}d", *values, align=8)
@@ -55,7 +66,7 @@ class CdrWriter:
     def string(self, text: str) -> None:
         data = text.encode()
         self.uint32(len(data) + 1)
-        self._put(data + b"\x00")
+        self.buffer += data + b"\x00"
 
     def rows(self, rows: np.ndarray, dtype: str) -> None:
         """A sequence of structs of one float type: ``"<f8"`` for ``geometry_msgs/Point[]``,
@@ -64,8 +75,8 @@ class CdrWriter:
         self.uint32(len(rows))
         if len(rows):
             self.align(rows.itemsize)
-            self._put(rows.tobytes())
+            self.buffer += rows.tobytes()
 
     def message(self) -> bytes:
         """The serialized message: encapsulation header and body."""
-        return ENCAPSULATION + b"".join(self.parts)
+        return ENCAPSULATION + bytes(self.buffer)

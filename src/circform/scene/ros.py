@@ -17,6 +17,7 @@ mcap-ros2-support takes about 20 ms per MarkerArray, too slow beside a running f
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any
 
@@ -104,16 +105,25 @@ class Marker:
         w.rows(self.points if self.action == ADD and self.points is not None else empty, "<f8")
         colors = self.colors if self.colors is not None and self.action == ADD else np.zeros((0, 4))
         w.rows(colors, "<f4")
-        w.string("")  # texture_resource
-        _header(w, 0, "")  # texture: sensor_msgs/CompressedImage, empty
-        w.string("")
-        w.uint32(0)
-        w.rows(np.zeros((0, 2)), "<f4")  # uv_coordinates
-        w.string(self.text)
-        w.string("")  # mesh_resource
-        w.string("")  # mesh_file: filename, data
-        w.uint32(0)
-        w.boolean(False)  # mesh_use_embedded_materials
+        w.raw(_marker_tail(self.text), align=4)  # 4-aligned: after a uint32 or float32 rows
+
+
+@functools.lru_cache(maxsize=256)
+def _marker_tail(text: str) -> bytes:
+    """The fields of a Marker after ``colors`` (all empty but ``text``), from a 4-aligned offset:
+    only 4-byte items and strings, so the bytes do not depend on where the marker sits."""
+    w = CdrWriter()
+    w.string("")  # texture_resource
+    _header(w, 0, "")  # texture: sensor_msgs/CompressedImage, empty
+    w.string("")
+    w.uint32(0)
+    w.rows(np.zeros((0, 2)), "<f4")  # uv_coordinates
+    w.string(text)
+    w.string("")  # mesh_resource
+    w.string("")  # mesh_file: filename, data
+    w.uint32(0)
+    w.boolean(False)  # mesh_use_embedded_materials
+    return bytes(w.buffer)
 
 
 def _xyz(xy: np.ndarray, z: float) -> np.ndarray:
