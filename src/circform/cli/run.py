@@ -93,8 +93,10 @@ def handle(args: argparse.Namespace) -> int:
         if args.animate is not None:
             from circform.viz.animation import animate
 
-            animate(traj, args.animate, progress=not args.quiet and sys.stderr.isatty())
+            video = animate(traj, args.animate, progress=not args.quiet and sys.stderr.isatty())
         print_summary_line(args, summary)
+        if args.animate is not None:
+            print(f"animation: {video.path} ({video.frames} frames, {video.duration_s:.1f} s)")
         write_scene_outputs(args, traj, live)
     return 0 if traj.status == "ok" else 1
 
