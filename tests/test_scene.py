@@ -243,3 +243,30 @@ def test_cli_run_needs_out_or_a_scene(capsys):
 def test_cli_mcap_into_a_folder_is_rejected(tmp_path, capsys):
     assert main(["run", str(PAPER / "fig6.toml"), "--mcap", str(tmp_path)]) == 2
     assert "expected a file path, not a folder" in capsys.readouterr().err
+
+
+def test_mcap_visible_edges_are_what_the_run_recorded(tmp_path):
+    """Limited sensing with dropouts: the scene's visible edges are the recorded visibility
+    (Trajectory.visibility), sample by sample, dropouts included."""
+    cfg = RunConfig.from_toml(PAPER / "fig8.toml").with_overrides(
+        {
+            "sim.t_final": 3.0,
+            "sensing.kind": "bearing",
+            "sensing.fov_deg": 180.0,
+            "sensing.dropout": 0.3,
+        }
+    )
+    traj = run_config(cfg)
+    seen, table = traj.visibility(0)
+    assert seen is not None and 0 < seen.mean() < 1
+    topics = read_topics(write_mcap(traj, tmp_path / "seen.mcap"))
+    x = traj.x[0]
+    for k, (_, _, update) in enumerate(topics["/scene"]):
+        lines = next(e for e in update.entities if e.id == "edges").lines
+        rows, cols = np.nonzero(seen[k])
+        pairs = np.stack([rows, table[rows, cols]], axis=-1)
+        if not len(pairs):
+            assert len(lines) == 1
+            continue
+        points = np.array([(p.x, p.y) for p in lines[1].points]).reshape(-1, 2, 2)
+        np.testing.assert_allclose(points, x[k][pairs][..., :2], atol=1e-12)

@@ -80,8 +80,8 @@ class SceneFrame:
     edges: np.ndarray
     """``(E, 2)`` undirected graph edges ``(i, j)``, ``i < j`` (empty when not drawn)."""
     visible: np.ndarray | None
-    """``(V, 2)`` directed pairs ``(i, j)``: ``i`` sees ``j`` (field of view and range from the
-    true poses); None when sensing sees every neighbour."""
+    """``(V, 2)`` directed pairs ``(i, j)``: ``i`` sees ``j`` (as recorded by the run, else the
+    field of view and range from the true poses); None when sensing sees every neighbour."""
     centers: np.ndarray
     """``(N, 2)`` circle centres ``c_i = r_i + (v/omega0) v_i_perp`` (Fig. 1)."""
     design_center: np.ndarray
@@ -187,8 +187,14 @@ class SceneBuilder:
         for trail in self._trails:
             trail.clear()
 
-    def step(self, t: float, x: np.ndarray) -> SceneFrame:
-        """The frame at simulated time ``t`` (s) of the state ``x`` ``(N, 3)``; extends trails."""
+    def step(self, t: float, x: np.ndarray, *, seen: np.ndarray | None = None) -> SceneFrame:
+        """The frame at simulated time ``t`` (s) of the state ``x`` ``(N, 3)``; extends trails.
+
+        ``seen``: ``(N, K)`` bool over the graph's neighbour slots, what each robot saw at this
+        sample as the run recorded it (:meth:`~circform.trajectory.Trajectory.visibility`);
+        without it, a limited sensor's visible edges come from the geometry
+        (:meth:`visible_pairs`).
+        """
         x = np.asarray(x, dtype=float)
         if x.shape != (self.n, 3):
             raise StateError(f"scene state: shape {x.shape}; expected ({self.n}, 3)")
@@ -213,7 +219,7 @@ class SceneBuilder:
             poses=x.copy(),
             trails=tuple(trails),
             edges=self.edges,
-            visible=self.visible_pairs(x) if self.limited else None,
+            visible=self._visible(x, seen),
             centers=centers,
             design_center=centers.mean(axis=0),
             design_radius=self.radius,
@@ -228,6 +234,16 @@ class SceneBuilder:
             "center_spread_m": float(center_spread(x, self.v, self.omega0)),
             "potential_energy": float(potential_energy(x, self.graph, self.d0)),
         }
+
+    def _visible(self, x: np.ndarray, seen: np.ndarray | None) -> np.ndarray | None:
+        if seen is None:
+            return self.visible_pairs(x) if self.limited else None
+        table = self.graph.neighbor_table()
+        seen = np.asarray(seen, dtype=bool)
+        if seen.shape != table.shape:
+            raise StateError(f"scene: seen has shape {seen.shape}; expected {table.shape}")
+        rows, cols = np.nonzero(seen & (table >= 0))
+        return np.stack([rows, table[rows, cols]], axis=-1).astype(int)
 
     def visible_pairs(self, x: np.ndarray) -> np.ndarray:
         """``(V, 2)`` directed pairs ``(i, j)`` of neighbours ``i`` sees from the true poses.
@@ -262,16 +278,23 @@ def trajectory_frames(
     every: int = 1,
     style: SceneStyle | None = None,
 ) -> Iterator[SceneFrame]:
-    """The frames of trial ``trial`` of a recorded run, every ``every``-th sample (and the last)."""
+    """The frames of trial ``trial`` of a recorded run, every ``every``-th sample (and the last).
+
+    Where the run recorded what each robot saw (limited sensing), the visible edges are those.
+    """
     check_trial(traj, trial)
     if isinstance(every, bool) or not isinstance(every, int) or every < 1:
         raise ConfigError("every", every, "must be an integer >= 1")
     builder = SceneBuilder.from_description(traj.config, style=style)
+    recorded = getattr(traj, "visibility", None)
+    seen, _ = recorded(trial) if recorded is not None else (None, None)
     samples = list(range(0, len(traj.t), every))
     if samples and samples[-1] != len(traj.t) - 1:
         samples.append(len(traj.t) - 1)
     for k in samples:
-        yield builder.step(float(traj.t[k]), traj.x[trial, k])
+        yield builder.step(
+            float(traj.t[k]), traj.x[trial, k], seen=None if seen is None else seen[k]
+        )
 
 
 def check_trial(traj: Any, trial: int) -> int:
