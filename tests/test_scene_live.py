@@ -151,7 +151,8 @@ def test_cli_live_streams_the_scene_and_stops(tmp_path):
     assert port_closed(port)
 
 
-def test_cli_live_ends_on_sigterm_while_waiting(tmp_path):
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_cli_live_ends_on_a_signal_while_waiting(tmp_path, signum):
     cmd = [
         sys.executable, "-m", "circform.cli.main", "run", str(PAPER / "fig6.toml"),
         "--no-plots", "--quiet", "--set", "sim.t_final=2.0",
@@ -161,7 +162,7 @@ def test_cli_live_ends_on_sigterm_while_waiting(tmp_path):
     try:
         port = int(read_url(proc).rsplit(":", 1)[1])
         children = psutil.Process(proc.pid).children(recursive=True)
-        proc.send_signal(signal.SIGTERM)
+        proc.send_signal(signum)
         _, stderr = proc.communicate(timeout=30)
     finally:
         if proc.poll() is None:

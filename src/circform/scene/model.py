@@ -238,10 +238,15 @@ class SceneBuilder:
     def _visible(self, x: np.ndarray, seen: np.ndarray | None) -> np.ndarray | None:
         if seen is None:
             return self.visible_pairs(x) if self.limited else None
-        table = self.graph.neighbor_table()
         seen = np.asarray(seen, dtype=bool)
-        if seen.shape != table.shape:
-            raise StateError(f"scene: seen has shape {seen.shape}; expected {table.shape}")
+        if seen.shape != self.graph.neighbor_table().shape:
+            expected = self.graph.neighbor_table().shape
+            raise StateError(f"scene: seen has shape {seen.shape}; expected {expected}")
+        return self._pairs(seen)
+
+    def _pairs(self, seen: np.ndarray) -> np.ndarray:
+        """``(V, 2)`` pairs ``(i, j)`` of the neighbour slots set in ``seen`` ``(N, K)``."""
+        table = self.graph.neighbor_table()
         rows, cols = np.nonzero(seen & (table >= 0))
         return np.stack([rows, table[rows, cols]], axis=-1).astype(int)
 
@@ -267,8 +272,7 @@ class SceneBuilder:
             fov_deg=self.fov_deg,
             max_range_m=self.max_range_m,
         )
-        rows, cols = np.nonzero(seen)
-        return np.stack([rows, table[rows, cols]], axis=-1).astype(int)
+        return self._pairs(seen)
 
 
 def trajectory_frames(
