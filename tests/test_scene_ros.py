@@ -124,31 +124,35 @@ def test_scene_builder_for_a_config_reads_its_law_and_graph():
     assert len(builder.edges) == 10 and not builder.limited
 
 
-def test_recorder_scene_steps_on_simulated_and_wall_time():
-    """Simulated time: a frame once every robot reported the step; real robots: the latest poses
-    at most every 0.1 s of the recorder's clock."""
-    from circform.ros.recorder import RunRecord, attach_scene, write_scene_step
+def test_recorder_writes_the_scene_of_every_complete_step():
+    """Simulated time: a frame per step every robot reported; real robots: per snapshot."""
+    from circform.ros.recorder import RunRecord, attach_scene, write_recorded_scene
 
     graph = make_graph("complete", 2)
     x = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 1.0]])
 
-    def run(by_stamp: bool, events: list[tuple[int, int, int]]) -> list[int]:
+    def frames(record: RunRecord) -> list[int]:
         buf = io.BytesIO()
         writer = Writer(buf)
         writer.start(profile="ros2", library="test")
         scene = attach_scene(writer, SceneBuilder(graph, v=0.2, omega0=0.2, d0=1.0))
-        record = RunRecord(2, by_stamp=by_stamp)
-        for robot, stamp, now in events:
-            record.add_odom(robot, stamp, x[robot], 0.2, 0.0)
-            write_scene_step(scene, record, stamp, now)
+        written = write_recorded_scene(scene, record)
         writer.finish()
         reader = make_reader(io.BytesIO(buf.getvalue()))
-        return [m.log_time for _, c, m in reader.iter_messages() if c.topic == "/tf"]
+        stamps = [m.log_time for _, c, m in reader.iter_messages() if c.topic == "/tf"]
+        assert written == len(stamps)
+        return stamps
 
-    # robot 0 then robot 1 of each step: the frame comes with the second message
-    steps = [(0, 0, 5), (1, 0, 6), (0, 100, 7), (1, 100, 8), (0, 200, 9)]
-    assert run(True, steps) == [0, 100]
-    ms = 1_000_000
-    real = [(0, 0, 0), (1, 0, 10 * ms), (0, 0, 50 * ms), (1, 0, 120 * ms), (0, 0, 200 * ms)]
-    assert run(False, real) == [10 * ms, 120 * ms]
+    sim = RunRecord(2, by_stamp=True)
+    for robot, stamp in [(0, 0), (1, 0), (1, 200), (0, 100), (1, 100), (0, 300)]:
+        sim.add_odom(robot, stamp, x[robot] + stamp * 1e-9, 0.2, 0.0)
+    assert frames(sim) == [0, 100]  # 200 and 300 miss a robot
+    real = RunRecord(2, by_stamp=False)
+    real.add_odom(0, 0, x[0], 0.2, 0.0)
+    real.snapshot(10)  # robot 1 not heard yet: no step
+    real.add_odom(1, 0, x[1], 0.2, 0.0)
+    real.snapshot(20)
+    real.snapshot(35)
+    assert frames(real) == [20, 35]
+    assert write_recorded_scene(None, sim) == 0
     assert attach_scene(None, None) is None

@@ -122,8 +122,10 @@ def make_recorder(
     Without ``use_sim_time`` (real robots) the steps are snapshots of the latest odometry of every
     robot, taken by the caller with ``record.snapshot(t_ns)``.
 
-    ``scene``: a :class:`~circform.scene.SceneBuilder`; the recorder then also writes the scene
-    (``/scene``, ``/tf``, ``/metrics/*``, see :mod:`circform.scene.ros`) of every complete step.
+    ``scene``: a :class:`~circform.scene.SceneBuilder`; on ``close()`` the recorder then also
+    writes the scene (``/scene``, ``/tf``, ``/metrics/*``, see :mod:`circform.scene.ros`) of every
+    complete step, stamped with the step's time: after the run, so that drawing costs the
+    recorder nothing while it keeps up with the fleet.
 
     Returns ``(node, record)``; call ``node.close()`` to finish the MCAP file.
     """
@@ -190,8 +192,6 @@ def make_recorder(
             stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             xyt = pose_xyt(msg.pose.pose)
             self.record.add_odom(i, stamp, xyt, msg.twist.twist.angular.z, time.monotonic())
-            if self.scene is not None:
-                write_scene_step(self.scene, self.record, stamp, self.get_clock().now().nanoseconds)
 
         def on_cmd(self, i: int, msg: Any) -> None:
             self.record.add_cmd(i, time.monotonic())
@@ -212,6 +212,7 @@ def make_recorder(
         def close(self) -> None:
             if self.file.closed:
                 return
+            write_recorded_scene(self.scene, self.record)
             self.writer.finish()
             self.file.close()
 
@@ -228,12 +229,12 @@ def attach_scene(writer: Any, scene: Any) -> Any:
     return RosSceneWriter(writer, scene)
 
 
-def write_scene_step(scene: Any, record: RunRecord, stamp_ns: int, now_ns: int) -> None:
-    """After an odometry message: the scene of its step once every robot reported it (simulated
-    time), or of the latest poses at most ten times a second (real robots, at ``now_ns``)."""
-    if record.by_stamp:
-        state = record.states.get(stamp_ns)
-        if state is not None:
-            scene.write(stamp_ns, state)
-    elif record.latest is not None:
-        scene.write_limited(now_ns, record.latest)
+def write_recorded_scene(scene: Any, record: RunRecord) -> int:
+    """The scene of every complete step of ``record`` in time order (simulated steps, or the
+    snapshots of real robots); returns how many frames were written (0 without a scene)."""
+    if scene is None:
+        return 0
+    t, x, _, _ = record.samples()
+    for stamp, state in zip(np.rint(t * 1e9).astype(np.int64), x, strict=True):
+        scene.write(int(stamp), state)
+    return scene.frames

@@ -215,18 +215,16 @@ def encode_float64(value: float) -> bytes:
 
 
 class RosSceneWriter:
-    """Writes the scene of every complete step into an open ``mcap.writer.Writer`` (ros2 profile).
+    """Writes scene frames into an open ``mcap.writer.Writer`` (ros2 profile).
 
     Args:
         writer: the recorder's MCAP writer (started).
         builder: frames from states.
-        min_period_s: real robots only: at most one frame per this many seconds.
     """
 
-    def __init__(self, writer: Any, builder: SceneBuilder, *, min_period_s: float = 0.1) -> None:
+    def __init__(self, writer: Any, builder: SceneBuilder) -> None:
         self.writer = writer
         self.builder = builder
-        self.min_period_ns = int(min_period_s * 1e9)
         schemas = {
             name: writer.register_schema(name, "ros2msg", text.encode())
             for name, text in definitions().items()
@@ -249,20 +247,11 @@ class RosSceneWriter:
 
         Skipped: a state with a missing robot (NaN) or a stamp not after the last one written.
         """
-        return self._write(stamp_ns, x, rate_limited=False)
-
-    def write_limited(self, stamp_ns: int, x: np.ndarray) -> bool:
-        """:meth:`write`, at most one frame per ``min_period_s`` (real robots' snapshots)."""
-        return self._write(stamp_ns, x, rate_limited=True)
-
-    def _write(self, stamp_ns: int, x: np.ndarray, *, rate_limited: bool) -> bool:
         x = np.asarray(x, dtype=float)
         if not np.all(np.isfinite(x)):
             return False
-        if self.last_ns is not None:
-            gap = stamp_ns - self.last_ns
-            if gap <= 0 or (rate_limited and gap < self.min_period_ns):
-                return False
+        if self.last_ns is not None and stamp_ns <= self.last_ns:
+            return False
         frame = self.builder.step(stamp_ns * 1e-9, x)
         self._add(TF_TOPIC, encode_transforms(frame), stamp_ns)
         self._add(SCENE_TOPIC, encode_markers(frame), stamp_ns)
