@@ -7,6 +7,7 @@ import sys
 import tomllib
 from pathlib import Path
 
+from circform.budget import check_config
 from circform.cli.main import CLIError
 from circform.cli.scene_options import (
     add_scene_arguments,
@@ -15,7 +16,8 @@ from circform.cli.scene_options import (
     write_scene_outputs,
 )
 from circform.config import RunConfig, run_config
-from circform.io import write_run_outputs
+from circform.io import run_output_names, write_run_outputs
+from circform.outputs import output_dir
 
 
 def parse_override(text: str) -> tuple[str, object]:
@@ -79,16 +81,21 @@ def handle(args: argparse.Namespace) -> int:
     if args.out is None and args.mcap is None and not args.live and args.animate is None:
         raise CLIError("run: --out DIR is required (unless --mcap, --live or --animate is given)")
     cfg = config_from_args(args)
+    check_config(cfg.data)  # refuse what cannot finish, before anything is allocated
     check_scene_arguments(args, cfg)
     if args.animate is not None:
         from circform.viz.animation import check_output
 
         check_output(args.animate)  # before simulating
+    plots = not args.no_plots
     with live_server(args) as live:
-        traj = run_config(cfg, progress=not args.quiet and sys.stderr.isatty())
         if args.out is not None:
-            summary = write_run_outputs(traj, args.out, plots=not args.no_plots)
+            # the folder is checked before anything is computed, filled all at once after
+            with output_dir(args.out, names=run_output_names(plots=plots)) as out:
+                traj = run_config(cfg, progress=not args.quiet and sys.stderr.isatty())
+                summary = write_run_outputs(traj, out, plots=plots)
         else:
+            traj = run_config(cfg, progress=not args.quiet and sys.stderr.isatty())
             summary = traj.summary()
         if args.animate is not None:
             from circform.viz.animation import animate

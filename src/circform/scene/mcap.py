@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from circform.outputs import atomic_path
 from circform.scene.encode import SceneChannels, sdk
 from circform.scene.model import SceneStyle, check_trial, trajectory_frames
 
@@ -29,7 +30,7 @@ def write_mcap(
     trial = check_trial(traj, trial)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = atomic_path(path)
     context = foxglove.Context()
     writer = foxglove.open_mcap(tmp, allow_overwrite=True, context=context)
     try:
@@ -45,7 +46,10 @@ def write_mcap(
             },
         )
         channels.close()
-    finally:
+    except BaseException:
         writer.close()
+        tmp.unlink(missing_ok=True)
+        raise
+    writer.close()
     tmp.replace(path)
     return path
