@@ -29,7 +29,7 @@ FIG8 = ROOT / "examples" / "paper" / "fig8.toml"
 def launched(tmp_path_factory):
     """Fig. 8 for 3 s of simulated time through the ROS nodes."""
     out = tmp_path_factory.mktemp("scene_ros")
-    env = isolated_env(out / "roslog")
+    env, claim = isolated_env(out / "roslog")
     ros = start_launch(
         env,
         *(str(FIG8), "--out", str(out / "ros"), "--set", "sim.t_final=3.0"),
@@ -39,6 +39,7 @@ def launched(tmp_path_factory):
         _, stderr = ros.communicate(timeout=180)
     finally:
         kill_tree(ros)
+        claim.release()
     assert ros.returncode == 0, stderr
     return Trajectory.load(out / "ros" / "trajectory.npz"), read_mcap(
         out / "ros" / "recording.mcap"
