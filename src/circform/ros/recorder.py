@@ -144,11 +144,18 @@ class RunRecord:
         return t, x, np.nan_to_num(omega), vis
 
 
-def make_recorder(robots: list[str], path: Path, *, use_sim_time: bool, context: Any = None):
+def make_recorder(
+    robots: list[str], path: Path, *, use_sim_time: bool, context: Any = None, scene: Any = None
+):
     """A node recording ``/clock`` and every robot's topics to ``path`` (after ``rclpy.init``).
 
     Without ``use_sim_time`` (real robots) the steps are snapshots of the latest odometry of every
     robot, taken by the caller with ``record.snapshot(t_ns)``.
+
+    ``scene``: a :class:`~circform.scene.SceneBuilder`; on ``close()`` the recorder then also
+    writes the scene (``/scene``, ``/tf``, ``/metrics/*``, see :mod:`circform.scene.ros`) of every
+    complete step, stamped with the step's time: after the run, so that drawing costs the
+    recorder nothing while it keeps up with the fleet.
 
     Returns ``(node, record)``; call ``node.close()`` to finish the MCAP file.
     """
@@ -173,6 +180,7 @@ def make_recorder(robots: list[str], path: Path, *, use_sim_time: bool, context:
             self.file = open(path, "wb")
             self.writer = Writer(self.file, chunk_size=RECORDING_CHUNK_BYTES)
             self.writer.start(profile="ros2", library="circform")
+            self.scene = attach_scene(self.writer, scene)
             self.schemas: dict[str, int] = {}
             self.ready_pub = self.create_publisher(Empty, READY_TOPIC, QoSProfile(depth=10))
             qos = QoSProfile(depth=RECORDER_DEPTH)
@@ -249,8 +257,29 @@ def make_recorder(robots: list[str], path: Path, *, use_sim_time: bool, context:
         def close(self) -> None:
             if self.file.closed:
                 return
+            write_recorded_scene(self.scene, self.record)
             self.writer.finish()
             self.file.close()
 
     node = Recorder()
     return node, node.record
+
+
+def attach_scene(writer: Any, scene: Any) -> Any:
+    """A :class:`~circform.scene.ros.RosSceneWriter` on the recorder's MCAP writer (or None)."""
+    if scene is None:
+        return None
+    from circform.scene.ros import RosSceneWriter
+
+    return RosSceneWriter(writer, scene)
+
+
+def write_recorded_scene(scene: Any, record: RunRecord) -> int:
+    """The scene of every complete step of ``record`` in time order (simulated steps, or the
+    snapshots of real robots); returns how many frames were written (0 without a scene)."""
+    if scene is None:
+        return 0
+    t, x, _, _ = record.samples()
+    for stamp, state in zip(np.rint(t * 1e9).astype(np.int64), x, strict=True):
+        scene.write(int(stamp), state)
+    return scene.frames
