@@ -26,7 +26,7 @@ import numpy as np
 
 from circform.analysis.metrics import circle_centers
 from circform.errors import ConfigError
-from circform.viz.encoding import FrameWriter, check_output
+from circform.viz.encoding import MIME, FrameWriter, check_output
 from circform.viz.figures import robot_triangle
 from circform.viz.run_view import RunView, robot_colors, view_of
 from circform.viz.sprites import Clock, paste, text_sprite
@@ -35,6 +35,8 @@ MAX_TRAIL_POINTS = 160
 """Trails are thinned to at most this many points per robot (a trail of 20 s at 100 Hz would be
 2000 segments per robot per frame)."""
 MAX_SIDE_PX = 3840
+INLINE_MAX_BYTES = 20_000_000
+"""Largest video a notebook embeds inline (larger ones are shown as a link)."""
 TRAIL_SHADES = 10
 """A trail fades in this many steps of opacity."""
 
@@ -50,6 +52,19 @@ class AnimationResult:
     sim_start_s: float
     sim_end_s: float
     wall_time_s: float
+
+    def _repr_html_(self) -> str:
+        """In Jupyter the result plays inline (embedded up to :data:`INLINE_MAX_BYTES`)."""
+        import base64
+        import html
+
+        mime = MIME[self.path.suffix.lower()]
+        if not self.path.is_file() or self.path.stat().st_size > INLINE_MAX_BYTES:
+            return f"<a href={html.escape(str(self.path))!r}>{html.escape(str(self.path))}</a>"
+        uri = f"data:{mime};base64,{base64.b64encode(self.path.read_bytes()).decode('ascii')}"
+        if mime.startswith("image/"):
+            return f'<img src="{uri}">'
+        return f'<video src="{uri}" controls loop muted playsinline></video>'
 
 
 def frame_times(
@@ -198,6 +213,9 @@ class FrameRenderer:
                 color="tab:green", fontsize=fs * 0.85,
             )  # fmt: skip
         self._p, self._spread = np.maximum(p, 1e-12), np.maximum(spread, 1e-12)
+        # the growing curves: at most about two points per pixel column of their axes
+        columns = max(50, int(2 * side_w * self.width))
+        self._curve_idx = np.unique(np.linspace(0, len(view.t) - 1, columns).round().astype(int))
 
         # moving artists, drawn by hand each frame
         lw = max(0.6, 1.3 * scale)
@@ -298,8 +316,11 @@ class FrameRenderer:
         self.design.set_center(mean)
         self.mean.set_data([mean[0]], [mean[1]])
         k = int(np.searchsorted(view.t, when, side="right"))
-        self.p_line.set_data(view.t[:k], self._p[:k])
-        self.s_line.set_data(view.t[:k], self._spread[:k])
+        idx = self._curve_idx[self._curve_idx < k]
+        if k > 0 and (len(idx) == 0 or idx[-1] != k - 1):
+            idx = np.append(idx, k - 1)  # the curve reaches the current sample
+        self.p_line.set_data(view.t[idx], self._p[idx])
+        self.s_line.set_data(view.t[idx], self._spread[idx])
         self.p_dot.set_xdata([when, when])
         self.s_dot.set_xdata([when, when])
         for artist in (self.edges, self.trails, self.design, self.centres, self.mean,
