@@ -9,6 +9,12 @@ from pathlib import Path
 
 from circform.budget import check_config
 from circform.cli.main import CLIError
+from circform.cli.scene_options import (
+    add_scene_arguments,
+    check_scene_arguments,
+    live_server,
+    write_scene_outputs,
+)
 from circform.config import RunConfig, run_config
 from circform.io import run_output_names, write_run_outputs
 from circform.outputs import output_dir
@@ -26,10 +32,10 @@ def parse_override(text: str) -> tuple[str, object]:
     return key.strip(), value
 
 
-def add_config_arguments(p: argparse.ArgumentParser) -> None:
+def add_config_arguments(p: argparse.ArgumentParser, *, out_required: bool = True) -> None:
     """The arguments every command that runs a config takes: CONFIG, --out DIR, --set F=V."""
     p.add_argument("config", type=Path, help="run config (TOML)")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    p.add_argument("--out", type=Path, required=out_required, metavar="DIR", help="output folder")
     p.add_argument(
         "--set",
         action="append",
@@ -57,7 +63,7 @@ def register(sub: argparse._SubParsersAction) -> None:
             "energy.png)."
         ),
     )
-    add_config_arguments(p)
+    add_config_arguments(p, out_required=False)
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument(
@@ -67,25 +73,42 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="FILE",
         help="also render the run as a video (.mp4, .webm or .gif; see `circform animate`)",
     )
+    add_scene_arguments(p)
     p.set_defaults(func=handle)
 
 
 def handle(args: argparse.Namespace) -> int:
+    if args.out is None and args.mcap is None and not args.live and args.animate is None:
+        raise CLIError("run: --out DIR is required (unless --mcap, --live or --animate is given)")
     cfg = config_from_args(args)
     check_config(cfg.data)  # refuse what cannot finish, before anything is allocated
+    check_scene_arguments(args, cfg)
     if args.animate is not None:
         from circform.viz.animation import check_output
 
         check_output(args.animate)  # before simulating
     plots = not args.no_plots
-    # the folder is checked before anything is computed, filled all at once after
-    with output_dir(args.out, names=run_output_names(plots=plots)) as out:
-        traj = run_config(cfg, progress=not args.quiet and sys.stderr.isatty())
-        summary = write_run_outputs(traj, out, plots=plots)
-    if args.animate is not None:
-        from circform.viz.animation import animate
+    with live_server(args) as live:
+        if args.out is not None:
+            # the folder is checked before anything is computed, filled all at once after
+            with output_dir(args.out, names=run_output_names(plots=plots)) as out:
+                traj = run_config(cfg, progress=not args.quiet and sys.stderr.isatty())
+                summary = write_run_outputs(traj, out, plots=plots)
+        else:
+            traj = run_config(cfg, progress=not args.quiet and sys.stderr.isatty())
+            summary = traj.summary()
+        if args.animate is not None:
+            from circform.viz.animation import animate
 
-        video = animate(traj, args.animate, progress=not args.quiet and sys.stderr.isatty())
+            video = animate(traj, args.animate, progress=not args.quiet and sys.stderr.isatty())
+        print_summary_line(args, summary)
+        if args.animate is not None:
+            print(f"animation: {video.path} ({video.frames} frames, {video.duration_s:.1f} s)")
+        write_scene_outputs(args, traj, live)
+    return 0 if traj.status == "ok" else 1
+
+
+def print_summary_line(args: argparse.Namespace, summary: dict) -> None:
     t_conv = summary["convergence_time_s"]
     print(
         f"{args.config}: converged={summary['converged']} "
@@ -93,8 +116,5 @@ def handle(args: argparse.Namespace) -> int:
         f"|p|={summary['final_order_parameter']:.2e} "
         f"spread={summary['final_center_spread_m']:.3f} m "
         f"min_dist={summary['min_pairwise_distance_m']:.3f} m "
-        f"polygon={summary['final_polygon_d']} -> {args.out}"
+        f"polygon={summary['final_polygon_d']} -> {args.out or args.mcap or args.animate or 'live'}"
     )
-    if args.animate is not None:
-        print(f"animation: {video.path} ({video.frames} frames, {video.duration_s:.1f} s)")
-    return 0 if traj.status == "ok" else 1
