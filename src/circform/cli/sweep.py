@@ -1,11 +1,13 @@
-"""`circform sweep SWEEP.toml --out DIR`: many seeded runs over config fields, as a Parquet table.
+"""`circform sweep SWEEP.toml [--out DIR]`: many seeded runs over config fields, as a Parquet table.
 
 Runs every trial of the sweep (grid and/or random axes over dotted config fields; see
 ``circform.sweep.spec``) on this machine's cores, or on Dask with ``--dask ADDRESS`` (an existing
 scheduler) or ``--dask local`` (a LocalCluster of worker processes). Writes ``DIR/parts/`` as
 chunks finish, then ``DIR/trials.parquet`` (one row per trial), ``DIR/summary.json`` and
-``DIR/plots/``. Run the same command again after an interruption: finished trials are skipped and
-the final table is the same as an uninterrupted run's. Needs the extra ``circform[sweep]``.
+``DIR/plots/``; ``DIR`` defaults to ``out/<file stem>`` under the current directory (``circform
+sweep examples/sweeps/ring_roa_small.toml`` writes ``out/ring_roa_small/``). Run the same command
+again after an interruption: finished trials are skipped and the final table is the same as an
+uninterrupted run's. Needs the extra ``circform[sweep]``.
 """
 
 from __future__ import annotations
@@ -24,7 +26,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("spec", type=Path, help="sweep file (TOML)")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="results folder")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="results folder (default: out/<stem of SPEC>, e.g. out/ring_roa_small)",
+    )
     p.add_argument(
         "--dask",
         default=None,
@@ -44,9 +52,10 @@ def handle(args: argparse.Namespace) -> int:
 
     _pyarrow()  # a missing extra is a user error before anything runs
     spec = load_sweep(args.spec)
+    out = args.out if args.out is not None else Path("out") / args.spec.stem
     result = run_sweep(
         spec,
-        args.out,
+        out,
         dask=args.dask,
         workers=args.workers,
         progress=not args.quiet and sys.stderr.isatty(),
