@@ -6,7 +6,8 @@ Times, in the same run:
 - the naive reference: one trial at a time (``B = 1``) in a plain loop, on ``--naive`` trials of
   every N (a full naive run would take hours); its total is extrapolated per N.
 Checks that the naive rows equal the sweep's rows for the same trials, prints trials/s of both and
-the ratio, and the load average (the machine is shared).
+the ratio, and the load averages before and after each part (the machine may be shared). The
+study is one run of minutes, not repeated: quote it with its load.
 
     python bench/roa_study.py            # the full study (about 10-20 min on 2 free cores)
     python bench/roa_study.py --quick    # N = 3..6, 100 trials each
@@ -15,21 +16,18 @@ the ratio, and the load average (the machine is shared).
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from timing import load  # noqa: E402
+
 from circform.analysis.roa import ROA_BASE, default_horizon, roa_config, run_trials, trial_seed
 from circform.sweep import read_table, run_sweep, sweep_from_dict
 
 CHECK_FIELDS = ("outcome", "polygon_d", "convergence_time_s", "min_neighbor_distance_m")
-
-
-def load() -> str:
-    one, five, fifteen = os.getloadavg()
-    return f"load average {one:.2f} {five:.2f} {fifteen:.2f} on {os.cpu_count()} cores"
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -249,7 +249,17 @@ def seven_robots_converge(cmd: DocCommand, cwd: Path) -> None:
     assert summary["final_polygon_d"] in (3, 4), summary
 
 
-EXTRA_CHECKS = {r"examples/paper/fig9\.toml .*--set robots\.n=7": seven_robots_converge}
+def sweep_writes_its_default_folder(cmd: DocCommand, cwd: Path) -> None:
+    """Without ``--out`` a sweep writes ``out/<file stem>/`` (as ``circform paper`` out/paper)."""
+    if "--out" not in cmd.text:
+        stem = Path(shlex.split(cmd.text, comments=True)[2]).stem
+        assert (cwd / "out" / stem / "trials.parquet").is_file()
+
+
+EXTRA_CHECKS = {
+    r"examples/paper/fig9\.toml .*--set robots\.n=7": seven_robots_converge,
+    r"^circform sweep ": sweep_writes_its_default_folder,
+}
 """Checks beyond "exit 0" of particular commands (regex on the command -> check)."""
 
 

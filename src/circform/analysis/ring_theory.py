@@ -14,8 +14,14 @@ robots sit on one circle with relative phase ``phi0 = 2 pi d / N`` between ring 
    splay is locally stable. The paper's ``J`` is the phase model's, not this one.
 3. **The bearing law (17) on real unicycles** (positions and headings, eq. 15), linearised in a
    frame that co-rotates with the formation. Three modes are neutral by symmetry (rotation: 0;
-   translation of the circle: ``+-i omega0``); its stable set is Theorem 3.5's set, which is also
-   what Monte Carlo runs of (17) select (:mod:`circform.analysis.roa`).
+   translation of the circle: ``+-i omega0``). Its stable set is *smaller* than Theorem 3.5's:
+   only ``d = N/2`` (even ``N``) or ``d = (N +- 1)/2`` (odd ``N``), which are also the only
+   polygons Monte Carlo runs of (17) converge to (:mod:`circform.analysis.roa`). The other
+   polygons of Theorem 3.5's set are unstable (e.g. ``{7/2}``) or marginal, with one neutral
+   pair ``+-i omega0`` more than the symmetries (``{4/1}``, ``{6/2}``, ``{8/3}``, ``{10/4}``).
+   Marginal is not neutral: near them the headings stay locked while the centre spread ``s``
+   shrinks algebraically, ``ds/dt = -c s^3`` (``s ~ t^(-1/2)``), far too slowly to converge
+   within any practical horizon (:mod:`circform.analysis.marginal_decay`).
 """
 
 from __future__ import annotations
