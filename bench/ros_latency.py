@@ -22,11 +22,14 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from timing import Timing, load, measure  # noqa: E402
 
 from circform.config import RunConfig, run_config
 from circform.ros.control import ControllerCore, ControllerSettings
@@ -51,24 +54,29 @@ def config(n: int, t_final: float) -> RunConfig:
     )
 
 
-def law_latency_ms(cfg: RunConfig, repeats: int = 2000) -> float:
-    """Wall time of one controller command computed in-process (the reference), ms."""
+def law_latency_ms(cfg: RunConfig, repeats: int = 2000) -> Timing:
+    """Wall time of ``repeats`` controller commands computed in-process (the reference): 5
+    timed runs after one warm-up; ``median`` etc. are per command, in ms."""
     x = cfg.initial_states()[0]
     n = len(x)
     names = tuple(f"robot{j}" for j in range(1, n))
     core = ControllerCore(ControllerSettings("robot0", names, cfg.make_law(), 0.2))
-    start = time.perf_counter()
-    for k in range(repeats):
-        core.measure(0.1 * (k + 1), x[0], x[1:, :2])
-        core.command(0.1 * (k + 1))
-    return 1e3 * (time.perf_counter() - start) / repeats
+
+    def commands() -> None:
+        for k in range(repeats):
+            core.measure(0.1 * (k + 1), x[0], x[1:, :2])
+            core.command(0.1 * (k + 1))
+
+    t = measure(commands, repeat=5, warmup=1)
+    return Timing(tuple(1e3 * s / repeats for s in t.samples), 1, t.load_before, t.load_after)
 
 
-def sim_step_ms(cfg: RunConfig) -> float:
-    """Wall time per step of `circform run` of the same config (in-process), ms."""
-    start = time.perf_counter()
-    traj = run_config(cfg)
-    return 1e3 * (time.perf_counter() - start) / (len(traj.t) - 1)
+def sim_step_ms(cfg: RunConfig) -> Timing:
+    """Wall time per step of `circform run` of the same config (in-process), ms: 5 timed runs
+    after one warm-up."""
+    steps = int(round(cfg.section("sim")["t_final"] / cfg.section("sim")["dt"]))
+    t = measure(lambda: run_config(cfg), repeat=5, warmup=1)
+    return Timing(tuple(1e3 * s / steps for s in t.samples), 1, t.load_before, t.load_after)
 
 
 def main() -> None:
@@ -78,12 +86,15 @@ def main() -> None:
     sizes = [5] if args.quick else [5, 20]
     t_final = 10.0 if args.quick else 20.0
     os.environ.setdefault("ROS_DOMAIN_ID", str(90 + os.getpid() % 10))
-    print(f"load before: {os.getloadavg()[0]:.2f} (1-min average, 2 cores)")
+    print(f"before: {load()}")
     rows = []
     for n in sizes:
         cfg = config(n, t_final)
-        ref_law = law_latency_ms(cfg)
-        ref_step = sim_step_ms(cfg)
+        law_t, step_t = law_latency_ms(cfg), sim_step_ms(cfg)
+        ref_law, ref_step = law_t.median, step_t.median
+        print(
+            f"  in-process law: {law_t.describe('ms')}; circform run: {step_t.describe('ms/step')}"
+        )
         for mode, rtf in (("realtime", 1.0), ("lockstep", 0.0)):
             with tempfile.TemporaryDirectory() as tmp:
                 opts = LaunchOptions(
@@ -117,7 +128,10 @@ def main() -> None:
         f"{'rate sim':>8} {'rate wall':>9} {'RTF':>5} {'miss':>4} | {'law ref':>8} "
         f"{'lat/ref':>7} | {'run ms/st':>9} {'ros ms/st':>9} {'ratio':>6}"
     )
-    print("\nlatencies in ms (wall), rates in Hz per robot; ref = same computation in-process")
+    print(
+        "\nlatencies in ms (wall), rates in Hz per robot; one ROS run per row (its latencies are "
+        "over all its commands); ref = same computation in-process, median of 5 runs"
+    )
     print(head)
     print("-" * len(head))
     for r in rows:
@@ -127,7 +141,7 @@ def main() -> None:
             f"{rsim:8.2f} {rwall:9.2f} {rtf:5.2f} {miss:>4} | {law:8.3f} {lat / law:7.1f} | "
             f"{step:9.3f} {ros_step:9.2f} {ros_step / step:6.0f}"
         )
-    print(f"load after: {os.getloadavg()[0]:.2f}")
+    print(f"after: {load()}")
 
 
 if __name__ == "__main__":
