@@ -3,11 +3,11 @@
 For N = 4, 6, 8, 10, 12 (polygons {4/1}, {6/2}, {8/3}, {10/4}, {12/5}; law (17), v = omega0 =
 0.2, kappa = 0.1, 10 Hz sampled control, as the RoA study), ``--seeds`` starts near the polygon
 run on the compiled path for ``--t-final`` seconds; the last decade gives the rate law
-``ds/dt = -c s^m`` (:mod:`circform.analysis.marginal_decay`): the pooled exponent ``m``, the
+``ds/dt = -c s^m`` (:mod:`circform.studies.marginal_decay`): the pooled exponent ``m``, the
 constant ``2 c`` of ``s^-2 = s1^-2 + 2 c (t - t1)``, the asymptote ``s ~ K t^(-1/2)`` with
 ``K = (2 c)^(-1/2)``.
 
-Then ``--roa-trials`` seeded trials of the RoA study (:func:`circform.analysis.roa.roa_chunk`,
+Then ``--roa-trials`` seeded trials of the RoA study (:func:`circform.studies.roa.roa_chunk`,
 the same seeds as ``circform analyze roa``) at its horizon 300 + 150 N s: of those not
 converged, how many have their headings locked at a marginal polygon, their centre spread, and
 when the measured law says that spread reaches the study's 0.02 m tolerance.
@@ -31,12 +31,12 @@ sys.path.insert(0, str(HERE))
 
 from timing import load  # noqa: E402
 
-from circform.analysis.marginal_decay import (  # noqa: E402
+from circform.studies.marginal_decay import (  # noqa: E402
     ROA_SPREAD_TOL_M,
     marginal_decay,
     marginal_polygons,
 )
-from circform.analysis.roa import COLLISION_DISTANCE_M, default_horizon, roa_chunk  # noqa: E402
+from circform.studies.roa import COLLISION_DISTANCE_M, default_horizon, roa_chunk  # noqa: E402
 
 DAY_S = 86400.0
 

@@ -24,7 +24,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from timing import load  # noqa: E402
 
-from circform.analysis.roa import ROA_BASE, default_horizon, roa_config, run_trials, trial_seed
+from circform.studies.roa import ROA_BASE, default_horizon, roa_config, run_trials, trial_seed
 from circform.sweep import read_table, run_sweep, sweep_from_dict
 
 CHECK_FIELDS = ("outcome", "polygon_d", "convergence_time_s", "min_neighbor_distance_m")

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from circform.analysis.marginal_decay import marginal_decay, marginal_polygons
 from circform.errors import ConfigError
+from circform.studies.marginal_decay import marginal_decay, marginal_polygons
 
 
 def test_marginal_polygons_of_the_even_rings():

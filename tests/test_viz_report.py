@@ -12,8 +12,8 @@ import pytest
 
 pytest.importorskip("matplotlib")
 
-from circform.analysis.roa import wilson_interval  # noqa: E402
 from circform.cli.main import main  # noqa: E402
+from circform.studies.roa import wilson_interval  # noqa: E402
 from circform.viz.report import write_report  # noqa: E402
 from circform.viz.run_view import robot_colors  # noqa: E402
 from tests import browser_support as browser  # noqa: E402

@@ -9,19 +9,19 @@ robots sit on one circle with relative phase ``phi0 = 2 pi d / N`` between ring 
    ``phi0 in (pi/2, 3 pi/2)``, i.e. ``d in (N/4, 3N/4)``. Computed from the formula *and* by
    central finite differences of :func:`phase_model_rhs`; the two agree to round-off.
 2. **The exact rotating-frame law (3)**, ``theta_i' = u_i`` with ``u`` from
-   :func:`circform.laws.rotating_frame_law` (the ``1/|z_ij|`` weights kept). Its Jacobian is
+   :func:`circform.rotating.rotating_frame_law` (the ``1/|z_ij|`` weights kept). Its Jacobian is
    ``-(kappa/2) |sin(phi0/2)| L_ring``: negative semidefinite for *every* ``d``, so under (3) every
    splay is locally stable. The paper's ``J`` is the phase model's, not this one.
 3. **The bearing law (17) on real unicycles** (positions and headings, eq. 15), linearised in a
    frame that co-rotates with the formation. Three modes are neutral by symmetry (rotation: 0;
    translation of the circle: ``+-i omega0``). Its stable set is *smaller* than Theorem 3.5's:
    only ``d = N/2`` (even ``N``) or ``d = (N +- 1)/2`` (odd ``N``), which are also the only
-   polygons Monte Carlo runs of (17) converge to (:mod:`circform.analysis.roa`). The other
+   polygons Monte Carlo runs of (17) converge to (:mod:`circform.studies.roa`). The other
    polygons of Theorem 3.5's set are unstable (e.g. ``{7/2}``) or marginal, with one neutral
    pair ``+-i omega0`` more than the symmetries (``{4/1}``, ``{6/2}``, ``{8/3}``, ``{10/4}``).
    Marginal is not neutral: near them the headings stay locked while the centre spread ``s``
    shrinks algebraically, ``ds/dt = -c s^3`` (``s ~ t^(-1/2)``), far too slowly to converge
-   within any practical horizon (:mod:`circform.analysis.marginal_decay`).
+   within any practical horizon (:mod:`circform.studies.marginal_decay`).
 """
 
 from __future__ import annotations
@@ -34,7 +34,8 @@ import numpy as np
 
 from circform.errors import ConfigError, require_positive
 from circform.graphs import Graph, ring
-from circform.laws import BearingOnlyLaw, rotating_frame_law
+from circform.laws import BearingOnlyLaw
+from circform.rotating import rotating_frame_rhs
 from circform.sensing import ideal_measurements
 
 FD_STEP = 1e-6
@@ -68,13 +69,6 @@ def phase_model_rhs(theta: np.ndarray, kappa: float, graph: Graph) -> np.ndarray
     theta = np.asarray(theta, dtype=float)
     terms = np.sin(theta[..., :, None] - theta[..., safe])
     return kappa * np.where(slot, terms, 0.0).sum(axis=-1)
-
-
-def exact_law_rhs(theta: np.ndarray, kappa: float, graph: Graph) -> np.ndarray:
-    """Eqs. (2)-(3): ``theta_i' = u_i = -kappa sum_j <v_i, q_ij>`` with ``z_i = e^(i theta_i)``."""
-    theta = np.asarray(theta, dtype=float)
-    z = np.stack([np.cos(theta), np.sin(theta)], axis=-1).reshape(-1, graph.n, 2)
-    return rotating_frame_law(z, kappa, graph).reshape(theta.shape)
 
 
 def bearing_loop_rhs(y: np.ndarray, law: BearingOnlyLaw, graph: Graph, v: float) -> np.ndarray:
@@ -231,7 +225,7 @@ def ring_equilibrium(
     eig_analytic = np.linalg.eigvalsh(j_analytic)
     eig_numeric = np.sort(np.linalg.eigvals(j_numeric).real)
     tol = STABILITY_TOL * kappa
-    j_exact = numerical_jacobian(lambda th: exact_law_rhs(th, kappa, graph), theta0)
+    j_exact = numerical_jacobian(lambda th: rotating_frame_rhs(th, kappa, graph), theta0)
     eig_exact = np.sort(np.linalg.eigvals(j_exact).real)
     verdict = stability_verdict(eig_analytic, 1, tol)
     bearing_eigs: np.ndarray | None = None

@@ -14,7 +14,7 @@ from circform.analysis.metrics import (
     potential_energy,
     ring_polygon,
 )
-from circform.graphs import Graph, make_graph
+from circform.graphs import Graph, graph_from_description
 from circform.laws import balanced_d0
 
 SUMMARY_KEYS = (
@@ -34,13 +34,8 @@ SUMMARY_KEYS = (
 
 
 def graph_of(traj: Any) -> Graph:
-    g = traj.config["graph"]
-    return make_graph(
-        "edges" if g["kind"] == "custom" else g["kind"],
-        g["n"],
-        g.get("edges"),
-        directed=g.get("directed", False),
-    )
+    """The graph a trajectory ran on, rebuilt from its description."""
+    return graph_from_description(traj.config["graph"])
 
 
 def criteria_of(traj: Any) -> ConvergenceCriteria:
@@ -50,9 +45,9 @@ def criteria_of(traj: Any) -> ConvergenceCriteria:
 def energy_d0(traj: Any, graph: Graph) -> float:
     """The ``d0`` for energy plots: the law's, else the config's ``analysis.d0``, else balanced."""
     law = traj.config["law"]
-    if "d0" in law:
+    if law.get("d0") is not None:
         return float(law["d0"])
-    if "d0" in traj.config.get("analysis", {}):
+    if traj.config.get("analysis", {}).get("d0") is not None:  # a config fills in None
         return float(traj.config["analysis"]["d0"])
     return balanced_d0(graph, traj.config["sim"]["v"] / abs(law["omega0"]))
 
@@ -76,10 +71,10 @@ def summarize_all(traj: Any, *, criteria: ConvergenceCriteria | None = None) -> 
     out = []
     for b in range(traj.batch):
         polygon_d = None
-        if graph.kind in ("ring", "directed_ring") and conv["converged"][b]:
+        if graph.is_cycle and conv["converged"][b]:
             polygon_d, _ = ring_polygon(final[b, :, 2])
         rise = None
-        if law["kind"] == "bearing_avoidance":
+        if law.get("d0") is not None:  # a law with a spacing potential (eq. 18)
             rise = energy_rise(potential_energy(traj.x[b], graph, d0), traj.t)
         t_conv = conv["convergence_time_s"][b]
         out.append(

@@ -17,14 +17,17 @@ Safety rules:
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from circform.dynamics import saturate
 from circform.errors import ConfigError, require_finite, require_positive
-from circform.laws import Law, make_law
+from circform.laws import LAWS, Law
+from circform.registry import signature_params
 from circform.sensing import bearings_from_positions
 
 STALE_ROUNDOFF_S = 1e-9
@@ -67,10 +70,7 @@ def make_settings(p: dict) -> ControllerSettings:
         raise ConfigError("neighbors", [], "need at least one neighbour name")
     if robot in neighbors or len(set(neighbors)) != len(neighbors):
         raise ConfigError("neighbors", list(neighbors), "must be distinct and not the robot itself")
-    params = {"omega0": p["omega0"], "kappa": p["kappa"]}
-    if p["law"] == "bearing_avoidance":
-        params.update(kappa_s=p["kappa_s"], d0=p["d0"])
-    law = make_law(p["law"], **params)
+    law = law_from_parameters(p)
     v = require_positive("v", p["v"], allow_zero=True)
     omega_max = _limit("omega_max", p["omega_max"])
     v_max = _limit("v_max", p["v_max"])
@@ -86,6 +86,53 @@ def make_settings(p: dict) -> ControllerSettings:
         control_rate_hz=require_positive("control_rate", p["control_rate"]),
         stale_timeout_s=require_positive("stale_timeout", p["stale_timeout"]),
     )
+
+
+LAW_PARAMETERS = ("omega0", "kappa", "kappa_s", "d0")
+"""Node parameters handed to the law when its constructor takes them."""
+
+
+def law_from_parameters(p: dict) -> Law:
+    """The law of a controller's parameters, validated as a ``[law]`` section is.
+
+    ``law`` names a kind of :data:`circform.laws.LAWS` or a ``"package.module:Class"``. The law
+    gets those of :data:`LAW_PARAMETERS` its constructor takes, and every key of ``law_params``
+    (a JSON object, e.g. ``{"gain": 0.3}``, for a law of your own; it wins over the named
+    parameters). A key the law does not declare is a ConfigError naming ``law.<key>``.
+    """
+    cls = LAWS.resolve(p["law"])
+    extra = law_params_of(p.get("law_params") or "")
+    allowed, _ = signature_params(cls)
+    params = {k: p[k] for k in LAW_PARAMETERS if k in allowed and k in p and k not in extra}
+    return LAWS.build({"kind": p["law"], **params, **extra})
+
+
+def law_params_of(text: str) -> dict[str, Any]:
+    """The ``law_params`` parameter: a JSON object (``"{}"`` or an empty string: none)."""
+    if not text.strip():
+        return {}
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ConfigError("law_params", text, f"expected a JSON object ({exc.msg})") from None
+    if not isinstance(value, dict):
+        raise ConfigError("law_params", text, "expected a JSON object of law parameters")
+    return value
+
+
+def law_node_parameters(law: Law, kind: str) -> dict[str, Any]:
+    """Controller parameters that :func:`law_from_parameters` turns back into ``law``.
+
+    The described parameters of :data:`LAW_PARAMETERS` become float parameters, the rest go
+    into ``law_params`` (JSON).
+    """
+    described = {k: v for k, v in law.describe().items() if k != "kind"}
+    out: dict[str, Any] = {"law": kind}
+    out.update({k: float(v) for k, v in described.items() if k in LAW_PARAMETERS})
+    rest = {k: v for k, v in described.items() if k not in LAW_PARAMETERS}
+    if rest:
+        out["law_params"] = json.dumps(rest)
+    return out
 
 
 def _limit(name: str, value: float) -> float:

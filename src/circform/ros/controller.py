@@ -28,6 +28,7 @@ PARAMETERS = {
     "robot": ("str", REQUIRED),
     "neighbors": ("str_list", REQUIRED),
     "law": ("str", "bearing_avoidance"),
+    "law_params": ("str", "{}"),
     "omega0": ("float", 0.2),
     "kappa": ("float", 0.08),
     "kappa_s": ("float", 0.05),
@@ -39,7 +40,10 @@ PARAMETERS = {
     "stale_timeout": ("float", 0.5),
     "stats_period": ("float", 1.0),
 }
-"""name -> (kind, default). ``law`` is ``bearing_only`` (17) or ``bearing_avoidance`` (21);
+"""name -> (kind, default). ``law`` is a kind of :data:`circform.laws.LAWS` (``bearing_only``
+(17), ``bearing_avoidance`` (21)) or a ``"package.module:Class"``, given the parameters among
+``omega0, kappa, kappa_s, d0`` its constructor takes, and ``law_params`` (a JSON object of
+further parameters for a law of your own);
 ``control_rate`` in Hz, ``stale_timeout`` and ``stats_period`` in seconds of the node's clock."""
 
 

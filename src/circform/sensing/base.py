@@ -81,13 +81,6 @@ def relative_geometry(
     return bearing, dist, valid, close.sum(axis=(1, 2))
 
 
-def ideal_measurements(x: np.ndarray, graph: Graph, *, with_range: bool = False) -> Measurements:
-    """Exact bearings (and ranges) of every graph neighbour: the paper's ideal sensing."""
-    table = graph.neighbor_table()
-    bearing, dist, valid, coincident = relative_geometry(x, table)
-    return Measurements(bearing, valid, dist if with_range else None, table, coincident)
-
-
 def bearings_from_positions(
     pose: np.ndarray, neighbor_xy: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -130,37 +123,3 @@ class Sensor(Protocol):
     def measure(self, t: float, x: np.ndarray, u_applied: np.ndarray | None) -> Measurements:
         """Measurements at time ``t`` for true states ``x``; ``u_applied`` ``(B, N, 2)`` is the
         ``[v, omega]`` applied since the previous call (odometry), None at the first call."""
-
-
-class IdealSensor:
-    """Exact bearings of every graph neighbour, no noise, no delay (the paper's Sections III-IV)."""
-
-    stateless = True
-
-    def __init__(self) -> None:
-        self._graph: Graph | None = None
-        self._with_range = False
-        self._table: np.ndarray | None = None
-
-    def reset(
-        self,
-        x0: np.ndarray,
-        graph: Graph,
-        rng: np.random.Generator | None = None,
-        *,
-        with_range: bool,
-    ) -> None:
-        self._graph = graph
-        self._with_range = with_range
-        self._table = graph.neighbor_table()
-
-    def measure(self, t: float, x: np.ndarray, u_applied: np.ndarray | None = None) -> Measurements:
-        if self._table is None:
-            raise RuntimeError("IdealSensor.measure called before reset")
-        bearing, dist, valid, coincident = relative_geometry(x, self._table)
-        return Measurements(
-            bearing, valid, dist if self._with_range else None, self._table, coincident
-        )
-
-    def describe(self) -> dict:
-        return {"kind": "ideal"}
