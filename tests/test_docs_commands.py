@@ -2,21 +2,27 @@
 
 Commands are found, not listed: every line of a ``sh``/``bash``/``shell``/``console`` block and
 every inline ```circform ...``` span of the prose, plus every ``python`` block that imports
-circform (a program; other ``python`` blocks are API signatures). A span with a placeholder
-(``CONFIG``, ``DIR``, ``[--json]``, ``<x>``, ``...``) is a syntax description and is not run.
+circform (a program; other ``python`` blocks are API signatures). An inline span is a command
+when it has an option or a file argument and no placeholder (``CONFIG``, ``DIR``, ``[--json]``,
+``<x>``, ``...``); ```circform run``` alone names a command and is not run.
 
-Each command runs as printed, through ``bash`` with ``set -o pipefail``, in a fresh temporary
-directory holding copies of ``examples/``, ``bench/`` and ``docs/`` (so its relative paths resolve
-and whatever it writes stays there), with this venv's ``circform`` and ``python`` first on the
-``PATH``, ROS on a domain of its own with localhost discovery. It must exit 0; a command with
-``--out DIR`` must have written ``DIR``; and the ``key=value`` words of the comment lines printed
-under it in the docs (``# converged=True ...``; words, not numbers) must appear in its output.
+A document is read top to bottom, as a user would: its commands run in order, in one temporary
+directory per document holding copies of ``examples/``, ``bench/`` and ``docs/`` (so relative
+paths resolve, a command finds what an earlier one wrote, and nothing is written into the
+repository), through ``bash`` with ``set -o pipefail``, with this venv's ``circform`` and
+``python`` first on the ``PATH`` and ROS on a domain of its own with localhost discovery. Each
+must exit 0; its ``--out`` must exist afterwards; and the ``key=value`` words of the comment
+lines printed under it in the docs (``# converged=True ...``; words, not numbers) must appear in
+its output. :data:`EXTRA_CHECKS` check more of some commands. A block whose first line is
+``# name.py`` (or ``.toml``, ...) is a file the reader saves: it is written into the directory
+at its place in the document, not run.
 
-The commands of :data:`LONG` (benchmarks and studies of minutes) run only with
-``pytest -m benchmark``; in the default suite their arguments are still parsed by the real
-parser (``circform``) or ``--help`` (bench scripts), and their files must exist. ``make`` and
-``pip`` lines are install steps, not run here (``make test`` runs this suite). Commands that
-differ only in their ``--out`` folder run once.
+The commands of :data:`LONG` run only with ``pytest -m benchmark`` (the README names them); in
+the default suite their arguments are parsed by the real parser (``circform``) or ``--help``
+(bench scripts) and the files they name must exist, and so for a command that reads what only a
+long command wrote. ``make`` and ``pip`` lines are install steps, not run. A command that differs
+only in its ``--out`` from one an earlier document ran is not run again, unless a later command
+of its document reads what it writes.
 """
 
 from __future__ import annotations
@@ -49,6 +55,8 @@ LONG = (
     (r"^circform sweep .*--dask\b", "`--dask local`", "starts a Dask LocalCluster of processes"),
     (r"^circform sweep examples/sweeps/fig8_sensing_robustness\.toml",
      "`fig8_sensing_robustness.toml`", "a sweep of sensing impairments"),
+    (r"^circform animate\b|--animate\b", "video rendering (`circform animate`, `--animate`)",
+     "renders hundreds of frames"),
 )  # fmt: skip
 """Commands run only with ``pytest -m benchmark``: (regex on the command, the name the README's
 Development section gives it, why it is long)."""
@@ -58,26 +66,55 @@ NOT_RUN = (r"^make\b", r"^pip\b")
 
 PLACEHOLDER = re.compile(r"(^|[\s=/])[A-Z][A-Z0-9_]+\b|\[|<|\.\.\.|\bN\b")
 EXPECTED = re.compile(r"\b([a-z_]+)=(True|False|[a-z_]+)(?=\s|$)")
+OUTPUT_OPTIONS = ("--out", "--animate", "--json-out")
 
 
 @dataclass
 class DocCommand:
     text: str
-    kind: str  # "shell" or "python"
-    where: list[str] = field(default_factory=list)
+    kind: str  # "shell", "python" (a program) or "file" (a block the docs save as a file)
+    doc: str
+    line: int
     expected: list[str] = field(default_factory=list)
 
     @property
-    def key(self) -> str:
-        return re.sub(r"(--out\s+)\S+", r"\1<out>", self.text)
+    def where(self) -> str:
+        return f"{self.doc}:{self.line}"
 
     @property
-    def long(self) -> str | None:
-        return next((why for pat, _, why in LONG if re.search(pat, self.text)), None)
+    def key(self) -> str:
+        if self.kind == "file":
+            return f"file:{self.doc}:{self.line}"
+        return re.sub(r"(--out\s+)\S+", r"\1<out>", self.text.split(" #")[0].strip())
+
+    @property
+    def long(self) -> bool:
+        return any(re.search(pattern, self.text) for pattern, _, _ in LONG)
+
+    @property
+    def argv(self) -> list[str]:
+        return shlex.split(self.text, comments=True) if self.kind == "shell" else []
+
+    @property
+    def outputs(self) -> list[str]:
+        """Paths the command writes: its ``--out``/``--animate`` values (a sweep without
+        ``--out`` writes ``out/<file stem>``)."""
+        if self.kind == "file":
+            return [saved_name(self.text)]
+        argv = self.argv
+        outs = [argv[k + 1] for k, a in enumerate(argv[:-1]) if a in OUTPUT_OPTIONS]
+        if argv[:2] == ["circform", "sweep"] and "--out" not in argv and len(argv) > 2:
+            outs.append(f"out/{Path(argv[2]).stem}")
+        return outs
+
+    def reads(self, path: str) -> bool:
+        """Whether an argument (other than an output) is ``path`` or lies under it."""
+        inputs = [a for a in self.argv if a not in self.outputs]
+        return any(a == path or a.startswith(path.rstrip("/") + "/") for a in inputs)
 
 
 def _fences(lines: list[str]):
-    """``(lang, first_line_number, body_lines)`` of every fenced block, and the prose lines."""
+    """``(lang, first_line_number, body)`` of every fenced block; then ``("prose", 0, lines)``."""
     prose, block, lang, start = [], None, "", 0
     for number, line in enumerate(lines, 1):
         if line.startswith("```"):
@@ -90,15 +127,15 @@ def _fences(lines: list[str]):
         if block is None:
             prose.append((number, line))
         else:
-            block.append(line)
+            block.append((number, line))
     yield "prose", 0, prose
 
 
-def _shell_lines(body: list[str]):
-    """Commands of a shell block (continuations joined), each with its comment lines below."""
-    out: list[tuple[str, list[str]]] = []
-    pending = ""
-    for raw in body:
+def _shell_lines(body: list[tuple[int, str]]):
+    """``(line, command, comment lines below it)`` of a shell block, continuations joined."""
+    out: list[tuple[int, str, list[str]]] = []
+    pending, first = "", 0
+    for number, raw in body:
         line = raw.strip()
         if line.startswith("$ "):
             line = line[2:]
@@ -106,20 +143,20 @@ def _shell_lines(body: list[str]):
             continue
         if line.startswith("#") and not pending:
             if out:
-                out[-1][1].append(line)
+                out[-1][2].append(line)
             continue
+        first = first or number
         if line.endswith("\\"):
             pending += line[:-1] + " "
             continue
-        out.append(((pending + line).strip(), []))
-        pending = ""
+        out.append((first, (pending + line).strip(), []))
+        pending, first = "", 0
     return out
 
 
 def is_inline_command(span: str) -> bool:
     """An inline ```circform ...``` span is a command when it has an option or a file argument
-    and no placeholder; ```circform run``` alone names the command, ```circform run CONFIG```
-    describes its syntax."""
+    and no placeholder."""
     words = span.split()
     return (
         words[0] == "circform"
@@ -128,53 +165,91 @@ def is_inline_command(span: str) -> bool:
     )
 
 
-def find_commands() -> list[DocCommand]:
-    found: dict[str, DocCommand] = {}
-
-    def add(text: str, kind: str, where: str, comments: list[str]) -> None:
-        cmd = DocCommand(text, kind)
-        cmd = found.setdefault(cmd.key, cmd)
-        cmd.where.append(where)
-        for comment in comments:
-            cmd.expected += [f"{k}={v}" for k, v in EXPECTED.findall(comment)]
-
-    for path in DOC_FILES:
-        rel = path.relative_to(ROOT)
-        for lang, start, body in _fences(path.read_text().splitlines()):
-            if lang in SHELL_LANGS:
-                for text, comments in _shell_lines(body):
-                    add(text, "shell", f"{rel}:{start}", comments)
-            elif lang == "python" and re.search(
-                r"^\s*import circform|^from circform", "\n".join(body), re.M
-            ):
-                add("\n".join(body), "python", f"{rel}:{start}", [])
-            elif lang == "prose":
-                text = "\n".join(line for _, line in body)
-                for match in re.finditer(r"`(circform[^`]*)`", text):
-                    span = " ".join(match.group(1).split())
-                    if is_inline_command(span):
-                        line = body[text[: match.start()].count("\n")][0]
-                        add(span, "shell", f"{rel}:{line}", [])
-    return [c for c in found.values() if not any(re.search(p, c.text) for p in NOT_RUN)]
+SAVED_FILE = re.compile(r"^#\s*([\w.-]+\.(?:py|toml|yaml|json))\s*$")
+"""A block whose first line is ``# name.ext`` is a file the reader saves (docs/EXTENDING.md)."""
 
 
-COMMANDS = find_commands()
+def saved_name(text: str) -> str:
+    return SAVED_FILE.match(text.splitlines()[0]).group(1)
 
 
-def _params(*, long: bool) -> list:
-    """Every command (the default suite runs the short ones and parses the long ones), or the
-    long ones only, marked ``benchmark``."""
-    marks = [pytest.mark.benchmark] if long else []
-    return [
-        pytest.param(cmd, id=f"{cmd.where[0]}:{_short(cmd)}", marks=marks)
-        for cmd in COMMANDS
-        if cmd.long or not long
-    ]
+def doc_commands(path: Path) -> list[DocCommand]:
+    """The commands of one document in reading order, each once (its first place)."""
+    rel = str(path.relative_to(ROOT))
+    found: list[DocCommand] = []
+    for lang, start, body in _fences(path.read_text().splitlines()):
+        code = "\n".join(text for _, text in body)
+        if lang != "prose" and body and SAVED_FILE.match(body[0][1]):
+            found.append(DocCommand(code + "\n", "file", rel, start))
+        elif lang in SHELL_LANGS:
+            for line, text, comments in _shell_lines(body):
+                words = [f"{k}={v}" for c in comments for k, v in EXPECTED.findall(c)]
+                found.append(DocCommand(text, "shell", rel, line, words))
+        elif lang == "python":
+            if re.search(r"^\s*(import circform|from circform)", code, re.M):
+                found.append(DocCommand(code, "python", rel, start))
+        elif lang == "prose":
+            text = "\n".join(line for _, line in body)
+            for match in re.finditer(r"`(circform[^`]*)`", text):
+                span = " ".join(match.group(1).split())
+                if is_inline_command(span):
+                    line = body[text[: match.start()].count("\n")][0]
+                    found.append(DocCommand(span, "shell", rel, line))
+    found.sort(key=lambda c: c.line)
+    unique: dict[str, DocCommand] = {}
+    for cmd in found:
+        if any(re.search(p, cmd.text) for p in NOT_RUN):
+            continue
+        if cmd.key in unique:
+            unique[cmd.key].expected += cmd.expected
+        else:
+            unique[cmd.key] = cmd
+    return list(unique.values())
 
 
-def _short(cmd: DocCommand) -> str:
-    first = cmd.text.splitlines()[0].split("#")[0].strip()
-    return first if len(first) <= 70 else first[:67] + "..."
+DOCS = {str(p.relative_to(ROOT)): doc_commands(p) for p in DOC_FILES}
+COMMANDS = [c for cmds in DOCS.values() for c in cmds]
+
+
+def plan(doc: str, *, include_long: bool) -> list[tuple[DocCommand, str]]:
+    """``(command, "run" | "parse" | "seen")`` for each command of ``doc``, in order.
+
+    ``parse``: long (without ``include_long``), or it reads what only a parsed command would
+    have written. ``seen``: an earlier document runs the same command and no later command of
+    this document reads what it writes. The expected words of every occurrence of a command are
+    checked where it runs.
+    """
+    earlier: dict[str, DocCommand] = {}
+    for name, cmds in DOCS.items():
+        if name == doc:
+            break
+        for cmd in cmds:
+            earlier.setdefault(cmd.key, cmd)
+    cmds = DOCS[doc]
+    written: set[str] = set()
+    unwritten: set[str] = set()  # outputs of commands that are only parsed
+    steps = []
+    for k, cmd in enumerate(cmds):
+        if cmd.kind == "file":
+            steps.append((cmd, "write"))
+            written.update(cmd.outputs)
+            continue
+        reads_unwritten = any(cmd.reads(p) for p in unwritten - written)
+        needed_later = any(later.reads(p) for later in cmds[k + 1 :] for p in cmd.outputs)
+        if (cmd.long and not include_long) or reads_unwritten:
+            action = "parse"
+            unwritten.update(cmd.outputs)
+        elif cmd.key in earlier and not needed_later:
+            action = "seen"
+        else:
+            action = "run"
+            written.update(cmd.outputs)
+        steps.append((cmd, action))
+    return steps
+
+
+def _all_expected(cmd: DocCommand) -> list[str]:
+    return sorted({w for c in COMMANDS if c.key == cmd.key for w in c.expected})
 
 
 def _workdir(tmp_path: Path) -> Path:
@@ -183,7 +258,7 @@ def _workdir(tmp_path: Path) -> Path:
     return tmp_path
 
 
-def _env(tmp_path: Path) -> dict[str, str]:
+def _env(cwd: Path) -> dict[str, str]:
     env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONUNBUFFERED": "1"}
     env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
     env.pop("PYTHONPATH", None)
@@ -191,14 +266,14 @@ def _env(tmp_path: Path) -> dict[str, str]:
         from .ros_support import isolated_env
     except ImportError:  # without the ros extra the ROS commands fail with their own message
         return env
-    return {**env, **isolated_env(tmp_path / "roslog"), "PATH": env["PATH"]}
+    return {**env, **isolated_env(cwd / "roslog"), "PATH": env["PATH"]}
 
 
 def run_as_printed(cmd: DocCommand, cwd: Path) -> subprocess.CompletedProcess:
     if cmd.kind == "python":
-        script = cwd / "snippet.py"
+        script = cwd / f"snippet_{cmd.line}.py"
         script.write_text(cmd.text)
-        argv = [sys.executable, str(script)]
+        argv = [sys.executable, script.name]
     else:
         argv = ["bash", "-c", f"set -o pipefail\n{cmd.text}"]
     proc = subprocess.Popen(
@@ -210,7 +285,7 @@ def run_as_printed(cmd: DocCommand, cwd: Path) -> subprocess.CompletedProcess:
     except subprocess.TimeoutExpired:
         os.killpg(proc.pid, signal.SIGKILL)
         out, err = proc.communicate()
-        pytest.fail(f"{cmd.text!r} still running after {HANG_GUARD_S} s:\n{out}\n{err}")
+        pytest.fail(f"{cmd.where}: {cmd.text!r} still running after {HANG_GUARD_S} s")
     finally:
         try:  # nothing it started may outlive it
             os.killpg(proc.pid, signal.SIGKILL)
@@ -220,69 +295,25 @@ def run_as_printed(cmd: DocCommand, cwd: Path) -> subprocess.CompletedProcess:
 
 
 def check_ran(cmd: DocCommand, cwd: Path, result: subprocess.CompletedProcess) -> None:
-    where = ", ".join(cmd.where)
     assert result.returncode == 0, (
-        f"{where}: {cmd.text!r} exited {result.returncode}\n{result.stdout[-3000:]}\n"
+        f"{cmd.where}: {cmd.text!r} exited {result.returncode}\n{result.stdout[-3000:]}\n"
         f"{result.stderr[-3000:]}"
     )
-    for out_dir in out_dirs(cmd):
-        assert (cwd / out_dir).exists(), f"{where}: {cmd.text!r} wrote no {out_dir}"
+    for path in cmd.outputs:
+        assert (cwd / path).exists(), f"{cmd.where}: {cmd.text!r} wrote no {path}"
     output = result.stdout + result.stderr
-    for word in cmd.expected:
-        assert word in output, f"{where}: the docs say {cmd.text!r} prints {word!r}:\n{output}"
+    for word in _all_expected(cmd):
+        assert word in output, f"{cmd.where}: the docs say {cmd.text!r} prints {word!r}:\n{output}"
     for pattern, check in EXTRA_CHECKS.items():
         if re.search(pattern, cmd.text):
             check(cmd, cwd)
 
 
-def out_dirs(cmd: DocCommand) -> list[str]:
-    if cmd.kind != "shell":
-        return []
-    argv = shlex.split(cmd.text, comments=True)
-    return [argv[k + 1] for k, arg in enumerate(argv[:-1]) if arg == "--out"]
-
-
-def seven_robots_converge(cmd: DocCommand, cwd: Path) -> None:
-    """README: fig9 with ``--set robots.n=7`` (and the heptagon's ``d0``) balances."""
-    summary = json.loads((cwd / out_dirs(cmd)[0] / "summary.json").read_text())
-    assert summary["n"] == 7 and summary["converged"] is True, summary
-    assert summary["final_polygon_d"] in (3, 4), summary
-
-
-def sweep_writes_its_default_folder(cmd: DocCommand, cwd: Path) -> None:
-    """Without ``--out`` a sweep writes ``out/<file stem>/`` (as ``circform paper`` out/paper)."""
-    if "--out" not in cmd.text:
-        stem = Path(shlex.split(cmd.text, comments=True)[2]).stem
-        assert (cwd / "out" / stem / "trials.parquet").is_file()
-
-
-EXTRA_CHECKS = {
-    r"examples/paper/fig9\.toml .*--set robots\.n=7": seven_robots_converge,
-    r"^circform sweep ": sweep_writes_its_default_folder,
-}
-"""Checks beyond "exit 0" of particular commands (regex on the command -> check)."""
-
-
-@pytest.mark.parametrize("cmd", _params(long=False))
-def test_docs_command_runs_as_printed(cmd: DocCommand, tmp_path: Path) -> None:
-    if cmd.long:
-        check_parses(cmd)
-        return
-    cwd = _workdir(tmp_path)
-    check_ran(cmd, cwd, run_as_printed(cmd, cwd))
-
-
-@pytest.mark.parametrize("cmd", _params(long=True))
-def test_long_docs_command_runs_as_printed(cmd: DocCommand, tmp_path: Path) -> None:
-    cwd = _workdir(tmp_path)
-    check_ran(cmd, cwd, run_as_printed(cmd, cwd))
-
-
 def check_parses(cmd: DocCommand) -> None:
-    """A long command's arguments parse and the files it names exist (without running it)."""
-    argv = shlex.split(cmd.text, comments=True)
+    """A command's arguments parse and the files it names exist (without running it)."""
+    argv = cmd.argv
     for arg in argv[1:]:
-        if re.search(r"\.(toml|py)$", arg):
+        if re.search(r"\.(toml|py)$", arg) and arg not in cmd.outputs:
             assert (ROOT / arg).is_file(), f"{cmd.where}: {cmd.text!r} names {arg}: no such file"
     if argv[0] == "circform":
         from circform.cli.main import build_parser
@@ -297,6 +328,47 @@ def check_parses(cmd: DocCommand) -> None:
         assert proc.returncode == 0, f"{cmd.where}: {cmd.text!r} --help: {proc.stderr}"
 
 
+def seven_robots_converge(cmd: DocCommand, cwd: Path) -> None:
+    """README: fig9 with ``--set robots.n=7`` (and the heptagon's ``d0``) balances."""
+    summary = json.loads((cwd / cmd.outputs[0] / "summary.json").read_text())
+    assert summary["n"] == 7 and summary["converged"] is True, summary
+    assert summary["final_polygon_d"] in (3, 4), summary
+
+
+def sweep_writes_its_table(cmd: DocCommand, cwd: Path) -> None:
+    """A sweep writes ``trials.parquet`` into its ``--out``, by default ``out/<file stem>``."""
+    assert (cwd / cmd.outputs[0] / "trials.parquet").is_file()
+
+
+EXTRA_CHECKS = {
+    r"examples/paper/fig9\.toml .*--set robots\.n=7": seven_robots_converge,
+    r"^circform sweep ": sweep_writes_its_table,
+}
+"""Checks beyond "exit 0" of particular commands (regex on the command -> check)."""
+
+
+def _run_document(doc: str, tmp_path: Path, *, include_long: bool) -> None:
+    cwd = _workdir(tmp_path)
+    for cmd, action in plan(doc, include_long=include_long):
+        if action == "write":
+            (cwd / cmd.outputs[0]).write_text(cmd.text)
+        elif action == "run":
+            check_ran(cmd, cwd, run_as_printed(cmd, cwd))
+        elif action == "parse":
+            check_parses(cmd)
+
+
+@pytest.mark.parametrize("doc", [d for d, cmds in DOCS.items() if cmds])
+def test_docs_commands_run_as_printed(doc: str, tmp_path: Path) -> None:
+    _run_document(doc, tmp_path, include_long=False)
+
+
+@pytest.mark.benchmark
+@pytest.mark.parametrize("doc", [d for d, cmds in DOCS.items() if any(c.long for c in cmds)])
+def test_docs_commands_with_the_long_ones(doc: str, tmp_path: Path) -> None:
+    _run_document(doc, tmp_path, include_long=True)
+
+
 def test_the_finder_sees_the_docs_commands():
     """The commands the README is known to show are found, placeholders are not, and the README
     names every kind of command that runs only with ``-m benchmark``."""
@@ -305,8 +377,25 @@ def test_the_finder_sees_the_docs_commands():
     assert any(t.startswith("circform sweep examples/sweeps/ring_roa_small.toml") for t in texts)
     assert any(c.kind == "python" and "cf.simulate(" in c.text for c in COMMANDS)
     assert "circform paper --out out/paper" in texts
-    assert any(re.search(p, t) for t in texts for p in EXTRA_CHECKS)
+    assert all(any(re.search(p, t) for t in texts) for p in EXTRA_CHECKS)
     assert not any("CONFIG" in t or "[--json]" in t or t.startswith("make") for t in texts)
     readme = " ".join((ROOT / "README.md").read_text().split())
     for _, name, _ in LONG:
         assert name in readme, f"README's Development section must name {name}"
+
+
+def test_the_plan_reads_documents_in_order():
+    """A command that reads what only a parsed (long) command wrote is parsed too; a command an
+    earlier document ran is not run again unless a later one needs its output."""
+    run = DocCommand("circform run a.toml --out out/a --animate out/a.mp4", "shell", "x.md", 1)
+    report = DocCommand("circform report out/a", "shell", "x.md", 2)
+    assert run.long and run.outputs == ["out/a", "out/a.mp4"]
+    assert report.reads("out/a") and not run.reads("out/a")
+    DOCS["x.md"] = [run, report]
+    try:
+        assert [a for _, a in plan("x.md", include_long=False)] == ["parse", "parse"]
+        assert [a for _, a in plan("x.md", include_long=True)] == ["run", "run"]
+    finally:
+        del DOCS["x.md"]
+    sweep = DocCommand("circform sweep examples/sweeps/ring_roa_small.toml", "shell", "y.md", 1)
+    assert sweep.outputs == ["out/ring_roa_small"]
