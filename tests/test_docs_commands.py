@@ -306,7 +306,7 @@ def check_ran(cmd: DocCommand, cwd: Path, result: subprocess.CompletedProcess) -
         assert word in output, f"{cmd.where}: the docs say {cmd.text!r} prints {word!r}:\n{output}"
     for pattern, check in EXTRA_CHECKS.items():
         if re.search(pattern, cmd.text):
-            check(cmd, cwd)
+            check(cmd, cwd, output)
 
 
 def check_parses(cmd: DocCommand) -> None:
@@ -328,21 +328,34 @@ def check_parses(cmd: DocCommand) -> None:
         assert proc.returncode == 0, f"{cmd.where}: {cmd.text!r} --help: {proc.stderr}"
 
 
-def seven_robots_converge(cmd: DocCommand, cwd: Path) -> None:
+def seven_robots_converge(cmd: DocCommand, cwd: Path, output: str) -> None:
     """README: fig9 with ``--set robots.n=7`` (and the heptagon's ``d0``) balances."""
     summary = json.loads((cwd / cmd.outputs[0] / "summary.json").read_text())
     assert summary["n"] == 7 and summary["converged"] is True, summary
     assert summary["final_polygon_d"] in (3, 4), summary
 
 
-def sweep_writes_its_table(cmd: DocCommand, cwd: Path) -> None:
+def sweep_writes_its_table(cmd: DocCommand, cwd: Path, output: str) -> None:
     """A sweep writes ``trials.parquet`` into its ``--out``, by default ``out/<file stem>``."""
     assert (cwd / cmd.outputs[0] / "trials.parquet").is_file()
+
+
+def paper_table_as_printed(cmd: DocCommand, cwd: Path, output: str) -> None:
+    """The README's copy of what ``make run`` prints is what ``circform paper`` prints."""
+    text = (ROOT / "README.md").read_text()
+    block = re.search(r"```\n(experiment .*?)```", text, re.S)
+    assert block, "README: no printed table of `circform paper`"
+    printed = [line.rstrip() for line in output.splitlines()]
+    for line in block.group(1).rstrip().splitlines():
+        assert line.rstrip() in printed, (
+            f"README's paper table has {line!r}; the run printed:\n{output}"
+        )
 
 
 EXTRA_CHECKS = {
     r"examples/paper/fig9\.toml .*--set robots\.n=7": seven_robots_converge,
     r"^circform sweep ": sweep_writes_its_table,
+    r"^circform paper\b": paper_table_as_printed,
 }
 """Checks beyond "exit 0" of particular commands (regex on the command -> check)."""
 
