@@ -47,7 +47,7 @@ def energy_d0(traj: Any, graph: Graph) -> float:
     law = traj.config["law"]
     if law.get("d0") is not None:
         return float(law["d0"])
-    if traj.config.get("analysis", {}).get("d0") is not None:  # a config fills in None
+    if (traj.config.get("analysis") or {}).get("d0") is not None:  # a config fills in None
         return float(traj.config["analysis"]["d0"])
     return balanced_d0(graph, traj.config["sim"]["v"] / abs(law["omega0"]))
 

@@ -13,9 +13,10 @@ uninterrupted run's. Needs the extra ``circform[sweep]``.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
+
+from circform.jsonsafe import dumps_strict
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -60,10 +61,11 @@ def handle(args: argparse.Namespace) -> int:
         workers=args.workers,
         progress=not args.quiet and sys.stderr.isatty(),
         plots=not args.no_plots,
+        notify=lambda message: print(f"circform: sweep: {message}", file=sys.stderr),
     )
     if args.json:
         print(
-            json.dumps(
+            dumps_strict(
                 {
                     "table": str(result.table_path),
                     "total_trials": result.total_trials,
@@ -71,7 +73,7 @@ def handle(args: argparse.Namespace) -> int:
                     "resumed_trials": result.resumed_trials,
                     "summary": result.summary,
                 },
-                default=str,
+                indent=None,
             )
         )
         return 0

@@ -8,15 +8,23 @@ loop (:mod:`circform.sim.reference`) and the compiled backends (:mod:`circform.f
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from circform.angles import wrap
+from circform.budget import Limits, check_estimate, estimate_run
 from circform.dynamics import Actuator, OmegaLimit
-from circform.errors import ConfigError, StateError, require_positive
+from circform.errors import (
+    ConfigError,
+    ConfigTypeError,
+    StateError,
+    as_int,
+    require_limit,
+    require_positive,
+    require_protocol,
+)
 from circform.graphs import Graph
 from circform.laws import Law
 from circform.plants import KinematicUnicycle, Plant
@@ -201,23 +209,37 @@ def make_problem(
     rng: np.random.Generator | None = None,
     progress: bool = False,
     config: dict[str, Any] | None = None,
+    limits: Limits | None = None,
 ) -> Problem:
-    """Validate the arguments of :func:`circform.sim.simulate` into a :class:`Problem`."""
+    """Validate the arguments of :func:`circform.sim.simulate` into a :class:`Problem`.
+
+    Wrong types (``law=None``, a string for a number) are a
+    :class:`~circform.errors.ConfigTypeError` naming the argument; NumPy scalars are numbers; a
+    run beyond ``limits`` (default :meth:`circform.budget.Limits.default`) is refused with its
+    estimate before anything is allocated (:mod:`circform.budget`)."""
     if not isinstance(graph, Graph):
-        raise ConfigError("graph", type(graph).__name__, "expected a circform.graphs.Graph")
-    x = check_states(x0, graph)
+        raise ConfigTypeError("graph", type(graph).__name__, "expected a circform.graphs.Graph")
+    require_protocol("law", law, LAW_MEMBERS, "a law (circform.laws.Law)")
+    for name, value, members, what in (
+        ("sensor", sensor, ("reset", "measure"), "a sensor (circform.sensing.Sensor)"),
+        ("actuator", actuator, ("apply", "describe"), "an actuator (circform.dynamics.Actuator)"),
+        ("plant", plant, ("reset", "step", "describe"), "a plant (circform.plants.Plant)"),
+    ):
+        if value is not None:
+            require_protocol(name, value, members, what)
+    if rng is not None and not isinstance(rng, np.random.Generator):
+        raise ConfigTypeError("rng", rng, "expected a numpy.random.Generator (default_rng(seed))")
+    if config is not None and not isinstance(config, dict):
+        raise ConfigTypeError("config", config, "expected a dict (JSON-able) or None")
+    if limits is not None and not isinstance(limits, Limits):
+        raise ConfigTypeError("limits", limits, "expected a circform.budget.Limits or None")
     v = require_positive("v", v)
     dt = require_positive("dt", dt)
     t_final = require_positive("t_final", t_final)
     if integrator not in INTEGRATORS:
         raise ConfigError("integrator", integrator, f"allowed: {', '.join(INTEGRATORS)}")
     omega_max = _limit("omega_max", omega_max)
-    if isinstance(record_every, bool) or not isinstance(record_every, numbers.Integral):
-        raise ConfigError("record_every", record_every, "must be an integer >= 1")
-    if record_every < 1:
-        raise ConfigError("record_every", record_every, "must be an integer >= 1")
-    record_every = int(record_every)
-    n_steps = max(1, math.ceil(t_final / dt - 1e-9))
+    record_every = as_int("record_every", record_every, minimum=1)
     control_every = 1
     if control_dt is not None:
         control_dt = require_positive("control_dt", control_dt)
@@ -228,6 +250,28 @@ def make_problem(
             raise ConfigError(
                 "control_dt", control_dt, "the rk4 integrator is continuous; use 'sampled'"
             )
+    compiled = (
+        (sensor is None or type(sensor) is IdealSensor)
+        and (actuator is None or type(actuator) is OmegaLimit)
+        and (plant is None or type(plant) is KinematicUnicycle)
+    )
+    batch = int(np.shape(x0)[0]) if np.ndim(x0) == 3 else 1
+    check_estimate(
+        estimate_run(
+            batch=batch,
+            n=graph.n,
+            degree=graph.max_degree,
+            dt=dt,
+            t_final=t_final,
+            record_every=record_every,
+            integrator=integrator,
+            control_every=control_every,
+            compiled=compiled,
+        ),
+        limits,
+    )  # before the states are copied or any record exists
+    x = check_states(x0, graph)
+    n_steps = max(1, math.ceil(t_final / dt - 1e-9))
     actuator = actuator if actuator is not None else OmegaLimit(omega_max)
     sensor = sensor if sensor is not None else IdealSensor()
     plant = plant if plant is not None else KinematicUnicycle()
@@ -274,19 +318,13 @@ def make_problem(
     )
 
 
+LAW_MEMBERS = ("__call__", "needs_range", "describe")
+"""What :func:`make_problem` checks a law has (the :class:`~circform.laws.Law` protocol)."""
+
+
 def _limit(field: str, value: Any) -> float:
-    """A limit ``> 0`` or ``inf`` (no limit), as float."""
-    try:
-        if float(value) == math.inf:
-            return math.inf
-    except (TypeError, ValueError):
-        pass
-    if isinstance(value, bool):
-        raise ConfigError(field, value, "must be > 0 rad/s (inf for no limit)")
-    try:
-        return require_positive(field, value)
-    except ConfigError:
-        raise ConfigError(field, value, "must be > 0 rad/s (inf for no limit)") from None
+    """A limit ``> 0`` or ``inf`` (no limit), as float; NumPy scalars are numbers."""
+    return require_limit(field, value, unit=" rad/s")
 
 
 def run_description(
