@@ -10,7 +10,8 @@ A document is read top to bottom, as a user would: its commands run in order, in
 directory per document holding copies of ``examples/``, ``bench/`` and ``docs/`` (so relative
 paths resolve, a command finds what an earlier one wrote, and nothing is written into the
 repository), through ``bash`` with ``set -o pipefail``, with this venv's ``circform`` and
-``python`` first on the ``PATH`` and ROS on a domain of its own with localhost discovery. Each
+``python`` first on the ``PATH`` and ROS discovery on this host (a simulated-time launch claims a
+free domain of its own). Each
 must exit 0; its ``--out`` must exist afterwards; and the ``key=value`` words of the comment
 lines printed under it in the docs (``# converged=True ...``; words, not numbers) must appear in
 its output. :data:`EXTRA_CHECKS` check more of some commands. A block whose first line is
@@ -262,11 +263,11 @@ def _env(cwd: Path) -> dict[str, str]:
     env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONUNBUFFERED": "1"}
     env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
     env.pop("PYTHONPATH", None)
-    try:
-        from .ros_support import isolated_env
-    except ImportError:  # without the ros extra the ROS commands fail with their own message
-        return env
-    return {**env, **isolated_env(cwd / "roslog"), "PATH": env["PATH"]}
+    # ROS: a simulated-time `circform ros launch` claims a free domain of its own; discovery stays
+    # on this host and node logs in the work directory
+    env.pop("ROS_DOMAIN_ID", None)
+    env.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_LOG_DIR=str(cwd / "roslog"))
+    return env
 
 
 def run_as_printed(cmd: DocCommand, cwd: Path) -> subprocess.CompletedProcess:
