@@ -8,3 +8,4 @@ LAWS.register("bearing_only", "circform.laws.bearing_only:BearingOnlyLaw", compi
 LAWS.register(
     "bearing_avoidance", "circform.laws.bearing_avoidance:BearingAvoidanceLaw", compiled=True
 )
+LAWS.register("bearing_pursuit", "circform.laws.bearing_pursuit:BearingPursuitLaw")

@@ -42,6 +42,7 @@ BACKENDS = Registry("sim.backend")
 """Simulation backends by name: ``run(problem) -> Trajectory | None``."""
 BACKENDS.register("numpy", "circform.sim.reference:run_numpy")
 BACKENDS.register("numba", "circform.fast:run", auto=True)
+BACKENDS.register("camera", "circform.fast.camera_loop:run_camera", auto=True)
 
 
 def simulate(
