@@ -4,7 +4,7 @@
 PYTHON ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
-EXTRAS ?= test,sweep,ros
+EXTRAS ?= test,sweep,ros,physics
 STAMP := $(VENV)/.installed-$(EXTRAS)
 
 .PHONY: run test lint format bench clean

@@ -109,6 +109,18 @@ SCHEMA: dict[str, dict[str, tuple[Callable[[str, Any], Any], Any]]] = {
     "analysis": {
         "d0": (_number(0.0), None),
     },
+    "body": {  # the robot's body, for a physical plant (circform.plants.mujoco_model.RobotBody)
+        "mass_kg": (_number(0.0), None),
+        "length_m": (_number(0.0), None),
+        "width_m": (_number(0.0), None),
+        "height_m": (_number(0.0), None),
+        "footprint_radius_m": (_number(0.0), None),
+        "wheel_mass_kg": (_number(0.0, strict=False), None),
+        "caster_radius_m": (_number(0.0), None),
+        "ground_clearance_m": (_number(0.0), None),
+        "com_offset_m": (_number(), None),
+        "inertia_kgm2": (_list, None),
+    },
 }
 """section -> key -> (validator(field, value) -> value, default)."""
 

@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from circform.analysis.contacts import contact_summary
 from circform.analysis.metrics import (
     ConvergenceCriteria,
     convergence,
@@ -26,6 +27,9 @@ SUMMARY_KEYS = (
     "min_pairwise_distance_m",
     "final_polygon_d",
     "potential_energy_monotone",
+    "contacts",
+    "contact_time_s",
+    "max_contact_impulse_Ns",
     "steps",
     "wall_time_s",
 )
@@ -106,6 +110,7 @@ def summarize_all(traj: Any, *, criteria: ConvergenceCriteria | None = None) -> 
                 "min_pairwise_distance_m": float(min_pairwise_distance(traj.x[b]).min()),
                 "final_polygon_d": polygon_d,
                 "potential_energy_monotone": monotone,
+                **contact_summary(traj, b),  # None without bodies (the kinematic plant)
                 "steps": int(round(traj.t[-1] / traj.config["sim"]["dt"])),
                 "wall_time_s": float(traj.wall_time_s),
             }

@@ -18,6 +18,7 @@ from circform.registry import Registry
 PLANTS = Registry("plant", default="kinematic")
 """Plants by ``[plant] kind``."""
 PLANTS.register("kinematic", "circform.plants.kinematic:KinematicUnicycle")
+PLANTS.register("mujoco", "circform.plants.mujoco:MujocoPlant")  # needs circform[physics]
 
 __all__ = [
     "CONTACT_DTYPE",

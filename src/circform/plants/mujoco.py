@@ -32,14 +32,14 @@ from __future__ import annotations
 import math
 import os
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from circform.actuation import body_speeds, wheel_speeds
 from circform.angles import wrap
+from circform.dynamics.actuation import body_speeds, wheel_speeds
 from circform.errors import ConfigError, StateError
+from circform.plants.base import STEP_CONTACT_DTYPE, PlantStep
 from circform.plants.mujoco_model import (
     MujocoSettings,
     RobotBody,
@@ -52,25 +52,14 @@ from circform.plants.mujoco_model import (
 NEAR_MARGIN_M = 0.02
 """Extra gap (m) below which two chassis are stepped with contact recording."""
 
-CONTACT_DTYPE = np.dtype([("trial", np.int64), ("i", np.int64), ("j", np.int64), ("impulse", float)])
-"""One contact row of a step: trial, robot pair ``i < j``, normal impulse (N s)."""
-
-
-@dataclass(frozen=True)
-class PlantStep:
-    """What a plant returns from one step (see :mod:`circform.plants`)."""
-
-    x: np.ndarray
-    odometry: np.ndarray
-    contacts: np.ndarray | None
-
 
 class MujocoPlant:
     """``N`` differential-drive robots in MuJoCo (see the module docstring).
 
     Args:
         body: the robot (:class:`~circform.plants.mujoco_model.RobotBody`).
-        settings: the simulator's parameters (:class:`~circform.plants.mujoco_model.MujocoSettings`).
+        settings: the simulator's parameters
+            (:class:`~circform.plants.mujoco_model.MujocoSettings`).
     """
 
     stateless_kinematic = False
@@ -169,7 +158,7 @@ class MujocoPlant:
         self.t += substeps * self.settings.timestep_s
         found = [r for r in rows if r]
         contacts = (
-            np.array([row for part in found for row in part], dtype=CONTACT_DTYPE)
+            np.array([row for part in found for row in part], dtype=STEP_CONTACT_DTYPE)
             if found
             else None
         )
@@ -237,10 +226,7 @@ class MujocoPlant:
         """``(B,)`` True where two chassis may touch within ``dt``."""
         x = self.poses()
         speed = np.stack(
-            [
-                np.hypot(d.qvel[self._free_dof], d.qvel[self._free_dof + 1])
-                for d in self._datas
-            ]
+            [np.hypot(d.qvel[self._free_dof], d.qvel[self._free_dof + 1]) for d in self._datas]
         )
         reach = np.maximum(speed, rim) * dt  # (B, N): neither goes faster than now or its wheels
         near = np.empty(len(self._datas), dtype=bool)
@@ -302,9 +288,7 @@ def check_timestep(timestep: float, dt: float, field: str) -> int:
     """The number of physics steps in ``dt``; ``dt`` must be a whole multiple of ``timestep``."""
     steps = round(dt / timestep)
     if steps < 1 or abs(steps * timestep - dt) > 1e-9 * max(dt, timestep):
-        raise ConfigError(
-            field, dt, f"must be a whole multiple of plant.timestep_s = {timestep} s"
-        )
+        raise ConfigError(field, dt, f"must be a whole multiple of plant.timestep_s = {timestep} s")
     return steps
 
 

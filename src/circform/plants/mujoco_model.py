@@ -229,13 +229,17 @@ class MujocoSettings:
                 " contacts are unstable below that)",
             )
         if self.integrator not in INTEGRATORS:
-            raise ConfigError("plant.integrator", self.integrator, f"allowed: {', '.join(INTEGRATORS)}")
+            raise ConfigError(
+                "plant.integrator", self.integrator, f"allowed: {', '.join(INTEGRATORS)}"
+            )
         iterations = self.noslip_iterations
         if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 0:
             raise ConfigError("plant.noslip_iterations", iterations, "expected an integer >= 0")
         threads = self.threads
         if isinstance(threads, bool) or not isinstance(threads, int) or threads < 0:
-            raise ConfigError("plant.threads", threads, "expected an integer >= 0 (0: one per core)")
+            raise ConfigError(
+                "plant.threads", threads, "expected an integer >= 0 (0: one per core)"
+            )
 
     def hold_torque_nm(self, wheel_speed: float) -> float:
         """Torque a wheel motor spends to keep turning at ``wheel_speed`` rad/s (drive friction)."""
@@ -286,7 +290,8 @@ def robot_mjcf(index: int, body: RobotBody, settings: MujocoSettings) -> str:
             f'<body name="{name}_wheel_{side}" pos="0 {_num(y)} 0">{inertial}'
             f'<joint name="{name}_wheel_{side}" type="hinge" axis="0 1 0" '
             f'damping="{_num(settings.drive_damping_nms)}" '
-            f'frictionloss="{_num(settings.drive_friction_nm)}" armature="{_num(settings.drive_armature_kgm2)}"/>'
+            f'frictionloss="{_num(settings.drive_friction_nm)}" '
+            f'armature="{_num(settings.drive_armature_kgm2)}"/>'
             f'<geom name="{name}_wheel_{side}" type="sphere" size="{_num(r)}" mass="0" '
             f'contype="0" conaffinity="1" condim="3" '
             f'friction="{_num(settings.floor_friction)} 0 0" rgba="0.15 0.15 0.15 1"/></body>'
@@ -303,13 +308,15 @@ def robot_mjcf(index: int, body: RobotBody, settings: MujocoSettings) -> str:
     return (
         f'<body name="{name}" pos="0 0 {_num(r)}">'
         f'<freejoint name="{name}"/>'
-        f'<inertial pos="{_vec(body.com_offset_m, 0, chassis_z)}" mass="{_num(body.chassis_mass_kg)}" '
+        f'<inertial pos="{_vec(body.com_offset_m, 0, chassis_z)}" '
+        f'mass="{_num(body.chassis_mass_kg)}" '
         f'diaginertia="{_vec(ixx, iyy, izz)}"/>'
         f'<geom name="{name}_chassis" type="cylinder" '
         f'size="{_vec(body.footprint_radius_m, 0.5 * lz)}" pos="0 0 {_num(chassis_z)}" mass="0" '
         f'contype="2" conaffinity="2" condim="3" friction="{_num(settings.robot_friction)} 0 0" '
         f'rgba="{_vec(red, green, blue, 1.0)}"/>'
-        f'<geom name="{name}_nose" type="box" size="{_vec(0.25 * body.footprint_radius_m, 0.02, 0.004)}" '
+        f'<geom name="{name}_nose" type="box" '
+        f'size="{_vec(0.25 * body.footprint_radius_m, 0.02, 0.004)}" '
         f'pos="{_vec(0.65 * body.footprint_radius_m, 0, chassis_z + 0.5 * lz + 0.004)}" mass="0" '
         f'contype="0" conaffinity="0" rgba="1 1 1 1"/>'
         f"{casters}{''.join(wheels)}</body>"
@@ -401,7 +408,9 @@ def body_from_sections(body: dict[str, Any], actuation: dict[str, Any]) -> Robot
     given = {k: v for k, v in (body or {}).items() if v is not None}
     for key in given:
         if key not in BODY_KEYS:
-            raise ConfigError(f"body.{key}", given[key], f"unknown key; allowed: {', '.join(BODY_KEYS)}")
+            raise ConfigError(
+                f"body.{key}", given[key], f"unknown key; allowed: {', '.join(BODY_KEYS)}"
+            )
     for key in ("mass_kg", "length_m", "width_m", "height_m", "footprint_radius_m"):
         if key not in given:
             raise ConfigError(
