@@ -143,6 +143,7 @@ class MujocoPlant:
         rim = np.maximum(np.abs(w_left), np.abs(w_right)) * self.body.wheel_radius_m
         near = self._near(rim, dt)
         rows = self._map(lambda b: self._advance(b, ctrl[b], substeps, bool(near[b])), batch)
+        self._check_stable()
         x = self.poses()
         # a trial stepped in one call whose chassis ended up close: rewind, step with contacts
         missed = [b for b in range(batch) if not near[b] and self._gaps(x[b]).min() < NEAR_MARGIN_M]
@@ -163,6 +164,17 @@ class MujocoPlant:
             else None
         )
         return PlantStep(x=x, odometry=np.stack([v, omega], axis=-1), contacts=contacts)
+
+    def _check_stable(self) -> None:
+        """MuJoCo resets a simulation whose accelerations blow up; refuse to go on silently."""
+        bad = self.mujoco.mjtWarning.mjWARN_BADQACC
+        for b, d in enumerate(self._datas):
+            if d.warning[bad].number > 0:
+                raise StateError(
+                    f"trial {b}: the MuJoCo simulation went unstable near t = {self.t:.6g} s; "
+                    "lower plant.timestep_s, raise plant.contact_timeconst_s or soften "
+                    "plant.motor_gain_nms"
+                )
 
     # -- state read-out ----------------------------------------------------------------------
 

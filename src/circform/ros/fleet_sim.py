@@ -4,7 +4,10 @@ The contract of Gazebo's diff-drive plugin, for every robot: subscribes ``/<robo
 (``geometry_msgs/Twist``: ``linear.x`` forward speed, ``angular.z`` turn rate), publishes
 ``/<robot>/odom`` (``nav_msgs/Odometry``, ground truth) every step, and stops a robot whose last
 command is older than ``cmd_timeout`` seconds of simulated time. The state advances by the exact
-arc of a unicycle under the held command (:func:`circform.dynamics.arc_step`, eq. 15).
+arc of a unicycle under the held command (:func:`circform.dynamics.arc_step`, eq. 15), or, given
+a ``run_config`` (JSON), by that config's actuator and plant (:mod:`circform.ros.fleet_engine`:
+MuJoCo bodies with ``[plant] kind = "mujoco"``, whose wheel odometry is the published twist and
+whose robot-robot contacts go to ``/fleet_sim/contacts``).
 
 It owns ``/clock`` (``rosgraph_msgs/Clock``): nodes started with ``use_sim_time`` run on it.
 Simulated time advances as fast as the robots are commanded:
@@ -32,7 +35,7 @@ import time
 
 import numpy as np
 
-from circform.dynamics import arc_step, saturate
+from circform.dynamics import saturate
 from circform.errors import ConfigError, require_positive
 from circform.ros import require_ros, topic
 from circform.ros.messages import set_pose, set_stamp
@@ -52,12 +55,16 @@ PARAMETERS = {
     "wall_clock": ("bool", False),
     "omega_max": ("float", math.inf),
     "v_max": ("float", math.inf),
+    "run_config": ("str", ""),
 }
 """name -> (kind, default). ``initial_poses`` is flat ``[x0, y0, theta0, x1, ...]``; times in
 seconds (``cmd_timeout`` simulated, ``lockstep_timeout`` and ``startup_timeout`` wall)."""
 
 STATS_TOPIC = "/fleet_sim/stats"
 """``std_msgs/Float64MultiArray`` ``[steps, lockstep_misses, sim_time_s]``."""
+
+CONTACTS_TOPIC = "/fleet_sim/contacts"
+"""``std_msgs/Float64MultiArray`` ``[t, i, j, impulse, t, i, j, ...]``: a step's contacts."""
 
 STATS_EVERY = 10
 """Steps between two messages on :data:`STATS_TOPIC`."""
@@ -96,6 +103,11 @@ def make_node():
             self.x = initial_state(self.robots, p["initial_poses"])
             n = len(self.robots)
             self.dt = require_positive("dt", p["dt"])
+            from circform.ros.fleet_engine import FleetEngine
+
+            self.engine = FleetEngine(
+                self.x, self.dt, run_config=p["run_config"], omega_max=p["omega_max"]
+            )
             self.dt_ns = int(round(self.dt * 1e9))
             self.rtf = require_positive("real_time_factor", p["real_time_factor"], allow_zero=True)
             self.cmd_timeout_ns = int(require_positive("cmd_timeout", p["cmd_timeout"]) * 1e9)
@@ -124,6 +136,7 @@ def make_node():
             qos = QoSProfile(depth=10)
             self.clock_pub = self.create_publisher(Clock, "/clock", qos)
             self.stats_pub = self.create_publisher(Float64MultiArray, STATS_TOPIC, qos)
+            self.contacts_pub = self.create_publisher(Float64MultiArray, CONTACTS_TOPIC, qos)
             self.odom_pubs = [
                 self.create_publisher(Odometry, topic(r, "odom"), qos) for r in self.robots
             ]
@@ -169,7 +182,7 @@ def make_node():
             set_stamp(clock.clock, self.t_ns)
             if not self.wall_clock:
                 self.clock_pub.publish(clock)
-            v, w = self.applied()
+            v, w = self.applied() if self.engine.kind == "kinematic" else self.engine.odometry[0].T
             for i, pub in enumerate(self.odom_pubs):
                 msg = Odometry()
                 set_stamp(msg.header.stamp, self.t_ns)
@@ -231,8 +244,12 @@ def make_node():
                 if self.rtf > 0:  # no faster than rtf, and no catching up after a wait
                     wall_next = max(wall_next + self.dt / self.rtf, time.monotonic())
                     self.wait_for(lambda: False, wall_next - time.monotonic())
-                v, w = self.applied()
-                self.x = arc_step(self.x, w[None], v[None], self.dt)
+                contacts = self.engine.step(*self.applied())
+                self.x = self.engine.x
+                if contacts is not None and len(contacts):
+                    t = self.t_ns * 1e-9 + self.dt
+                    rows = [[t, c["i"], c["j"], c["impulse"]] for c in contacts]
+                    self.contacts_pub.publish(Float64MultiArray(data=np.ravel(rows).tolist()))
                 self.t_ns = time.time_ns() if self.wall_clock else self.t_ns + self.dt_ns
                 step += 1
                 self.publish_state()

@@ -152,6 +152,8 @@ def node_parameters(cfg: Any, opts: LaunchOptions) -> dict[str, dict[str, Any]]:
         }
         if robots_cfg["omega_max"] is not None:
             fleet["omega_max"] = float(robots_cfg["omega_max"])
+        if cfg.section("plant")["kind"] != "kinematic":  # bodies: the engine builds the plant
+            fleet["run_config"] = json.dumps({**cfg.to_dict(), "robots": cfg.section("robots")})
         params["circform_fleet_sim"] = {**fleet, **opts.extra.get("fleet_sim", {})}
     return params
 

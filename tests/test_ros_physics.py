@@ -1,0 +1,95 @@
+"""`circform ros launch` with `[plant] kind = "mujoco"`: the unchanged controller nodes drive
+MuJoCo bodies in the fleet simulator, and Fig. 8 converges as under `circform run`.
+
+The fleet simulator builds the run config's actuator and plant (circform.ros.fleet_engine) and
+steps them in lock-step with the controllers, so the ROS run is the sampled-data loop of
+`circform run` on the same physics. What differs is round-off in the controllers' heading (a
+quaternion round trip, ~1e-16 rad) and, on an overloaded machine, a lock-step wait that timed out.
+So the outcome must match: both converge, convergence times within 2 s, no contact.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco")
+
+from circform.ros.fleet_engine import FleetEngine  # noqa: E402
+from circform.trajectory import Trajectory  # noqa: E402
+from tests.ros_support import (  # noqa: E402
+    ROOT,
+    circform_cmd,
+    isolated_env,
+    kill_tree,
+    read_mcap,
+    start_launch,
+)
+
+FIG8 = ROOT / "examples" / "physics" / "fig8.toml"
+
+
+def test_engine_without_config_is_the_kinematic_arc():
+    x0 = np.array([[[0.0, 0.0, 0.0], [1.0, 0.0, 1.0]]])
+    engine = FleetEngine(x0, 0.1, omega_max=1.0)
+    engine.step(np.array([0.2, 0.2]), np.array([0.5, 3.0]))
+    from circform.dynamics import arc_step
+
+    expected = arc_step(x0, np.array([[0.5, 1.0]]), np.array([[0.2, 0.2]]), 0.1)
+    np.testing.assert_array_equal(engine.x, expected)
+    np.testing.assert_array_equal(engine.odometry[0], [[0.2, 0.5], [0.2, 1.0]])
+
+
+def test_engine_with_a_mujoco_config_drives_bodies():
+    from circform.config import RunConfig
+
+    cfg = RunConfig.from_toml(FIG8)
+    x0 = cfg.initial_states()
+    engine = FleetEngine(x0, 0.1, run_config=json.dumps(cfg.to_dict()))
+    assert engine.kind == "mujoco"
+    for _ in range(10):
+        engine.step(np.full(5, 0.2), np.full(5, 0.2))
+    moved = np.linalg.norm(engine.x[0, :, :2] - x0[0, :, :2], axis=-1)
+    assert np.all((moved > 0.15) & (moved < 0.2))  # 1 s at 0.2 m/s, from rest
+    assert engine.odometry[0, :, 0] == pytest.approx(0.2, rel=0.01)
+
+
+@pytest.fixture(scope="module")
+def fig8(tmp_path_factory):
+    out = tmp_path_factory.mktemp("fig8_mujoco")
+    env = isolated_env(out / "roslog")
+    ros = start_launch(
+        env,
+        *(str(FIG8), "--out", str(out / "ros"), "--lockstep-timeout", "5"),
+        *("--wall-timeout", "300"),
+    )
+    try:
+        stdout, stderr = ros.communicate(timeout=360)
+    finally:
+        kill_tree(ros)
+    assert ros.returncode == 0, stderr
+    sim = subprocess.run(
+        circform_cmd("run", str(FIG8), "--out", str(out / "run"), "--no-plots", "--quiet"),
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
+    assert sim.returncode == 0, sim.stderr
+    return out
+
+
+def test_ros_launch_with_mujoco_converges_on_fig8(fig8):
+    summary = json.loads((fig8 / "ros" / "summary.json").read_text())
+    reference = json.loads((fig8 / "run" / "summary.json").read_text())
+    assert summary["ros"]["stopped_because"] == "converged"
+    assert summary["converged"] and reference["converged"]
+    assert abs(summary["convergence_time_s"] - reference["convergence_time_s"]) <= 2.0
+    assert reference["contacts"] == 0
+    ros = Trajectory.load(fig8 / "ros" / "trajectory.npz")
+    assert ros.x.shape[2] == 5 and np.all(np.isfinite(ros.x))
+    topics = read_mcap(fig8 / "ros" / "recording.mcap")
+    assert not topics.get("/fleet_sim/contacts")  # Fig. 8 under law (21): nobody touches
