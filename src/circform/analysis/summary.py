@@ -91,10 +91,9 @@ def summarize_all(traj: Any, *, criteria: ConvergenceCriteria | None = None) -> 
                 "final_center_spread_m": float(conv["center_spread_m"][b, -1]),
                 "min_pairwise_distance_m": float(min_pairwise_distance(traj.x[b]).min()),
                 "final_polygon_d": polygon_d,
-                "potential_energy_monotone": monotone,
-                **contact_summary(traj, b),  # None without bodies (the kinematic plant)
                 "potential_energy_monotone": None if rise is None else rise.monotone,
                 "potential_energy_rise": None if rise is None else rise.as_dict(),
+                **contact_summary(traj, b),  # None without bodies (the kinematic plant)
                 "steps": int(round(traj.t[-1] / traj.config["sim"]["dt"])),
                 "wall_time_s": float(traj.wall_time_s),
             }
