@@ -270,3 +270,36 @@ def test_plant_is_registered_and_describes_itself():
     again = RunConfig.from_dict({**config("fig8").to_dict()}).make_plant()
     assert again.describe() == plant.describe()
     assert mujoco_plant.NEAR_MARGIN_M > 0
+
+
+def test_render_writes_an_overhead_video_or_skips_in_one_line(tmp_path):
+    video = tmp_path / "fig8.mp4"
+    out = subprocess.run(
+        [sys.executable, "-m", "circform.cli.main", "run", str(PHYSICS / "fig8.toml"), "--out",
+         str(tmp_path / "o"), "--no-plots", "--quiet", "--set", "sim.t_final=6.0",
+         "--render", str(video)],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    if "--render skipped" in out.stderr:
+        assert out.stderr.strip().count("\n") == 0
+        pytest.skip(out.stderr.strip())
+    import imageio_ffmpeg
+
+    frames, _ = imageio_ffmpeg.count_frames_and_secs(str(video))
+    assert frames == 19  # 6 s of simulation at 10x and 30 frames per second, both ends
+    reader = imageio_ffmpeg.read_frames(str(video))
+    meta = next(reader)
+    frame = np.frombuffer(next(reader), dtype=np.uint8).reshape(meta["size"][1], meta["size"][0], 3)
+    reader.close()
+    assert frame.std() > 5  # a scene, not a blank frame
+
+
+def test_render_refuses_a_run_without_bodies(tmp_path):
+    out = subprocess.run(
+        [sys.executable, "-m", "circform.cli.main", "run",
+         str(ROOT / "examples" / "paper" / "fig8.toml"), "--out", str(tmp_path / "o"),
+         "--render", str(tmp_path / "v.mp4")],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert out.returncode == 2 and "needs [plant] kind = 'mujoco'" in out.stderr

@@ -65,6 +65,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="FILE",
         help="also render the run as a video (.mp4, .webm or .gif; see `circform animate`)",
     )
+    p.add_argument(
+        "--render",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="with [plant] kind = 'mujoco': also render the MuJoCo scene from an overhead "
+        "camera to FILE (.mp4 or .webm); skipped with one line where offscreen rendering "
+        "(EGL) is unavailable",
+    )
     p.set_defaults(func=handle)
 
 
@@ -74,12 +83,17 @@ def handle(args: argparse.Namespace) -> int:
         from circform.viz.animation import check_output
 
         check_output(args.animate)  # before simulating
+    render = _render_check(args, cfg)
     traj = run_config(cfg, progress=not args.quiet and sys.stderr.isatty())
     summary = write_run_outputs(traj, args.out, plots=not args.no_plots)
     if args.animate is not None:
         from circform.viz.animation import animate
 
         animate(traj, args.animate, progress=not args.quiet and sys.stderr.isatty())
+    if render:
+        from circform.plants.mujoco_render import render_run
+
+        render_run(traj, args.render, progress=not args.quiet and sys.stderr.isatty())
     t_conv = summary["convergence_time_s"]
     print(
         f"{args.config}: converged={summary['converged']} "
@@ -90,3 +104,23 @@ def handle(args: argparse.Namespace) -> int:
         f"polygon={summary['final_polygon_d']} -> {args.out}"
     )
     return 0 if traj.status == "ok" else 1
+
+
+def _render_check(args: argparse.Namespace, cfg: RunConfig) -> bool:
+    """Whether to render ``--render``: checked before simulating; False (one line) without EGL."""
+    if args.render is None:
+        return False
+    from circform.errors import ConfigError
+    from circform.viz.animation import check_output
+
+    if cfg.section("plant")["kind"] != "mujoco":
+        raise ConfigError("--render", str(args.render), "needs [plant] kind = 'mujoco'")
+    if check_output(args.render).suffix.lower() == ".gif":
+        raise ConfigError("--render", str(args.render), "a MuJoCo video is .mp4 or .webm")
+    from circform.plants.mujoco_render import offscreen_available
+
+    reason = offscreen_available()
+    if reason is not None:
+        print(f"circform: --render skipped: {reason}", file=sys.stderr)
+        return False
+    return True

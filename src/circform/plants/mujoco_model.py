@@ -10,7 +10,8 @@ Each robot is one free body whose frame sits at the midpoint of its wheel axle, 
 - **two driven wheels** of the drive's radius, ``wheel_base_m`` apart, each on a hinge joint about
   the body's y axis with viscous damping and Coulomb friction (the gearbox), driven by a
   velocity servo: torque ``kv (w_set - w)``, clipped to the motor's torque limit. The wheels are
-  spheres, so each touches the floor at one point, with the floor's Coulomb friction.
+  spheres, so each touches the floor at one point, with the floor's Coulomb friction (a thin tyre
+  is drawn in their place).
 - **two passive casters**: frictionless spheres (one contact dimension). With the centre of mass
   behind the axle (``com_offset_m < 0``) the robot rests on its wheels and the rear caster, a
   statically determinate tripod; the front caster sits :data:`FRONT_CASTER_GAP_M` above the
@@ -27,6 +28,7 @@ validate themselves; every error names the config field.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -37,6 +39,10 @@ GRAVITY = 9.81
 
 FRONT_CASTER_GAP_M = 0.003
 """Height of the front caster above a level floor, m (it touches only when the robot pitches)."""
+
+WHEEL_WIDTH_M = 0.02
+"""Width of the drawn tyre, m. The wheel touches the floor as a sphere of the wheel's radius (one
+contact point, rolling exactly); the tyre is what the renderer draws."""
 
 INTEGRATORS = ("implicitfast", "implicit", "Euler", "RK4")
 """MuJoCo integrators a plant may use (``implicitfast`` treats the servos' damping implicitly)."""
@@ -294,7 +300,10 @@ def robot_mjcf(index: int, body: RobotBody, settings: MujocoSettings) -> str:
             f'armature="{_num(settings.drive_armature_kgm2)}"/>'
             f'<geom name="{name}_wheel_{side}" type="sphere" size="{_num(r)}" mass="0" '
             f'contype="0" conaffinity="1" condim="3" '
-            f'friction="{_num(settings.floor_friction)} 0 0" rgba="0.15 0.15 0.15 1"/></body>'
+            f'friction="{_num(settings.floor_friction)} 0 0" rgba="0 0 0 0"/>'
+            f'<geom name="{name}_tyre_{side}" type="cylinder" '
+            f'size="{_vec(r, 0.5 * WHEEL_WIDTH_M)}" euler="90 0 0" mass="0" contype="0" '
+            f'conaffinity="0" rgba="0.15 0.15 0.15 1"/></body>'
         )
     casters = "".join(
         f'<geom name="{name}_caster_{end}" type="sphere" size="{_num(body.caster_radius_m)}" '
@@ -368,7 +377,12 @@ def build_model(n: int, body: RobotBody, settings: MujocoSettings) -> Any:
 
 
 def import_mujoco() -> Any:
-    """``import mujoco``, or a MissingExtraError that names the ``physics`` extra."""
+    """``import mujoco``, or a MissingExtraError that names the ``physics`` extra.
+
+    Offscreen rendering picks its OpenGL backend when MuJoCo is first imported: without a
+    ``MUJOCO_GL`` of the user's, EGL (headless) is chosen.
+    """
+    os.environ.setdefault("MUJOCO_GL", "egl")
     try:
         import mujoco
     except ImportError:
