@@ -7,7 +7,9 @@ Three figures, each beside the kinematic plant on the same config:
 2. trials per second of a batch of Fig. 8 trials stepped on ``--threads`` worker threads;
 3. where the time goes (cProfile of the 5-robot run, top functions by own time).
 
-The machine is shared: the load average is printed beside the figures.
+The machine is shared: the load average is printed beside the figures, and each run is timed both
+in wall time and in CPU time of this process (all its threads). On a loaded machine the wall
+figures fall with the load; the CPU figures are what an idle machine would give (per core).
 
     python bench/physics.py [--t-final 200] [--batch 100] [--threads 2] [--quick]
 """
@@ -41,10 +43,11 @@ def fleet_of_50(t_final: float, plant: str) -> RunConfig:
     )
 
 
-def timed(cfg: RunConfig) -> tuple[float, object]:
-    started = time.perf_counter()
+def timed(cfg: RunConfig) -> tuple[float, float, object]:
+    """``(wall s, CPU s, trajectory)`` of one run."""
+    started, cpu = time.perf_counter(), time.process_time()
     traj = run_config(cfg)
-    return time.perf_counter() - started, traj
+    return time.perf_counter() - started, time.process_time() - cpu, traj
 
 
 def main() -> None:
@@ -70,26 +73,34 @@ def main() -> None:
         ("50 robots, MuJoCo", fleet_of_50(args.t_final_50, "mujoco"), args.t_final_50),
         ("50 robots, kinematic", fleet_of_50(args.t_final_50, "kinematic"), args.t_final_50),
     ):
-        wall, _ = timed(cfg)
-        rows.append((label, t_sim, wall, t_sim / wall))
+        wall, cpu, _ = timed(cfg)
+        rows.append((label, t_sim, wall, cpu))
     print("\nreal-time factor (B = 1, whole loop: sensing, law, actuator, plant)")
-    print(f"{'run':24s} {'sim s':>7s} {'wall s':>8s} {'RTF':>9s}")
-    for label, t_sim, wall, rtf in rows:
-        print(f"{label:24s} {t_sim:7.0f} {wall:8.2f} {rtf:9.1f}")
+    print(
+        f"{'run':24s} {'sim s':>7s} {'wall s':>8s} {'RTF wall':>9s} {'CPU s':>8s} {'RTF CPU':>9s}"
+    )
+    for label, t_sim, wall, cpu in rows:
+        rtf_wall, rtf_cpu = t_sim / wall, t_sim / cpu
+        print(f"{label:24s} {t_sim:7.0f} {wall:8.2f} {rtf_wall:9.1f} {cpu:8.2f} {rtf_cpu:9.1f}")
 
     batch = base.with_overrides({"init.batch": args.batch, "plant.threads": args.threads})
-    wall_mj, traj = timed(batch)
+    wall_mj, cpu_mj, traj = timed(batch)
     converged = sum(s["converged"] for s in traj_summaries(traj))
-    wall_kin, traj_kin = timed(batch.with_overrides({"plant.kind": "kinematic"}))
+    wall_kin, cpu_kin, traj_kin = timed(batch.with_overrides({"plant.kind": "kinematic"}))
     converged_kin = sum(s["converged"] for s in traj_summaries(traj_kin))
-    print(f"\nbatch of {args.batch} Fig. 8 trials ({args.t_final:.0f} s each)")
+    n = args.batch
     print(
-        f"MuJoCo, {args.threads} threads: {wall_mj:7.1f} s = {args.batch / wall_mj:6.2f} trials/s"
-        f" (converged {converged}/{args.batch})"
+        f"\nbatch of {n} Fig. 8 trials ({args.t_final:.0f} s each), load {os.getloadavg()[0]:.1f}"
     )
     print(
-        f"kinematic:          {wall_kin:7.2f} s = {args.batch / wall_kin:6.1f} trials/s"
-        f" (converged {converged_kin}/{args.batch}; backend {batch.section('sim')['backend']})"
+        f"MuJoCo, {args.threads} threads: wall {wall_mj:7.1f} s = {n / wall_mj:6.2f} trials/s;"
+        f" CPU {cpu_mj:7.1f} s = {n / cpu_mj:6.2f} trials per CPU s"
+        f" (converged {converged}/{n})"
+    )
+    print(
+        f"kinematic:          wall {wall_kin:7.2f} s = {n / wall_kin:6.1f} trials/s;"
+        f" CPU {cpu_kin:7.2f} s = {n / cpu_kin:6.1f} trials per CPU s"
+        f" (converged {converged_kin}/{n}; backend {batch.section('sim')['backend']})"
     )
 
     profiler = cProfile.Profile()

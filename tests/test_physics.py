@@ -88,11 +88,13 @@ def test_stiff_light_robot_follows_the_kinematic_circle():
 def test_scarab_differs_from_the_unicycle_by_the_measured_amount():
     """docs/ROBOTS.md ("Physics") reports these numbers; they are measured, not tolerances."""
     got = drive_circle(SCARAB, MujocoSettings(threads=1))
-    # a 8 kg robot on soft contacts and servos with drive friction: the circle keeps its radius
-    # (speed and turn rate shrink together) and is driven about 0.3% slower
-    assert got["radius_error_m"] < 3e-3, got
-    assert -6e-3 < got["rate_error"] < -1e-3, got
-    assert got["tilt_rad"] < 0.01, got
+    # an 8 kg robot on soft contacts and servos with drive friction: the circle keeps its radius
+    # to 1 mm (speed and turn rate shrink together) and is driven 0.12% slower (servo droop
+    # under drive friction, and the wheels' sinking into the soft floor, ~0.1 mm)
+    assert got["radius_error_m"] < 2e-3, got
+    assert -2e-3 < got["rate_error"] < -5e-4, got
+    assert got["odometry_error"] < 1e-3, got
+    assert got["tilt_rad"] < 2e-3, got
 
 
 def config(name: str, **overrides) -> RunConfig:

@@ -33,6 +33,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 from circform.errors import ConfigError, require_finite, require_positive
+from circform.registry import take_params
 
 GRAVITY = 9.81
 """m/s^2."""
@@ -419,20 +420,13 @@ def body_from_sections(body: dict[str, Any], actuation: dict[str, Any]) -> Robot
             "the MuJoCo plant drives wheels: needs 'differential_drive' (wheel_base_m,"
             " wheel_radius_m), e.g. from [robots] profile = 'examples/robots/scarab.toml'",
         )
-    given = {k: v for k, v in (body or {}).items() if v is not None}
-    for key in given:
-        if key not in BODY_KEYS:
-            raise ConfigError(
-                f"body.{key}", given[key], f"unknown key; allowed: {', '.join(BODY_KEYS)}"
-            )
-    for key in ("mass_kg", "length_m", "width_m", "height_m", "footprint_radius_m"):
-        if key not in given:
-            raise ConfigError(
-                f"body.{key}",
-                None,
-                "required by plant kind 'mujoco' (a robot profile's [body], e.g."
-                " examples/robots/scarab.toml)",
-            )
+    given = take_params(
+        body or {},
+        "body",
+        "mujoco",
+        BODY_KEYS,
+        required=("mass_kg", "length_m", "width_m", "height_m", "footprint_radius_m"),
+    )
     return RobotBody(
         wheel_radius_m=actuation["wheel_radius_m"], wheel_base_m=actuation["wheel_base_m"], **given
     )
@@ -440,14 +434,7 @@ def body_from_sections(body: dict[str, Any], actuation: dict[str, Any]) -> Robot
 
 def settings_from_params(params: dict[str, Any]) -> MujocoSettings:
     """:class:`MujocoSettings` from ``[plant]`` (without ``kind``); unknown keys are refused."""
-    for key in params:
-        if key not in SETTINGS_KEYS:
-            raise ConfigError(
-                f"plant.{key}",
-                params[key],
-                f"unknown key for kind 'mujoco'; allowed: {', '.join(SETTINGS_KEYS)}",
-            )
-    return MujocoSettings(**params)
+    return MujocoSettings(**take_params(params, "plant", "mujoco", SETTINGS_KEYS))
 
 
 def overhead_camera(mujoco: Any, centre: tuple[float, float], extent: float) -> Any:
