@@ -78,7 +78,7 @@ def test_every_layer_owns_its_registry():
     assert GRAPHS.names() == ("complete", "ring", "directed_ring", "edges")
     assert SENSORS.names() == ("ideal", "bearing", "tracking")
     assert ACTUATORS.names() == ("unicycle", "differential_drive")
-    assert PLANTS.names() == ("kinematic",)
+    assert PLANTS.names() == ("kinematic", "mujoco")
     assert BACKENDS.names() == ("numpy", "numba")
 
 

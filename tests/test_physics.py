@@ -220,11 +220,22 @@ def test_wheel_odometry_shows_slip_on_a_slippery_floor():
     assert step.odometry[0, 0, 0] == pytest.approx((step.x[0, 0, 0] - before) / 0.1, rel=0.01)
 
 
-def test_tracking_ekf_runs_on_mujoco_odometry():
-    cfg = config("fig8", **{"sensing.kind": "tracking", "sim.t_final": 30.0})
+@pytest.mark.parametrize(
+    "sensing",
+    [
+        {"sensing.kind": "tracking"},
+        {"sensing.kind": "tracking", "sensing.delay_s": 0.2},
+        {"sensing.kind": "bearing", "sensing.noise_deg": 5.0, "sensing.fov_deg": 300.0},
+    ],
+)
+def test_every_sensing_model_runs_on_mujoco(sensing):
+    cfg = config("fig8", **{**sensing, "sim.t_final": 10.0, "init.batch": 2})
     traj = run_config(cfg)
     assert traj.status == "ok" and np.all(np.isfinite(traj.x))
-    assert traj.config["sensor"]["kind"] == "tracking"
+    assert traj.config["sensor"]["kind"] == cfg.section("sensing")["kind"]
+    assert traj.config["plant"]["kind"] == "mujoco"
+    again = run_config(cfg)  # the sensors' noise and the physics: same seed, same bits
+    assert np.array_equal(traj.x, again.x)
 
 
 @pytest.mark.parametrize(

@@ -57,6 +57,24 @@ def test_engine_with_a_mujoco_config_drives_bodies():
     assert engine.odometry[0, :, 0] == pytest.approx(0.2, rel=0.01)
 
 
+def test_engine_stops_a_robot_whose_command_went_stale():
+    """The fleet simulator hands the engine zero for a stale command: the wheels servo to rest."""
+    from circform.config import RunConfig
+
+    cfg = RunConfig.from_toml(FIG8)
+    engine = FleetEngine(cfg.initial_states(), 0.1, run_config=json.dumps(cfg.to_dict()))
+    for _ in range(10):
+        engine.step(np.full(5, 0.2), np.zeros(5))
+    moving = engine.x.copy()
+    for _ in range(6):  # brakes (0.5 N m: 2.5 m/s^2) and rocks on its casters for ~0.5 s
+        engine.step(np.zeros(5), np.zeros(5))
+    rest = engine.x.copy()
+    engine.step(np.zeros(5), np.zeros(5))
+    assert np.abs(engine.odometry).max() < 1e-4
+    assert np.abs(engine.x - rest)[..., :2].max() < 1e-5
+    assert np.abs(rest - moving)[..., :2].max() < 0.03  # it coasted at most 3 cm
+
+
 @pytest.fixture(scope="module")
 def fig8(tmp_path_factory):
     out = tmp_path_factory.mktemp("fig8_mujoco")

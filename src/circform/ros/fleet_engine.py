@@ -4,8 +4,8 @@
 ``run_config``, JSON). The engine builds the config's ``[actuation]`` and ``[plant]`` from the
 registries (:data:`circform.dynamics.ACTUATORS`, :data:`circform.plants.PLANTS`), so that the
 fleet simulator drives the same robots as ``circform run``: the kinematic unicycle by default,
-MuJoCo bodies on wheels with ``[plant] kind = "mujoco"``. Without a run config (the node started
-by hand) it is the kinematic unicycle under the node's own ``omega_max``.
+MuJoCo bodies on wheels with ``[plant] kind = "mujoco"``. Without a run config (``"{}"``, the node
+started by hand) it is the kinematic unicycle under the node's own ``omega_max``.
 
 Each step holds every robot's command (already zero for a robot whose command is stale), passes
 it through the actuator (the differential drive's wheel limits) and advances the plant by ``dt``.
@@ -32,19 +32,21 @@ class FleetEngine:
     Args:
         x0: ``(1, N, 3)`` initial poses.
         dt: simulation step, s.
-        run_config: the run config as a JSON string (``RunConfig.to_dict()``), or "" for the
-            kinematic unicycle limited to ``omega_max``.
+        run_config: the run config as a JSON string (``RunConfig.to_dict()``), or ``"{}"``
+            (the fleet simulator's default) for the kinematic unicycle limited to ``omega_max``.
         omega_max: turn-rate limit without a run config, rad/s.
     """
 
     def __init__(
-        self, x0: np.ndarray, dt: float, *, run_config: str = "", omega_max: float = np.inf
+        self, x0: np.ndarray, dt: float, *, run_config: str = "{}", omega_max: float = np.inf
     ) -> None:
-        if run_config:
-            try:
-                raw = json.loads(run_config)
-            except json.JSONDecodeError as exc:
-                raise ConfigError("run_config", run_config[:40], f"is not JSON ({exc})") from None
+        try:
+            raw = json.loads(run_config)
+        except json.JSONDecodeError as exc:
+            raise ConfigError("run_config", run_config[:40], f"is not JSON ({exc})") from None
+        if not isinstance(raw, dict):
+            raise ConfigError("run_config", run_config[:40], "expected a JSON object")
+        if raw:
             cfg = RunConfig.from_dict(raw)
             if cfg.n != x0.shape[1]:
                 raise ConfigError("run_config", f"robots.n = {cfg.n}", f"{x0.shape[1]} robots")

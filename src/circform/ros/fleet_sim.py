@@ -55,7 +55,7 @@ PARAMETERS = {
     "wall_clock": ("bool", False),
     "omega_max": ("float", math.inf),
     "v_max": ("float", math.inf),
-    "run_config": ("str", ""),
+    "run_config": ("str", "{}"),
 }
 """name -> (kind, default). ``initial_poses`` is flat ``[x0, y0, theta0, x1, ...]``; times in
 seconds (``cmd_timeout`` simulated, ``lockstep_timeout`` and ``startup_timeout`` wall)."""
