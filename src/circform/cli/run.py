@@ -89,11 +89,11 @@ def handle(args: argparse.Namespace) -> int:
     if args.animate is not None:
         from circform.viz.animation import animate
 
-        animate(traj, args.animate, progress=not args.quiet and sys.stderr.isatty())
+        video = animate(traj, args.animate, progress=not args.quiet and sys.stderr.isatty())
     if render:
         from circform.plants.mujoco_render import render_run
 
-        render_run(traj, args.render, progress=not args.quiet and sys.stderr.isatty())
+        scene = render_run(traj, args.render, progress=not args.quiet and sys.stderr.isatty())
     t_conv = summary["convergence_time_s"]
     print(
         f"{args.config}: converged={summary['converged']} "
@@ -103,6 +103,10 @@ def handle(args: argparse.Namespace) -> int:
         f"min_dist={summary['min_pairwise_distance_m']:.3f} m "
         f"polygon={summary['final_polygon_d']} -> {args.out}"
     )
+    if args.animate is not None:
+        print(f"animation: {video.path} ({video.frames} frames, {video.duration_s:.1f} s)")
+    if render:
+        print(f"render: {scene.path} ({scene.frames} frames, MuJoCo overhead camera)")
     return 0 if traj.status == "ok" else 1
 
 
