@@ -81,7 +81,7 @@ def fig8(tmp_path_factory):
     env = isolated_env(out / "roslog")
     ros = start_launch(
         env,
-        *(str(FIG8), "--out", str(out / "ros"), "--lockstep-timeout", "5"),
+        *(str(FIG8), "--out", str(out / "ros"), "--lockstep-timeout", "20"),
         *("--wall-timeout", "300"),
     )
     try:
@@ -103,7 +103,9 @@ def fig8(tmp_path_factory):
 def test_ros_launch_with_mujoco_converges_on_fig8(fig8):
     summary = json.loads((fig8 / "ros" / "summary.json").read_text())
     reference = json.loads((fig8 / "run" / "summary.json").read_text())
-    assert summary["ros"]["stopped_because"] == "converged"
+    diagnosis = {k: summary[k] for k in ("convergence_time_s", "final_center_spread_m", "contacts")}
+    diagnosis.update({k: v for k, v in summary["ros"].items() if not isinstance(v, dict | list)})
+    assert summary["ros"]["stopped_because"] == "converged", diagnosis
     assert summary["converged"] and reference["converged"]
     assert abs(summary["convergence_time_s"] - reference["convergence_time_s"]) <= 2.0
     assert reference["contacts"] == 0

@@ -104,6 +104,8 @@ def handle(args: argparse.Namespace) -> int:
 
     cfg = config_from_args(args)
     models = (cfg.section("sensing")["kind"], cfg.section("actuation")["kind"])
+    if cfg.section("plant")["kind"] != "kinematic":  # the fleet simulator runs its actuator too
+        models = (models[0], ACTUATORS.default)
     if models != (SENSORS.default, ACTUATORS.default):
         print(
             f"circform ros launch: note: sensing '{models[0]}' and actuation '{models[1]}' of the "
