@@ -14,18 +14,30 @@ Simulated time advances as fast as the robots are commanded:
 
 - ``lockstep = true``: at every ``lockstep_every``-th step the simulator waits (at most
   ``lockstep_timeout`` seconds of wall time) until every live robot (one whose command is not
-  stale) has answered the odometry just published: a ``cmd_vel_stamped``
+  stale, or whose controller was heard within ``alive_timeout`` wall seconds: a controller that
+  is slow, not dead, is waited for even once simulated time has made its command stale) has
+  answered the odometry just published: a ``cmd_vel_stamped``
   (``geometry_msgs/TwistStamped``) stamped at or after the current time. The stamped command is
   the one applied (it pairs the command with the step it answers); a robot that only ever sends
   ``cmd_vel`` (a third-party controller) is driven by that and not waited for. With a perfect
   tracker this is the sampled-data loop of ``circform run``, step for step.
 - ``real_time_factor > 0`` caps the speed at that multiple of wall time (0: no cap).
+- While a robot whose commands are live is held stopped by its controller (a zero command: the
+  controller's stale-measurement stop), simulated time runs no faster than wall time: the
+  robots stand still in real time, and a node that fell behind (a tracker that hung, then
+  resumed) can catch up instead of being outrun by a clock that nothing paces any more.
+- ``t_final`` (seconds, default no end): the simulator stops stepping there and holds the last
+  state, so that a recorder that lags behind never sees the run go past its end (not with
+  ``wall_clock``).
 - ``wall_clock = true`` makes it a stand-in for real robots: stamps are wall-clock time, there
   is no ``/clock``, no lock-step, and it runs in real time (``circform ros launch --real``).
 
 Before the first step it publishes the initial state until every robot has sent a first command
 and every ``odom`` topic has ``odom_subscribers`` subscribers (the tracker, a recorder), at most
-``startup_timeout`` seconds of wall time, so that late-starting nodes miss nothing.
+``startup_timeout`` seconds of wall time, so that late-starting nodes miss nothing. With
+``ready_topic`` set it also waits for a message there (``std_msgs/Empty``): the launcher's
+recorder sends one once it holds the initial state of every robot (a subscription counted on
+this side may not have matched on the subscriber's side yet: its first messages would be lost).
 """
 
 from __future__ import annotations
@@ -52,7 +64,10 @@ PARAMETERS = {
     "lockstep_timeout": ("float", 0.5),
     "startup_timeout": ("float", 60.0),
     "odom_subscribers": ("int", 1),
+    "ready_topic": ("str_or_empty", ""),
     "wall_clock": ("bool", False),
+    "t_final": ("float", math.inf),
+    "alive_timeout": ("float", 2.0),
     "omega_max": ("float", math.inf),
     "v_max": ("float", math.inf),
     "run_config": ("str", "{}"),
@@ -93,7 +108,7 @@ def make_node():
     from rclpy.node import Node
     from rclpy.qos import QoSProfile
     from rosgraph_msgs.msg import Clock
-    from std_msgs.msg import Float64MultiArray
+    from std_msgs.msg import Empty, Float64MultiArray
 
     class FleetSim(Node):
         def __init__(self) -> None:
@@ -103,11 +118,6 @@ def make_node():
             self.x = initial_state(self.robots, p["initial_poses"])
             n = len(self.robots)
             self.dt = require_positive("dt", p["dt"])
-            from circform.ros.fleet_engine import FleetEngine
-
-            self.engine = FleetEngine(
-                self.x, self.dt, run_config=p["run_config"], omega_max=p["omega_max"]
-            )
             self.dt_ns = int(round(self.dt * 1e9))
             self.rtf = require_positive("real_time_factor", p["real_time_factor"], allow_zero=True)
             self.cmd_timeout_ns = int(require_positive("cmd_timeout", p["cmd_timeout"]) * 1e9)
@@ -118,19 +128,34 @@ def make_node():
             self.lockstep_timeout = require_positive("lockstep_timeout", p["lockstep_timeout"])
             self.startup_timeout = require_positive("startup_timeout", p["startup_timeout"])
             self.odom_subscribers = p["odom_subscribers"]
+            self.gate_open = not p["ready_topic"] or p["wall_clock"]
+            if not self.gate_open:
+                self.create_subscription(
+                    Empty, p["ready_topic"], self.on_ready, QoSProfile(depth=10)
+                )
+            self.alive_timeout = require_positive("alive_timeout", p["alive_timeout"])
+            if not p["t_final"] > 0:
+                raise ConfigError("t_final", p["t_final"], "must be > 0 (or .inf for no end)")
+            self.t_final_ns = math.inf if math.isinf(p["t_final"]) else int(p["t_final"] * 1e9)
             self.omega_max = p["omega_max"]
             self.v_max = p["v_max"]
             for name in ("omega_max", "v_max"):
                 if not p[name] > 0:
                     raise ConfigError(name, p[name], "must be > 0 (or .inf for no limit)")
+            from circform.ros.fleet_engine import FleetEngine
+
+            self.engine = FleetEngine(
+                self.x, self.dt, run_config=p["run_config"], omega_max=p["omega_max"]
+            )
             self.cmd = np.zeros((n, 2))
             self.cmd_ns = np.full(n, -(2**62), dtype=np.int64)
             self.stamped = np.zeros(n, dtype=bool)
             self.acked_ns = np.full(n, -1, dtype=np.int64)
             self.ever = np.zeros(n, dtype=bool)
+            self.heard_wall = np.full(n, -math.inf)
             self.wall_clock = p["wall_clock"]
-            if self.wall_clock:  # stand-in for real robots: wall-clock stamps, no /clock
-                self.lockstep, self.rtf = False, 1.0
+            if self.wall_clock:  # stand-in for real robots: wall-clock stamps, no /clock, no end
+                self.lockstep, self.rtf, self.t_final_ns = False, 1.0, math.inf
             self.t_ns = time.time_ns() if self.wall_clock else 0
             self.lockstep_misses = 0
             qos = QoSProfile(depth=10)
@@ -160,6 +185,7 @@ def make_node():
 
         def on_stamped(self, i: int, msg: TwistStamped) -> None:
             self.stamped[i] = True
+            self.heard_wall[i] = time.monotonic()
             if self.hold(i, msg.twist):
                 stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
                 self.acked_ns[i] = max(self.acked_ns[i], stamp)
@@ -203,6 +229,16 @@ def make_node():
             w = saturate(np.where(live, self.cmd[:, 1], 0.0), self.omega_max)
             return v, w
 
+        def live(self) -> np.ndarray:
+            """Robots to wait for: a fresh command, or a controller heard from lately (wall)."""
+            fresh = self.t_ns - self.cmd_ns <= self.cmd_timeout_ns
+            return fresh | (time.monotonic() - self.heard_wall <= self.alive_timeout)
+
+        def safety_stopped(self) -> bool:
+            """Whether a robot whose controller is alive is held stopped (zero command) by it."""
+            zero = (self.cmd[:, 0] == 0.0) & (self.cmd[:, 1] == 0.0)
+            return bool(np.any(self.live() & zero))
+
         def wait_for(self, done, timeout_s: float) -> bool:
             deadline = time.monotonic() + timeout_s
             while not done():
@@ -212,10 +248,13 @@ def make_node():
                 self.executor_.spin_once(timeout_sec=min(left, 0.01))
             return True
 
+        def on_ready(self, msg: Empty) -> None:
+            self.gate_open = True
+
         def ready(self) -> bool:
             """Every robot answered the initial state; every odom topic has its subscribers."""
             subs = min(pub.get_subscription_count() for pub in self.odom_pubs)
-            return bool(self.ever.all()) and subs >= self.odom_subscribers
+            return bool(self.ever.all()) and subs >= self.odom_subscribers and self.gate_open
 
         def run(self) -> None:
             start = time.monotonic()
@@ -230,10 +269,15 @@ def make_node():
             self.publish_state()  # once more, now that every subscriber is matched
             wall_next, step = time.monotonic(), 0
             while self.context.ok():
+                if self.t_ns >= self.t_final_ns - self.dt_ns // 2:
+                    self.get_logger().info(f"reached t_final = {self.t_ns * 1e-9:.3f} s")
+                    while self.context.ok():  # hold the last state until stopped
+                        self.executor_.spin_once(timeout_sec=0.1)
+                    return
                 if step == 0:
                     pass  # every robot's first command answered the state at t = 0
                 elif self.lockstep and step % self.lockstep_every == 0:
-                    live = self.t_ns - self.cmd_ns <= self.cmd_timeout_ns
+                    live = self.live()
                     if not self.wait_for(
                         lambda live=live: bool(np.all(self.answered() | ~live)),
                         self.lockstep_timeout,
@@ -241,9 +285,14 @@ def make_node():
                         self.lockstep_misses += 1
                 else:
                     self.executor_.spin_once(timeout_sec=0.0)
-                if self.rtf > 0:  # no faster than rtf, and no catching up after a wait
-                    wall_next = max(wall_next + self.dt / self.rtf, time.monotonic())
+                rtf = self.rtf
+                if self.safety_stopped():  # robots stand still in real time
+                    rtf = min(rtf, 1.0) if rtf > 0 else 1.0
+                if rtf > 0:  # no faster than rtf, and no catching up after a wait
+                    wall_next = max(wall_next + self.dt / rtf, time.monotonic())
                     self.wait_for(lambda: False, wall_next - time.monotonic())
+                else:
+                    wall_next = time.monotonic()
                 contacts = self.engine.step(*self.applied())
                 self.x = self.engine.x
                 if contacts is not None and len(contacts):
