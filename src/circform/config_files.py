@@ -31,9 +31,9 @@ MAX_CONFIG_BYTES = 4 * 1024 * 1024
 """A config, sweep or profile file is at most 4 MiB (the largest example is under 4 KiB; explicit
 initial states of 10^4 robots fit)."""
 
-PROFILE_SECTIONS = ("robots", "sensing", "actuation", "plant", "description", "name")
+PROFILE_SECTIONS = ("robots", "sensing", "actuation", "plant", "body", "description", "name")
 """What a robot profile may hold: the robot's speed and limits, its sensors, its drive, its
-plant (physics model); plus a name and description."""
+plant (physics model), its body (for a physical plant); plus a name and description."""
 
 
 def read_toml_file(path: str | os.PathLike[str], *, field: str = "config") -> dict[str, Any]:

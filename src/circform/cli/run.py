@@ -121,7 +121,7 @@ def _render_check(args: argparse.Namespace, cfg: RunConfig) -> bool:
     if args.render is None:
         return False
     from circform.errors import ConfigError
-    from circform.viz.animation import check_output
+    from circform.viz.encoding import check_output
 
     if cfg.section("plant")["kind"] != "mujoco":
         raise ConfigError("--render", str(args.render), "needs [plant] kind = 'mujoco'")

@@ -7,7 +7,7 @@ rendering needs an OpenGL context without a window: EGL (``MUJOCO_GL=egl``, the 
 here before MuJoCo is first imported). Where it is missing, :func:`offscreen_available` says why
 and the CLI skips the video with one line.
 
-Frames go to the video writer of :mod:`circform.viz.animation` (ffmpeg from ``imageio-ffmpeg``).
+Frames go to the video writer of :mod:`circform.viz.encoding` (ffmpeg from ``imageio-ffmpeg``).
 """
 
 from __future__ import annotations
@@ -84,7 +84,8 @@ def render_run(
         size: ``(width, height)`` in pixels (at most 1920 each).
     """
     from circform.progress import Progress
-    from circform.viz.animation import _Writer, check_output, frame_times
+    from circform.viz.animation import frame_times
+    from circform.viz.encoding import FrameWriter, check_output
     from circform.viz.run_view import view_of
 
     started = time.perf_counter()
@@ -111,7 +112,7 @@ def render_run(
     camera = overhead_camera(mujoco, tuple((low + high) / 2), extent)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
-    writer = _Writer(tmp, (width, height), float(fps))
+    writer = FrameWriter(tmp, (width, height), float(fps))
     rgba = np.full((height, width, 4), 255, dtype=np.uint8)
     bar = Progress(len(times), enabled=progress, label="render", unit="frames")
     try:
