@@ -78,7 +78,7 @@ def test_engine_stops_a_robot_whose_command_went_stale():
 @pytest.fixture(scope="module")
 def fig8(tmp_path_factory):
     out = tmp_path_factory.mktemp("fig8_mujoco")
-    env = isolated_env(out / "roslog")
+    env, claim = isolated_env(out / "roslog")
     ros = start_launch(
         env,
         *(str(FIG8), "--out", str(out / "ros"), "--lockstep-timeout", "20"),
@@ -88,6 +88,7 @@ def fig8(tmp_path_factory):
         stdout, stderr = ros.communicate(timeout=360)
     finally:
         kill_tree(ros)
+        claim.release()
     assert ros.returncode == 0, stderr
     sim = subprocess.run(
         circform_cmd("run", str(FIG8), "--out", str(out / "run"), "--no-plots", "--quiet"),

@@ -276,6 +276,10 @@ def from_adjacency(adjacency: Any) -> Graph:
         raise ConfigError("graph.adjacency", a.shape, "expected a square (n, n) matrix")
     if not np.all(np.isfinite(a)):
         raise ConfigError("graph.adjacency", "non-finite entries", "entries must be 0 or 1")
+    other = (a != 0) & (a != 1)
+    if other.any():  # weights are not a graph: never read 2.5 silently as an edge
+        i, j = (int(k) for k in np.argwhere(other)[0])
+        raise ConfigError(f"graph.adjacency[{i}][{j}]", a[i, j], "entries must be 0 or 1")
     if np.any(np.diag(a) != 0):
         i = int(np.flatnonzero(np.diag(a))[0])
         raise ConfigError(f"graph.adjacency[{i}][{i}]", a[i, i], "self loops are not allowed")
@@ -349,10 +353,12 @@ class EdgeListGraph:
 
 GRAPHS = Registry("graph", default="complete")
 """Graph kinds by ``[graph] kind``: each builds a :class:`Graph` by ``from_config(params, ctx)``
-(``ctx.n`` robots). A new kind is one class (or function with a ``from_config``) and one line."""
-GRAPHS.register("complete", CountedGraph("complete", complete))
-GRAPHS.register("ring", CountedGraph("ring", ring))
-GRAPHS.register("directed_ring", CountedGraph("directed_ring", directed_ring))
+(``ctx.n`` robots). A new kind is one class (or function with a ``from_config``) and one line.
+``meta``: ``degree(n)`` the out-degree before the graph is built (size estimates);
+``required`` the keys a kind cannot do without."""
+GRAPHS.register("complete", CountedGraph("complete", complete), degree=lambda n: n - 1)
+GRAPHS.register("ring", CountedGraph("ring", ring), degree=lambda n: 2)
+GRAPHS.register("directed_ring", CountedGraph("directed_ring", directed_ring), degree=lambda n: 1)
 GRAPHS.register("edges", EdgeListGraph, required=("edges",))
 
 
