@@ -73,6 +73,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="FILE",
         help="also render the run as a video (.mp4, .webm or .gif; see `circform animate`)",
     )
+    p.add_argument(
+        "--render",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="with [plant] kind = 'mujoco': also render the MuJoCo scene from an overhead "
+        "camera to FILE (.mp4 or .webm); skipped with one line where offscreen rendering "
+        "(EGL) is unavailable",
+    )
     add_scene_arguments(p)
     p.set_defaults(func=handle)
 
@@ -87,6 +96,7 @@ def handle(args: argparse.Namespace) -> int:
         from circform.viz.animation import check_output
 
         check_output(args.animate)  # before simulating
+    render = _render_check(args, cfg)
     plots = not args.no_plots
     with live_server(args) as live:
         if args.out is not None:
@@ -101,9 +111,15 @@ def handle(args: argparse.Namespace) -> int:
             from circform.viz.animation import animate
 
             video = animate(traj, args.animate, progress=not args.quiet and sys.stderr.isatty())
+        if render:
+            from circform.plants.mujoco_render import render_run
+
+            scene = render_run(traj, args.render, progress=not args.quiet and sys.stderr.isatty())
         print_summary_line(args, summary)
         if args.animate is not None:
             print(f"animation: {video.path} ({video.frames} frames, {video.duration_s:.1f} s)")
+        if render:
+            print(f"render: {scene.path} ({scene.frames} frames, MuJoCo overhead camera)")
         write_scene_outputs(args, traj, live)
     return 0 if traj.status == "ok" else 1
 
@@ -118,3 +134,23 @@ def print_summary_line(args: argparse.Namespace, summary: dict) -> None:
         f"min_dist={summary['min_pairwise_distance_m']:.3f} m "
         f"polygon={summary['final_polygon_d']} -> {args.out or args.mcap or args.animate or 'live'}"
     )
+
+
+def _render_check(args: argparse.Namespace, cfg: RunConfig) -> bool:
+    """Whether to render ``--render``: checked before simulating; False (one line) without EGL."""
+    if args.render is None:
+        return False
+    from circform.errors import ConfigError
+    from circform.viz.encoding import check_output
+
+    if cfg.section("plant")["kind"] != "mujoco":
+        raise ConfigError("--render", str(args.render), "needs [plant] kind = 'mujoco'")
+    if check_output(args.render).suffix.lower() == ".gif":
+        raise ConfigError("--render", str(args.render), "a MuJoCo video is .mp4 or .webm")
+    from circform.plants.mujoco_render import offscreen_available
+
+    reason = offscreen_available()
+    if reason is not None:
+        print(f"circform: --render skipped: {reason}", file=sys.stderr)
+        return False
+    return True
