@@ -56,7 +56,10 @@ LONG = (
     (r"^circform sweep .*--dask\b", "`--dask local`", "starts a Dask LocalCluster of processes"),
     (r"^circform sweep examples/sweeps/fig8_sensing_robustness\.toml",
      "`fig8_sensing_robustness.toml`", "a sweep of sensing impairments"),
-    (r"^circform animate\b|--animate\b", "video rendering (`circform animate`, `--animate`)",
+    (r"^circform ros launch\b", "`circform ros launch`",
+     "starts a ROS 2 graph of processes (tests/test_ros_*.py run launches)"),
+    (r"^circform animate\b|--animate\b|--render\b",
+     "video rendering (`circform animate`, `--animate`, `--render`)",
      "renders hundreds of frames"),
 )  # fmt: skip
 """Commands run only with ``pytest -m benchmark``: (regex on the command, the name the README's
