@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -86,3 +87,16 @@ def test_shipped_camera_configs_converge_over_several_seeds(name, seeds):
 def test_every_camera_example_is_tested():
     tested = {"fov90", "fov60", "fov180_complete", "fov180_law21", "ring_markers"}
     assert {p.stem for p in EXAMPLES.glob("*.toml")} == tested
+
+
+def test_analyze_camera_prints_the_linearisation(capsys):
+    from circform.cli.main import main
+
+    assert main(["analyze", "camera", str(EXAMPLES / "fov90.toml")]) == 0
+    out = capsys.readouterr().out
+    assert "verdict stable" in out and "decay rate +0.1000/s" in out
+    assert "stable for kappa > 0.0763" in out
+    assert main(["analyze", "camera", str(EXAMPLES / "fov180_complete.toml"), "--json"]) == 0
+    row = json.loads(capsys.readouterr().out)
+    assert row["verdict"] == "stable" and row["visible"] == 4
+    assert main(["analyze", "camera", str(EXAMPLES.parent / "paper" / "fig8.toml")]) == 2

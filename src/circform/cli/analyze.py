@@ -1,4 +1,5 @@
-"""`circform analyze ring|roa`: ring equilibria and their stability; regions of attraction.
+"""`circform analyze ring|roa|camera`: ring equilibria and their stability; regions of
+attraction; the balanced polygon under a camera config's law (``analyze camera CONFIG``).
 
 ``analyze ring --n 3..12`` prints, for every polygon {N/d}, phi0 = 2 pi d/N and the Jacobian of
 the phase model (11) two ways: the paper's J = kappa cos(phi0) B B^T and central finite
@@ -79,6 +80,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     roa.add_argument("--quiet", action="store_true", help="no progress line")
     roa.set_defaults(func=handle_roa)
 
+    cam = kinds.add_parser(
+        "camera", help="the balanced polygon under a camera config's law: linearisation"
+    )
+    cam.add_argument("config", type=Path, help="a run config with [sensing] kind = 'camera'")
+    cam.add_argument("--json", action="store_true", help="print one JSON object")
+    cam.set_defaults(func=handle_camera)
+
 
 def _fmt_top(eigenvalues: np.ndarray) -> str:
     from circform.analysis.ring_theory import top_real_part_beyond
@@ -150,6 +158,51 @@ def handle_ring(args: argparse.Namespace) -> int:
         " elsewhere."
     )
     return 0
+
+
+def handle_camera(args: argparse.Namespace) -> int:
+    """``analyze camera CONFIG``: :func:`circform.analysis.camera_theory.camera_equilibrium`."""
+    from circform.analysis.camera_theory import camera_equilibrium, stability_threshold
+    from circform.config import load_config
+    from circform.errors import ConfigError
+
+    cfg = load_config(args.config)
+    sensor = cfg.make_sensor()
+    camera = getattr(sensor, "camera", None)
+    if camera is None:
+        raise CLIError(f"{args.config}: [sensing] kind is not 'camera'")
+    law, n = cfg.make_law(), cfg.n
+    eq = camera_equilibrium(law, camera, n, v=cfg.v)
+    threshold = None
+    if hasattr(law, "kappa") and eq.verdict == "stable":
+        params = {k: v for k, v in law.describe().items() if k != "kind"}
+        try:
+            threshold = stability_threshold(
+                lambda k: type(law)(**{**params, "kappa": k}), camera, n, v=cfg.v,
+                lo=law.kappa * 1e-3, hi=law.kappa, iters=30,
+            )  # fmt: skip
+        except ConfigError:
+            threshold = None  # stable down to kappa/1000
+    if args.json:
+        print(dumps_strict({"analysis": "camera_equilibrium", "kappa_threshold": threshold,
+                            **eq.as_row()}, indent=None))  # fmt: skip
+        return 0
+    print(
+        f"{args.config}: {law.describe()['kind']} with a {camera.fov_deg:g} deg {camera.lens} "
+        f"camera at yaw {camera.yaw_deg:g} deg, N = {n}, balanced {{{n}/1}} of radius "
+        f"{cfg.v / abs(law.omega0):g} m (co-rotating frame, noise-free camera)"
+    )
+    print(
+        f"  residual {eq.residual:.2e}  verdict {eq.verdict}  decay rate {eq.decay_rate:+.4f}/s"
+        f"  robots seen {eq.visible}  nearest field-of-view edge {eq.margin_deg:.1f} deg"
+    )
+    if threshold is not None:
+        print(f"  stable for kappa > {threshold:.4g} (bisection; the config has {law.kappa:g})")
+    elif hasattr(law, "kappa") and eq.verdict == "stable":
+        print(f"  stable for every kappa down to {law.kappa * 1e-3:g} (config: {law.kappa:g})")
+    print("  eigenvalues (by real part): " + ", ".join(
+        f"{e.real:+.4f}{e.imag:+.4f}i" for e in eq.eigenvalues))  # fmt: skip
+    return 0 if eq.verdict != "none" else 1
 
 
 def _roa_shares(rows: list[Any]) -> tuple[dict, dict]:
