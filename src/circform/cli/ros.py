@@ -131,6 +131,8 @@ def handle(args: argparse.Namespace) -> int:
             "run needs the tracker for its measurements",
         )
     models = (cfg.section("sensing")["kind"], cfg.section("actuation")["kind"])
+    if cfg.section("plant")["kind"] != "kinematic":  # the fleet simulator runs its actuator too
+        models = (models[0], ACTUATORS.default)
     modelled = (SENSORS.default, "camera")  # the camera node runs a [sensing] camera
     if models[0] not in modelled or models[1] != ACTUATORS.default:
         print(
