@@ -4,7 +4,7 @@
 PYTHON ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
-EXTRAS ?= test,sweep,ros,video,foxglove
+EXTRAS ?= test,sweep,ros,video,foxglove,physics
 STAMP := $(VENV)/.installed-$(EXTRAS)
 
 .PHONY: run test lint format bench clean browser

@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from circform.analysis.contacts import contact_summary
 from circform.analysis.energy import energy_rise
 from circform.analysis.metrics import (
     ConvergenceCriteria,
@@ -28,6 +29,9 @@ SUMMARY_KEYS = (
     "final_polygon_d",
     "potential_energy_monotone",
     "potential_energy_rise",
+    "contacts",
+    "contact_time_s",
+    "max_contact_impulse_Ns",
     "steps",
     "wall_time_s",
 )
@@ -89,6 +93,7 @@ def summarize_all(traj: Any, *, criteria: ConvergenceCriteria | None = None) -> 
                 "final_polygon_d": polygon_d,
                 "potential_energy_monotone": None if rise is None else rise.monotone,
                 "potential_energy_rise": None if rise is None else rise.as_dict(),
+                **contact_summary(traj, b),  # None without bodies (the kinematic plant)
                 "steps": int(round(traj.t[-1] / traj.config["sim"]["dt"])),
                 "wall_time_s": float(traj.wall_time_s),
             }

@@ -124,6 +124,8 @@ def handle(args: argparse.Namespace) -> int:
 
     cfg = config_from_args(args)
     models = (cfg.section("sensing")["kind"], cfg.section("actuation")["kind"])
+    if cfg.section("plant")["kind"] != "kinematic":  # the fleet simulator runs its actuator too
+        models = (models[0], ACTUATORS.default)
     modelled = (SENSORS.default, "camera")  # the camera node runs a [sensing] camera
     if models[0] not in modelled or models[1] != ACTUATORS.default:
         print(
