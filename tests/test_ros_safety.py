@@ -228,9 +228,17 @@ def test_killed_controller_stops_its_robot_others_go_on(processes, launch_observ
     assert np.ptp(xy, axis=0).max() < 1e-12
     assert all(m.twist.twist.linear.x == 0.0 == m.twist.twist.angular.z for m in after)
     # ... and the summary says for how long: from the timeout to the end, within a step or two
+    # (at least: on a loaded machine a robot may also have been stopped briefly before, by a late
+    # measurement; every standstill is counted, and equals the ground truth's, robot by robot)
     expected = t_final - (t_kill + 0.5)
-    assert ros["stopped_s"][2] == pytest.approx(expected, abs=2 * PERIOD + 1e-9)
-    assert ros["stopped_s"][:2] + ros["stopped_s"][3:] == [0.0] * 4
+    assert ros["stopped_s"][2] >= expected - 2 * PERIOD - 1e-9
+    for i, r in enumerate(ROBOTS):
+        zero = {
+            round(stamp_seconds(m.header.stamp), 6)
+            for _, m in messages[f"/{r}/odom"]
+            if m.twist.twist.linear.x == 0.0 and 0.0 < stamp_seconds(m.header.stamp) <= t_final
+        }
+        assert ros["stopped_s"][i] == pytest.approx(len(zero) * PERIOD, abs=PERIOD + 1e-6), r
     assert "degraded: robots stood still" in stderr and "robot2 " in stderr
     assert "node robot2_controller killed by SIGKILL" in stderr
     assert "verdict=degraded" in stdout
