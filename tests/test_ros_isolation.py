@@ -181,12 +181,19 @@ def test_sigkill_of_the_launcher_ends_every_node_and_keeps_the_recording(process
     assert gone_after < 2.0, f"nodes outlived the launcher by {gone_after:.2f} s"
     # the domain is free again once the last process of the launch has ended (or another launch
     # on this busy machine has claimed it since: then the lock file names that one's pid)
-    try:
-        with claim_domain(procs["domain_id"]) as again:
-            assert again.domain_id == procs["domain_id"]
-    except ValueError:
-        holder = int((lock_dir() / f"domain-{procs['domain_id']}.lock").read_text())
-        assert holder not in {procs["launcher"], *nodes.values()}
+    # The lock is what a launch holds; the UDP-port probe is left out here, because on a busy
+    # machine any other socket may sit in a domain's port range (that refusal is tested apart).
+    ours = {procs["launcher"], *nodes.values()}
+
+    def released() -> bool:
+        try:
+            with claim_domain(procs["domain_id"], probe=False) as again:
+                return again.domain_id == procs["domain_id"]
+        except ValueError:
+            holder = int((lock_dir() / f"domain-{procs['domain_id']}.lock").read_text())
+            return holder not in ours
+
+    assert wait_for(released, 10), "the launch's domain lock outlived every process of the launch"
     # the file has no footer; it reads up to its last complete chunk, which holds all we saw
     extent = scan(recording)
     assert not extent.finished
