@@ -11,8 +11,10 @@ which); :class:`Observer` joins it to watch ``/clock`` and trigger faults on sim
 from __future__ import annotations
 
 import atexit
+import contextlib
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -54,12 +56,18 @@ def ros_env(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[dict[st
 
 
 def kill_tree(proc: subprocess.Popen) -> None:
-    """Kill a process and every process it started."""
+    """Kill a process, its process group (a launch runs in its own) and every process it started.
+
+    The nodes of a launch run in sessions of their own, found as the launcher's children.
+    """
     try:
         parent = psutil.Process(proc.pid)
         family = parent.children(recursive=True) + [parent]
     except psutil.NoSuchProcess:
         family = []
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        if proc.poll() is None and os.getpgid(proc.pid) == proc.pid:
+            os.killpg(proc.pid, signal.SIGKILL)
     for p in family:
         try:
             p.kill()
@@ -91,13 +99,19 @@ def run_circform(*args: str, timeout: float = 60) -> subprocess.CompletedProcess
 
 
 def start_launch(env: dict[str, str], *args: str) -> subprocess.Popen:
-    """``circform ros launch ARGS`` as a process with piped text output."""
+    """``circform ros launch ARGS`` as a process with piped text output, in its own process group.
+
+    End it with :func:`kill_tree` (the :func:`processes` fixture does): the group, the launcher
+    and its nodes. If the test runner itself is killed (no teardown runs), the launcher sees its
+    parent gone and stops, and its nodes die with it (:mod:`circform.ros.lifeline`).
+    """
     return subprocess.Popen(
         circform_cmd("ros", "launch", *args),
         env=env,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        process_group=0,
     )
 
 
@@ -116,11 +130,12 @@ def launch_processes(out: Path, timeout: float = 90.0) -> dict:
 
 
 def is_gone(pid: int) -> bool:
-    """Whether ``pid`` has ended (a zombie nobody has reaped yet counts as ended)."""
+    """Whether ``pid`` has ended (a zombie nobody has reaped yet counts as ended), from /proc."""
     try:
-        return psutil.Process(pid).status() == psutil.STATUS_ZOMBIE
-    except psutil.NoSuchProcess:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except (FileNotFoundError, ProcessLookupError):
         return True
+    return stat[stat.rindex(")") + 2] in "ZX"  # the state field follows "(comm) "
 
 
 class Observer:

@@ -7,6 +7,8 @@
 - SIGKILL of the launcher: every node is gone within 2 s (the kernel's parent-death signal),
   the domain is free again, and the recording reads up to its last complete chunk and recovers
   into a finished MCAP file.
+- SIGKILL of the process that started the launcher (a script, a test runner): the launcher
+  stops within 2 s, with every node, and writes its summary, trajectory and recording.
 
 Faults are triggered on events: what the recording holds, what `/clock` says.
 """
@@ -19,6 +21,7 @@ import os
 import signal
 import socket
 import subprocess
+import sys
 import time
 
 import numpy as np
@@ -208,3 +211,61 @@ def test_sigkill_of_the_launcher_ends_every_node_and_keeps_the_recording(process
     assert scan(recording).finished
     finished = read_mcap(recording)
     assert {k: len(v) for k, v in finished.items()} == {k: len(v) for k, v in after.items()}
+
+
+PARENT = """
+import subprocess, sys
+with open(sys.argv[1], "wb") as out, open(sys.argv[2], "wb") as err:
+    subprocess.Popen(sys.argv[3:], stdout=out, stderr=err).wait()
+"""
+"""A parent that starts a launch and waits for it (a script, a test runner, a CI job)."""
+
+
+def ppid(pid: int) -> int:
+    stat = open(f"/proc/{pid}/stat").read()
+    return int(stat[stat.rindex(")") + 2 :].split()[1])
+
+
+def test_killed_parent_ends_the_launch_and_its_outputs_are_written(processes, tmp_path):
+    """The process that started a launch is SIGKILLed: the launcher sees its parent gone, stops
+    every node and writes what it has; within 2 s no process of the launch is left (/proc)."""
+    out = tmp_path / "out"
+    launch = circform_cmd(
+        *("ros", "launch", str(FIG8), "--out", str(out), "--set", "sim.t_final=120"),
+        "--no-stop-on-convergence",
+    )
+    stdout, stderr = tmp_path / "stdout.txt", tmp_path / "stderr.txt"
+    parent = subprocess.Popen(
+        [sys.executable, "-c", PARENT, str(stdout), str(stderr), *launch], process_group=0
+    )
+    processes.append(parent)
+    procs = launch_processes(out)
+    launcher, nodes = procs["launcher"], procs["nodes"]
+    assert ppid(launcher) == parent.pid
+    # the event: the recording on disk holds the run past 3 s of simulated time
+    assert wait_for(lambda: recorded_clock(out / "recording.mcap") >= 3.0, 120)
+    parent.kill()
+    killed = time.monotonic()
+    parent.wait(timeout=10)
+    ours = [launcher, *nodes.values()]
+    assert wait_for(lambda: all(is_gone(pid) for pid in ours), 10, step=0.01), [
+        pid for pid in ours if not is_gone(pid)
+    ]
+    gone_after = time.monotonic() - killed
+    print(
+        f"FIGURE SIGKILL of the launcher's parent: launcher + {len(nodes)} nodes gone after "
+        f"{gone_after:.3f} s"
+    )
+    assert gone_after < 2.0, f"the launch outlived its parent by {gone_after:.2f} s"
+    # what it had is written: a summary that says why, the trajectory, a finished recording
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ros"]["stopped_because"] == "parent ended"
+    assert summary["ros"]["verdict"] == "incomplete" and summary["ros"]["dead_nodes"] == {}
+    traj = Trajectory.load(out / "trajectory.npz")
+    steps = np.rint(traj.t / 0.1).astype(int)
+    assert steps[0] == 0 and np.all(np.diff(steps) == 1) and traj.t[-1] >= 3.0 - 0.1
+    assert traj.status == "parent ended"
+    assert scan(out / "recording.mcap").finished
+    messages = read_mcap(out / "recording.mcap")
+    assert max(m.clock.sec + 1e-9 * m.clock.nanosec for _, m in messages["/clock"]) >= 3.0
+    assert "stopped=parent ended" in stdout.read_text()

@@ -370,16 +370,20 @@ def test_dead_required_node_still_writes_the_run_and_names_the_node(node, proces
     assert ros["sim_time_s"] == pytest.approx(traj.t[-1])
 
 
-def test_hung_tracker_makes_the_run_degraded_and_says_how_long(
+def test_hung_tracker_resumed_the_run_recovers_degraded_and_converges(
     processes, launch_observer, tmp_path
 ):
-    """The tracker stopped (SIGSTOP) at t ~ 3 s for 5 s of simulated time: robots stand still;
-    the run is degraded and the summary says for how long, per robot."""
+    """The tracker stopped (SIGSTOP) at t ~ 3 s, resumed (SIGCONT) 5 s of simulated time later:
+    robots stand still, then drive again from the tracker's first fresh measurements; the run
+    converges, is degraded and the summary says for how long, per robot.
+
+    Before the fix the robots stood still 3 s, 6 s, ... longer, robot by robot (to the end of a
+    short run): the tracker subscribed reliably, and a resumed reliable subscriber delivers
+    nothing newer before the publisher has re-sent what it missed, at its next heartbeat (3 s).
+    """
     out = tmp_path / "out"
-    proc = start_launch(
-        dict(os.environ),
-        *(str(FIG8), "--out", str(out), "--set", "sim.t_final=14", "--no-stop-on-convergence"),
-    )
+    hang_s = 5.0
+    proc = start_launch(dict(os.environ), *(str(FIG8), "--out", str(out)))
     processes.append(proc)
     observer, pids = launch_observer(out)
     observer.wait_clock(3.0)
@@ -388,18 +392,20 @@ def test_hung_tracker_makes_the_run_degraded_and_says_how_long(
         observer.spin_until(lambda: False, 0.2)  # the last /clock before the freeze
         t_hang = observer.clock_s
     try:
-        observer.wait_clock(t_hang + 5.0)
+        t_resume = observer.wait_clock(t_hang + hang_s)
     finally:
         os.kill(pids["circform_tracker"], signal.SIGCONT)
     try:
-        stdout, stderr = proc.communicate(timeout=120)
+        stdout, stderr = proc.communicate(timeout=300)
     finally:
         kill_tree(proc)
-    assert proc.returncode == 1, stderr
-    ros = json.loads((out / "summary.json").read_text())["ros"]
-    assert ros["stopped_because"] == "t_final"
+    assert proc.returncode == 1, stderr  # complete and converged, but degraded
+    summary = json.loads((out / "summary.json").read_text())
+    ros = summary["ros"]
+    assert ros["stopped_because"] == "converged" and summary["converged"], stdout
     assert ros["verdict"] == "degraded" and ros["degraded"]
     assert ros["dead_nodes"] == {}
+    t_end = ros["sim_time_s"]
     messages = read_mcap(out / "recording.mcap")
     for i, r in enumerate(ROBOTS):
         # the ground truth: steps whose applied forward speed was zero
@@ -407,17 +413,34 @@ def test_hung_tracker_makes_the_run_degraded_and_says_how_long(
             round(stamp_seconds(m.header.stamp), 6): m.twist.twist.linear.x
             for _, m in messages[f"/{r}/odom"]
         }
-        still = sorted(t for t, v in odom.items() if v == 0.0 and 0.0 < t <= 14.0)
+        still = sorted(t for t, v in odom.items() if v == 0.0 and 0.0 < t <= t_end)
         # the summary's standstill is that time, counted again (two routes)
         assert len(still) * PERIOD == pytest.approx(ros["stopped_s"][i], abs=PERIOD + 1e-6), r
         # never before the safety rule allows: stale_timeout after the last measurement
-        stamps = [stamp_seconds(m.header.stamp) for _, m in messages[f"/{r}/tracked"]]
-        last = max(s for s in stamps if s <= t_hang + 1e-6)
+        tracked = [
+            (log * 1e-9, stamp_seconds(m.header.stamp)) for log, m in messages[f"/{r}/tracked"]
+        ]
+        last = max(stamp for _, stamp in tracked if stamp <= t_hang + 1e-6)
         assert still[0] > last + STALE - PERIOD - 1e-6, (r, last, still[0])
         # and all through the hang, once the stop came (within 1 s of simulated time)
-        hang = [t for t in odom if last + STALE + 1.0 <= t <= t_hang + 5.0]
+        hang = [t for t in odom if last + STALE + 1.0 <= t <= t_resume]
         assert hang and all(odom[t] == 0.0 for t in hang), r
-        assert ros["stopped_s"][i] >= t_hang + 5.0 - (last + STALE + 1.0), r
+        assert ros["stopped_s"][i] >= t_resume - (last + STALE + 1.0), r
+        # recovery: the tracker's first measurement after the resume that is not from its
+        # backlog (stamped at or after the resume) is answered with a drive command ...
+        fresh = min(stamp for _, stamp in tracked if stamp >= t_resume - 1e-6)
+        answers = [
+            m.twist.linear.x
+            for _, m in messages[f"/{r}/cmd_vel_stamped"]
+            if abs(stamp_seconds(m.header.stamp) - fresh) < 1e-6
+        ]
+        assert answers and max(answers) > 0.0, (r, fresh, answers)
+        # ... which drives the robot from the next step on, or the one after (the controller's
+        # stop of that step may have come first); any later only by a late answer (a lock-step
+        # miss: the simulator held the previous command one step longer)
+        moving = min(t for t, v in odom.items() if t > fresh + 1e-6 and v > 0.0)
+        assert moving - fresh <= PERIOD * (2 + ros["lockstep_misses"]) + 1e-6, (r, fresh, moving)
+        assert odom[max(odom)] > 0.0, r  # driving at the end
     assert ros["max_stopped_s"] == max(ros["stopped_s"])
     assert f"{max(ros['stopped_s']):.1f} s" in stderr
     assert "degraded: robots stood still" in stderr and "verdict=degraded" in stdout

@@ -40,7 +40,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--domain-id",
-        type=int,
         default=None,
         help="ROS_DOMAIN_ID (0..232); default: a free domain (simulation), ROS_DOMAIN_ID (--real)",
     )
@@ -51,41 +50,35 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--real-time-factor",
-        type=float,
         default=0.0,
         help="cap simulated time at this multiple of wall time (0: no cap)",
     )
     p.add_argument(
         "--position-noise",
-        type=float,
         default=0.0,
         metavar="M",
         help="tracker position noise, standard deviation in metres",
     )
     p.add_argument(
         "--heading-noise",
-        type=float,
         default=0.0,
         metavar="RAD",
         help="tracker heading noise, standard deviation in radians",
     )
     p.add_argument(
         "--stale-timeout",
-        type=float,
         default=0.5,
         metavar="S",
         help="controllers stop when their measurements are older (default 0.5 s)",
     )
     p.add_argument(
         "--cmd-timeout",
-        type=float,
         default=0.5,
         metavar="S",
         help="the fleet sim stops a robot whose cmd_vel is older (default 0.5 s)",
     )
     p.add_argument(
         "--lockstep-timeout",
-        type=float,
         default=0.5,
         metavar="S",
         help="wall seconds the fleet sim waits for commands at a control step",
@@ -97,7 +90,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--wall-timeout",
-        type=float,
         default=600.0,
         metavar="S",
         help="stop after this many wall seconds (default 600)",
@@ -134,19 +126,13 @@ def handle(args: argparse.Namespace) -> int:
             "--heading-noise; the fleet simulator is a unicycle with omega_max)",
             file=sys.stderr,
         )
+    numbers = option_numbers(args)
     opts = LaunchOptions(
         real=args.real,
         tracker=not args.no_tracker,
-        domain_id=args.domain_id,
         discovery=args.discovery or ("SUBNET" if args.real else None),
-        real_time_factor=args.real_time_factor,
-        position_noise=args.position_noise,
-        heading_noise=args.heading_noise,
-        stale_timeout=args.stale_timeout,
-        cmd_timeout=args.cmd_timeout,
-        lockstep_timeout=args.lockstep_timeout,
         stop_on_convergence=not args.no_stop_on_convergence,
-        wall_timeout=args.wall_timeout,
+        **numbers,
     )
     opts.check()
     s = launch(cfg, args.out, opts)
@@ -164,6 +150,45 @@ def handle(args: argparse.Namespace) -> int:
     for line in problems(ros):
         print(f"circform ros launch: {line}", file=sys.stderr)
     return 0 if ros["verdict"] == "ok" else 1
+
+
+NUMBER_OPTIONS = {
+    "real_time_factor": "must be a finite number >= 0 (0: no cap)",
+    "position_noise": "must be a finite number >= 0 (metres)",
+    "heading_noise": "must be a finite number >= 0 (radians)",
+    "stale_timeout": "must be a finite number > 0 (seconds)",
+    "cmd_timeout": "must be a finite number > 0 (seconds)",
+    "lockstep_timeout": "must be a finite number > 0 (seconds)",
+    "wall_timeout": "must be a finite number > 0 (seconds)",
+}
+"""The number options of ``ros launch`` and what each allows. argparse's own ``type=`` would
+print its usage over several lines for a bad value; these are converted here, one line each."""
+
+
+def option_numbers(args: argparse.Namespace) -> dict:
+    """The numeric options of ``ros launch`` as numbers, or ConfigError naming option and value.
+
+    Ranges are checked by :meth:`LaunchOptions.check`; ``--domain-id`` is an integer in 0..232.
+    """
+    from circform.ros.domain import MAX_DOMAIN_ID, check_domain_id
+
+    out: dict = {}
+    for name, allowed in NUMBER_OPTIONS.items():
+        value = getattr(args, name)
+        try:
+            out[name] = float(value)
+        except ValueError:
+            raise ConfigError(f"--{name.replace('_', '-')}", value, allowed) from None
+    domain = args.domain_id
+    if domain is not None:
+        allowed = f"expected an integer in 0..{MAX_DOMAIN_ID}"
+        try:
+            domain = int(domain, 10) if isinstance(domain, str) else domain
+        except ValueError:
+            raise ConfigError("--domain-id", args.domain_id, allowed) from None
+        domain = check_domain_id(domain, "--domain-id")
+    out["domain_id"] = domain
+    return out
 
 
 def problems(ros: dict) -> list[str]:

@@ -35,6 +35,29 @@ loaded machine; a publisher keeping only the last 10 messages would drop the old
 (KEEP_LAST), leaving holes in the recording and the trajectory. Subscriptions of the nodes keep
 a depth of 10 (a node that fell behind works on fresh data, not a backlog)."""
 
+MEASUREMENT_DEPTH = 10
+"""History of the subscriptions to measurements (the tracker's and camera's odometry, the
+controllers' ``tracked`` and ``detections``): :func:`measurement_qos`."""
+
+
+def measurement_qos():
+    """QoS of a subscription to measurements: best effort, the last :data:`MEASUREMENT_DEPTH`.
+
+    A node that consumes measurements wants the newest, not a backlog (the ROS convention for
+    sensor data). A reliable subscriber that stopped (SIGSTOP, a debugger, a long GC pause) and
+    resumes is made to wait for the messages it missed: the publisher re-sends the gap only when
+    its next heartbeat comes (Fast DDS: every 3 s), and the subscriber delivers nothing newer
+    before the gap is filled, so a resumed tracker fed its controllers stale data for 3 s, 6 s,
+    ... and the robots stood still that long (to the end of a short run). Best effort has no
+    gap to fill: the first message after the resume is delivered. In lock-step nothing is lost
+    on one host (every publisher waits for the answers of a step before the next one); the
+    recorder, which must have every message, subscribes reliably.
+    """
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(depth=MEASUREMENT_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
 ROBOT_PREFIX = "robot"
 """Robots of a config are named ``robot0 .. robot{N-1}``."""
 

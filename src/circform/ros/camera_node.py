@@ -27,7 +27,7 @@ import numpy as np
 
 from circform.errors import ConfigError, require_positive
 from circform.graphs import make_graph
-from circform.ros import require_ros, topic
+from circform.ros import PUBLISH_DEPTH, measurement_qos, require_ros, topic
 from circform.ros.messages import pose_xyt, yaw_quaternion
 from circform.ros.params import REQUIRED, declare, run_node
 
@@ -147,9 +147,11 @@ def make_node():
             self.last_ns = -1
             self.last_msgs: list = []
             self.started = False
-            qos = QoSProfile(depth=10)
+            qos = measurement_qos()  # the newest odometry, never a backlog (a hang, resumed)
+            pub_qos = QoSProfile(depth=PUBLISH_DEPTH)  # the recorder may lag: keep its messages
             self.pubs = [
-                self.create_publisher(PoseArray, topic(r, "detections"), qos) for r in self.robots
+                self.create_publisher(PoseArray, topic(r, "detections"), pub_qos)
+                for r in self.robots
             ]
             for i, robot in enumerate(self.robots):
                 self.create_subscription(

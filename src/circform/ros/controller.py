@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from circform.errors import ConfigError
-from circform.ros import PUBLISH_DEPTH, require_ros, topic
+from circform.ros import PUBLISH_DEPTH, measurement_qos, require_ros, topic
 from circform.ros.camera_node import decode_detections
 from circform.ros.control import ControllerCore, make_settings
 from circform.ros.messages import pose_xyt, stamp_seconds
@@ -68,7 +68,7 @@ def make_node():
             self.core = ControllerCore(make_settings(declare(self, PARAMETERS)))
             self.last_cmd: Twist | None = None
             s = self.core.settings
-            qos = QoSProfile(depth=10)
+            qos = measurement_qos()  # the newest measurement, never a backlog
             pub_qos = QoSProfile(depth=PUBLISH_DEPTH)
             self.cmd_pub = self.create_publisher(Twist, topic(s.robot, "cmd_vel"), pub_qos)
             self.stamped_pub = self.create_publisher(

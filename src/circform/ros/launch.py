@@ -53,7 +53,7 @@ from circform.ros import require_ros, robot_names, topic
 from circform.ros.camera_node import use_camera
 from circform.ros.control import law_node_parameters
 from circform.ros.domain import DomainClaim, check_domain_id, claim_domain
-from circform.ros.lifeline import child_environment
+from circform.ros.lifeline import child_environment, detached, watch_parent
 from circform.ros.recorder import RECORDED_TOPIC
 from circform.ros.tracker import neighbor_names
 
@@ -97,13 +97,21 @@ def ros_environment(
             raise ConfigError("ROS_DOMAIN_ID", text, "expected an integer in 0..232") from None
     env["ROS_DOMAIN_ID"] = str(check_domain_id(domain_id))
     discovery = discovery or os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    allowed = ("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT", "OFF")
-    if discovery not in allowed:
-        raise ConfigError("discovery", discovery, f"allowed: {', '.join(allowed)}")
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = discovery
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = check_discovery(discovery, "discovery")
     if log_dir is not None:
         env["ROS_LOG_DIR"] = str(log_dir)
     return env
+
+
+DISCOVERY_RANGES = ("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT", "OFF")
+"""The values of ``ROS_AUTOMATIC_DISCOVERY_RANGE``."""
+
+
+def check_discovery(value: str, field: str = "--discovery") -> str:
+    """``value`` if it is a discovery range of :data:`DISCOVERY_RANGES`, else ConfigError."""
+    if value not in DISCOVERY_RANGES:
+        raise ConfigError(field, value, f"allowed: {', '.join(DISCOVERY_RANGES)}")
+    return value
 
 
 @dataclass
@@ -131,6 +139,10 @@ class LaunchOptions:
             require_positive(f"--{name.replace('_', '-')}", getattr(self, name))
         for name in ("real_time_factor", "position_noise", "heading_noise"):
             require_positive(f"--{name.replace('_', '-')}", getattr(self, name), allow_zero=True)
+        if self.discovery is not None:
+            check_discovery(self.discovery)
+        if self.domain_id is not None:
+            check_domain_id(self.domain_id, "--domain-id")
         if not self.tracker and not self.real:
             raise ConfigError(
                 "--no-tracker",
@@ -269,15 +281,37 @@ def describe_exit(code: int | None) -> str:
 
 
 class _StopRequest:
-    """Signal handler: the first SIGINT/SIGTERM asks for a clean stop, the second interrupts."""
+    """Signal handler: the first SIGINT/SIGTERM asks for a clean stop, the second interrupts.
+
+    :meth:`parent_ended` (from the parent watch) asks for a quick stop: the process that started
+    the launch is gone, nobody waits for the run any more; its outputs are still written.
+    """
 
     def __init__(self) -> None:
         self.requested = False
+        self.parent_gone = False
 
     def __call__(self, signum: int, frame: Any) -> None:
         if self.requested:
             raise KeyboardInterrupt
         self.requested = True
+
+    def parent_ended(self) -> None:
+        self.parent_gone = True
+        self.requested = True
+
+    @property
+    def reason(self) -> str:
+        return PARENT_GONE if self.parent_gone else "interrupted"
+
+
+PARENT_GONE = "parent ended"
+"""``ros.stopped_because`` of a launch whose parent process ended (it stops quickly)."""
+
+PARENT_GONE_GRACE_S = 0.0
+"""Seconds a child gets to exit after SIGINT when the launcher's parent has ended: none, it is
+killed at once (a node holds no output; the launcher writes them all), so that the whole launch
+is gone within about a second of its parent (``tests/test_ros_isolation.py``)."""
 
 
 def start_child(
@@ -311,13 +345,13 @@ def start_child(
     return Child(name, module, proc, log, required)
 
 
-def stop_children(children: list[Child]) -> None:
-    """SIGINT every running child, wait up to :data:`STOP_GRACE_S`, then kill what is left."""
+def stop_children(children: list[Child], grace_s: float = STOP_GRACE_S) -> None:
+    """SIGINT every running child, wait up to ``grace_s``, then kill what is left."""
     for c in children:
         if c.proc.poll() is None:
             c.stopped_by_launcher = True
             c.proc.send_signal(signal.SIGINT)
-    deadline = time.monotonic() + STOP_GRACE_S
+    deadline = time.monotonic() + grace_s
     for c in children:
         try:
             c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
@@ -415,8 +449,9 @@ def _launch(cfg: Any, out: Path, opts: LaunchOptions, claim: DomainClaim) -> dic
     children: list[Child] = []
     recorder = None
     stop = _StopRequest()
-    stop_signals = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+    stop_signals = (signal.SIGINT, signal.SIGTERM) + (() if detached() else (signal.SIGHUP,))
     previous = {sig: signal.signal(sig, stop) for sig in stop_signals}
+    watch_parent(stop.parent_ended)  # the launch does not outlive what started it
     reason = "interrupted"
     wall0 = time.monotonic()
     try:
@@ -434,6 +469,8 @@ def _launch(cfg: Any, out: Path, opts: LaunchOptions, claim: DomainClaim) -> dic
         for name, module, required in plan:
             if name == "circform_fleet_sim":
                 wait_for_publishers(executor, recorder, robots, children, opts, stop)
+            if stop.requested:
+                break
             child = start_child(
                 name, module, params_file, logs, env, required, keep_fds=claim.inherit()
             )
@@ -441,11 +478,14 @@ def _launch(cfg: Any, out: Path, opts: LaunchOptions, claim: DomainClaim) -> dic
             write_processes(out, claim.domain_id, children)
         reason = supervise(cfg, opts, executor, recorder, children, wall0, stop)
     except KeyboardInterrupt:
-        reason = "interrupted"
+        reason = stop.reason
     finally:
+        if stop.parent_gone:  # quickly: every node at once, the recording as it is
+            reason = PARENT_GONE
+            stop_children(children, PARENT_GONE_GRACE_S)
         # the clock first, then let the recorder write what is still queued, then the rest
         stop_children([c for c in children if c.name == "circform_fleet_sim"])
-        if recorder is not None:
+        if recorder is not None and not stop.parent_gone:
             drain(executor, record)
         stop_children(children)
         if recorder is not None:
@@ -514,7 +554,7 @@ def supervise(cfg, opts, executor, recorder, children, wall0, stop: _StopRequest
     while True:
         executor.spin_once(timeout_sec=0.02)
         if stop.requested:
-            return "interrupted"
+            return stop.reason
         now = time.monotonic()
         if opts.real and now >= next_snapshot:
             record.snapshot(int((now - wall0) * 1e9))

@@ -1,4 +1,5 @@
-"""Nodes die with the process that started them, whatever ends it (SIGKILL included).
+"""Nodes die with the process that started them, whatever ends it (SIGKILL included); the
+launcher stops (cleanly, writing its outputs) when the process that started it ends.
 
 The launcher (or a test) starts each node with :data:`PARENT_PID_ENV` set to its own pid
 (:func:`child_environment`). The node calls :func:`die_with_parent` first thing: on Linux it asks
@@ -6,6 +7,13 @@ the kernel for SIGKILL when its parent ends (``prctl(PR_SET_PDEATHSIG)``), elsew
 thread watches the parent pid; and if the parent is already gone (it died while the node was
 starting) the node exits at once. A SIGKILL needs no cooperation from the node, so a hung or
 stopped node dies too.
+
+The launcher itself has outputs to write, so it is not killed: :func:`watch_parent` polls its
+parent pid (every :data:`PARENT_POLL_S`) and calls back when the parent has gone (the process is
+re-parented: a test runner or script that was killed, a terminal that closed), and the launcher
+stops as on SIGTERM, quickly. The process-level parent is watched, not the thread that forked it
+(what ``PR_SET_PDEATHSIG`` follows). A launch started under ``nohup`` (SIGHUP ignored: asked to
+outlive its terminal) is not watched.
 """
 
 from __future__ import annotations
@@ -15,6 +23,7 @@ import os
 import signal
 import sys
 import threading
+from collections.abc import Callable
 
 PARENT_PID_ENV = "CIRCFORM_PARENT_PID"
 """Environment variable with the pid of the process a node must not outlive."""
@@ -22,6 +31,9 @@ PARENT_PID_ENV = "CIRCFORM_PARENT_PID"
 PR_SET_PDEATHSIG = 1
 WATCH_EVERY_S = 0.2
 """Period of the parent watchdog where ``prctl`` is not available (seconds)."""
+
+PARENT_POLL_S = 0.1
+"""Period of the launcher's parent watch (seconds)."""
 
 ORPHAN_EXIT_STATUS = 3
 """Exit status of a node that found its parent gone at start."""
@@ -59,4 +71,29 @@ def die_with_parent() -> bool:
         threading.Thread(target=_watch, args=(parent,), daemon=True, name="parent-watch").start()
     if os.getppid() != parent:  # the parent ended before the death signal was armed
         os._exit(ORPHAN_EXIT_STATUS)
+    return True
+
+
+def detached() -> bool:
+    """Whether this process was asked to outlive its terminal (``nohup``: SIGHUP ignored)."""
+    return signal.getsignal(signal.SIGHUP) == signal.SIG_IGN
+
+
+def watch_parent(on_gone: Callable[[], None], every_s: float = PARENT_POLL_S) -> bool:
+    """Call ``on_gone()`` once, from a daemon thread, when this process's parent has ended.
+
+    Returns False (nothing watched) for a :func:`detached` process or one whose parent is
+    already gone (re-parented to init at start: nothing to follow).
+    """
+    parent = os.getppid()
+    if detached() or parent <= 1:
+        return False
+
+    def watch() -> None:
+        tick = threading.Event()
+        while os.getppid() == parent:
+            tick.wait(every_s)
+        on_gone()
+
+    threading.Thread(target=watch, daemon=True, name="launcher-parent-watch").start()
     return True

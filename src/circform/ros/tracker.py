@@ -21,7 +21,7 @@ import numpy as np
 
 from circform.errors import ConfigError, require_positive
 from circform.graphs import make_graph
-from circform.ros import PUBLISH_DEPTH, require_ros, topic
+from circform.ros import PUBLISH_DEPTH, measurement_qos, require_ros, topic
 from circform.ros.messages import pose_xyt, set_pose
 from circform.ros.params import REQUIRED, declare, run_node
 
@@ -79,7 +79,7 @@ def make_node():
             self.stamp_ns = np.full(n, -1, dtype=np.int64)
             self.pose = np.full((n, 3), np.nan)
             self.arrived = np.zeros(n, dtype=bool)
-            qos = QoSProfile(depth=10)
+            qos = measurement_qos()  # the newest odometry, never a backlog (a hang, resumed)
             pub_qos = QoSProfile(depth=PUBLISH_DEPTH)
             self.pubs = [
                 self.create_publisher(PoseArray, topic(r, "tracked"), pub_qos) for r in self.robots
