@@ -77,8 +77,9 @@ def test_fig8_converges_and_matches_circform_run(fig8):
         np.testing.assert_allclose(ros.omega[0, :-1], run.omega[0, steps[:-1]], atol=EXACT_TOL)
     # the outcome, in every case
     assert abs(summary["convergence_time_s"] - reference["convergence_time_s"]) <= 2.0
-    # the ROS run stopped once the dwell of 10 s was met, well before t_final (how long after
-    # depends on how far the recorder lags the simulation: machine speed, not asserted)
+    # the ROS run stopped once the dwell of 10 s was met, well before t_final; the trajectory
+    # ends at the sample the launcher decided on (the run went on a little: machine speed), so
+    # the summary's convergence is the one that stopped the run
     assert summary["convergence_time_s"] + 10.0 <= ros.t[-1] < 200.0
     assert summary["final_order_parameter"] <= 0.05
     assert summary["final_center_spread_m"] <= 0.1
@@ -121,6 +122,7 @@ def test_fig8_mcap_holds_every_robot_topic(fig8):
             np.testing.assert_allclose(got, traj.x[0, k, i, :2], atol=1e-12)
         assert f"/robot{i}/tracked" in messages
     assert "/clock" in messages
-    # log times are simulated time: the last message is at the end of the run
-    last = max(t for msgs in messages.values() for t, _ in msgs)
-    assert last * 1e-9 == pytest.approx(traj.t[-1], abs=0.5)
+    # log times are simulated time: the recording holds the trajectory's steps, then what came
+    # until the fleet simulator stopped (at most its recorder_lag, 2 s, ahead of the recorder)
+    last = max(t for msgs in messages.values() for t, _ in msgs) * 1e-9
+    assert traj.t[-1] - 0.1 <= last <= traj.t[-1] + 10.0

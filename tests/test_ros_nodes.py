@@ -260,7 +260,19 @@ def test_tracker_contract_noise_and_lost_neighbour(ros_env):
         (["--stale-timeout", "0"], "--stale-timeout: got 0.0; must be a finite number > 0"),
         (["--real-time-factor", "-1"], "--real-time-factor: got -1.0; must be a finite number >="),
         (["--position-noise", "inf"], "--position-noise: got inf; must be a finite number >= 0"),
-        (["--discovery", "MARS"], "discovery: got 'MARS'; allowed: LOCALHOST, SUBNET"),
+        (["--discovery", "MARS"], "--discovery: got 'MARS'; allowed: LOCALHOST, SUBNET"),
+        # values that are not numbers at all: one line too (not argparse's usage block)
+        (["--domain-id", "abc"], "--domain-id: got 'abc'; expected an integer in 0..232"),
+        (["--domain-id", "1.5"], "--domain-id: got '1.5'; expected an integer in 0..232"),
+        (["--domain-id", ""], "--domain-id: got ''; expected an integer in 0..232"),
+        (["--wall-timeout", "abc"], "--wall-timeout: got 'abc'; must be a finite number > 0"),
+        (["--wall-timeout", "1e999"], "--wall-timeout: got inf; must be a finite number > 0"),
+        (["--cmd-timeout", "0.5s"], "--cmd-timeout: got '0.5s'; must be a finite number > 0"),
+        (["--stale-timeout", "-"], "--stale-timeout: got '-'; must be a finite number > 0"),
+        (["--lockstep-timeout", "x"], "--lockstep-timeout: got 'x'; must be a finite number"),
+        (["--real-time-factor", "fast"], "--real-time-factor: got 'fast'; must be a finite"),
+        (["--position-noise", "2cm"], "--position-noise: got '2cm'; must be a finite number"),
+        (["--heading-noise", "5deg"], "--heading-noise: got '5deg'; must be a finite number"),
     ],
 )
 def test_bad_launch_option_is_one_line_before_anything_starts(tmp_path, args, expected):
@@ -270,6 +282,28 @@ def test_bad_launch_option_is_one_line_before_anything_starts(tmp_path, args, ex
     )
     assert expected in line, line
     assert not (out / "processes.json").exists()
+
+
+def test_bad_recover_paths_are_one_line(tmp_path):
+    folder = tmp_path / "folder"
+    folder.mkdir()
+    garbage = tmp_path / "garbage.mcap"
+    garbage.write_bytes(b"not a recording")
+    cases = [
+        ([str(folder)], f"MCAP: got '{folder}'; is a folder; expected a recording"),
+        ([str(tmp_path / "nope.mcap")], f"MCAP: got '{tmp_path / 'nope.mcap'}'; no such file"),
+        ([str(garbage)], "not an MCAP file"),
+        ([str(garbage), "--out", str(folder)], f"--out: got '{folder}'; is a folder"),
+        (
+            [str(garbage), "--out", str(tmp_path / "no" / "x.mcap")],
+            "its folder does not exist",
+        ),
+    ]
+    for args, expected in cases:
+        line = _one_error_line(run_circform("ros", "recover", *args), "circform")
+        assert expected in line, (args, line)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["folder", "garbage.mcap"]
+    assert list(folder.iterdir()) == []
 
 
 def test_out_that_is_a_file_or_in_use_is_one_line(tmp_path):

@@ -6,6 +6,10 @@ steps them in lock-step with the controllers, so the ROS run is the sampled-data
 `circform run` on the same physics. What differs is round-off in the controllers' heading (a
 quaternion round trip, ~1e-16 rad) and, on an overloaded machine, a lock-step wait that timed out.
 So the outcome must match: both converge, convergence times within 2 s, no contact.
+
+Contacts are data through ROS too: the fleet simulator publishes every robot-robot contact on
+``/fleet_sim/contacts``, the launcher records them into ``trajectory.npz`` and ``summary.json``
+as ``circform run`` does (a head-on pair under law (17) collides, in both, at the same step).
 """
 
 from __future__ import annotations
@@ -114,3 +118,83 @@ def test_ros_launch_with_mujoco_converges_on_fig8(fig8):
     assert ros.x.shape[2] == 5 and np.all(np.isfinite(ros.x))
     topics = read_mcap(fig8 / "ros" / "recording.mcap")
     assert not topics.get("/fleet_sim/contacts")  # Fig. 8 under law (21): nobody touches
+    # ... and the summary says so as `circform run` does: zero contacts, not "no contact model"
+    assert summary["contacts"] == 0 and summary["contact_time_s"] == 0.0
+    assert ros.contacts is not None and len(ros.contacts) == 0
+
+
+HEAD_ON = """
+name = "head_on_mujoco"
+[robots]
+profile = "{profile}"
+n = 2
+v = 0.2
+[sensing]
+kind = "ideal"
+[plant]
+kind = "mujoco"
+[graph]
+kind = "complete"
+[law]
+kind = "bearing_only"
+omega0 = 0.2
+kappa = 0.08
+[sim]
+integrator = "sampled"
+dt = 0.1
+control_dt = 0.1
+t_final = 5.0
+[init]
+states = [[[-0.3, 0.0, 0.0], [0.3, 0.0, 3.141592653589793]]]
+"""
+"""Two Scarabs 0.36 m apart between their shells, driving at each other under law (17)."""
+
+
+def test_ros_launch_records_the_contacts_of_a_head_on_pair(tmp_path):
+    config = tmp_path / "head_on.toml"
+    profile = (ROOT / "examples" / "robots" / "scarab.toml").read_text()
+    (tmp_path / "scarab.toml").write_text(profile)  # a profile lives beside its config
+    config.write_text(HEAD_ON.format(profile="scarab.toml"))
+    env, claim = isolated_env(tmp_path / "roslog")
+    ros = start_launch(
+        env,
+        *(str(config), "--out", str(tmp_path / "ros"), "--lockstep-timeout", "20"),
+        *("--no-stop-on-convergence", "--wall-timeout", "300"),
+    )
+    try:
+        stdout, stderr = ros.communicate(timeout=360)
+    finally:
+        kill_tree(ros)
+        claim.release()
+    assert ros.returncode == 0, stderr
+    sim = subprocess.run(
+        circform_cmd("run", str(config), "--out", str(tmp_path / "run"), "--no-plots", "--quiet"),
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
+    assert sim.returncode == 0, sim.stderr
+    summary = json.loads((tmp_path / "ros" / "summary.json").read_text())
+    reference = json.loads((tmp_path / "run" / "summary.json").read_text())
+    ros_traj = Trajectory.load(tmp_path / "ros" / "trajectory.npz")
+    run_traj = Trajectory.load(tmp_path / "run" / "trajectory.npz")
+    # they collide and keep pushing: one contact event, in both runs, from the same step on
+    assert reference["contacts"] == 1 and summary["contacts"] == 1, (summary, reference)
+    assert summary["contact_time_s"] == pytest.approx(reference["contact_time_s"], abs=0.1 + 1e-9)
+    first_ros, first_run = ros_traj.contacts[0], run_traj.contacts[0]
+    assert (first_ros["trial"], first_ros["i"], first_ros["j"]) == (0, 0, 1)
+    assert first_ros["t"] == pytest.approx(first_run["t"], abs=1e-9)
+    assert first_ros["impulse"] == pytest.approx(first_run["impulse"], rel=1e-3)
+    assert summary["max_contact_impulse_Ns"] == pytest.approx(
+        reference["max_contact_impulse_Ns"], rel=0.01
+    )
+    # every contact row the recording holds is in the trajectory, and only those
+    rows = [
+        m.data for _, m in read_mcap(tmp_path / "ros" / "recording.mcap")["/fleet_sim/contacts"]
+    ]
+    flat = np.concatenate(rows).reshape(-1, 4)
+    flat = flat[flat[:, 0] <= ros_traj.t[-1] + 1e-9]
+    np.testing.assert_allclose(ros_traj.contacts["t"], flat[:, 0])
+    np.testing.assert_allclose(ros_traj.contacts["impulse"], flat[:, 3])
+    assert np.all(ros_traj.contacts["t"] <= 5.0 + 1e-9)

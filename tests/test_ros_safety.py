@@ -307,21 +307,29 @@ def test_real_mode_drives_robots_that_publish_odometry(ros_env, processes, tmp_p
         f"{r}_controller" for r in ROBOTS
     }
     assert summary["ros"]["stopped_because"] == "t_final"
-    # once driving, one command per control period of the measurements, within the limits
+    # once driving, one command per measurement, within the limits: counted, not timed (the
+    # rates depend on how fast the machine is; what is answered does not)
     messages = read_mcap(out / "recording.mcap")
     for r in ROBOTS:
-        cmds = [(t * 1e-9, m) for t, m in messages[f"/{r}/cmd_vel"]]
-        driving = [t for t, m in cmds if m.linear.x == pytest.approx(0.2)]
-        assert len(driving) >= 40, r
-        # one command per measurement of the robot's (wall-clock, 10 Hz) odometry: the rate of
-        # the odometry the robot actually published, whatever the machine's load made it
-        odom = [t * 1e-9 for t, _ in messages[f"/{r}/odom"]]
-        odom = [t for t in odom if driving[0] <= t <= driving[-1]]
-        odom_hz = (len(odom) - 1) / (odom[-1] - odom[0])
-        cmd_hz = (len(driving) - 1) / (driving[-1] - driving[0])
-        assert cmd_hz == pytest.approx(odom_hz, rel=0.1), r
-        assert odom_hz <= 10.5, r  # never faster than the robots publish
-        assert all(abs(m.angular.z) <= 1.5 for _, m in cmds)
+        cmds = [m for _, m in messages[f"/{r}/cmd_vel"]]
+        assert sum(1 for m in cmds if m.linear.x == pytest.approx(0.2)) >= 40, r
+        assert all(abs(m.angular.z) <= 1.5 for m in cmds)
+        odom = [stamp_seconds(m.header.stamp) for _, m in messages[f"/{r}/odom"]]
+        tracked = [stamp_seconds(m.header.stamp) for _, m in messages[f"/{r}/tracked"]]
+        answers = [
+            (stamp_seconds(m.header.stamp), m.twist.linear.x)
+            for _, m in messages[f"/{r}/cmd_vel_stamped"]
+        ]
+        drives = [stamp for stamp, v in answers if v > 0]
+        # every drive command answers a measurement the tracker sent (never one it made up),
+        # each measurement at most once; the tracker sent one view per odometry message
+        assert set(drives) <= set(tracked), r
+        assert len(drives) == len(set(drives)), r
+        window = [s for s in tracked if drives[0] <= s <= drives[-1]]
+        assert set(window) <= set(odom) and len(window) == len(set(window)), r
+        # ... and (nearly) every measurement while driving was answered: a view can be lost
+        # only when the controller falls 10 messages behind (best effort, depth 10)
+        assert len(drives) >= 0.9 * len(window), (r, len(drives), len(window))
     traj_t = np.load(out / "trajectory.npz")["t"]
     assert traj_t[-1] >= 6.0 and np.all(np.diff(traj_t) > 0)
 

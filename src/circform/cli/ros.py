@@ -210,9 +210,16 @@ def handle_recover(args: argparse.Namespace) -> int:
     from circform.ros.recording import recover
 
     path = Path(args.mcap)
+    if path.is_dir():
+        raise ConfigError("MCAP", str(path), "is a folder; expected a recording (.mcap file)")
     if not path.is_file():
         raise ConfigError("MCAP", str(path), "no such file")
-    done = recover(path, None if args.out is None else Path(args.out))
+    out = None if args.out is None else Path(args.out)
+    if out is not None and out.is_dir():
+        raise ConfigError("--out", str(out), "is a folder; expected the name of a file to write")
+    if out is not None and not out.parent.is_dir():
+        raise ConfigError("--out", str(out), "its folder does not exist")
+    done = recover(path, out)
     last = "-" if done.last_log_time_ns is None else f"{done.last_log_time_ns * 1e-9:.1f} s"
     state = "was finished" if done.was_finished else f"recovered, {done.lost_bytes} bytes lost"
     print(f"{done.path}: {state}; {done.messages} messages up to log time {last}")

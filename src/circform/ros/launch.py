@@ -452,7 +452,7 @@ def _launch(cfg: Any, out: Path, opts: LaunchOptions, claim: DomainClaim) -> dic
     stop_signals = (signal.SIGINT, signal.SIGTERM) + (() if detached() else (signal.SIGHUP,))
     previous = {sig: signal.signal(sig, stop) for sig in stop_signals}
     watch_parent(stop.parent_ended)  # the launch does not outlive what started it
-    reason = "interrupted"
+    reason, decided_at = "interrupted", None
     wall0 = time.monotonic()
     try:
         recorder, record = make_recorder(
@@ -476,7 +476,7 @@ def _launch(cfg: Any, out: Path, opts: LaunchOptions, claim: DomainClaim) -> dic
             )
             children.append(child)
             write_processes(out, claim.domain_id, children)
-        reason = supervise(cfg, opts, executor, recorder, children, wall0, stop)
+        reason, decided_at = supervise(cfg, opts, executor, recorder, children, wall0, stop)
     except KeyboardInterrupt:
         reason = stop.reason
     finally:
@@ -495,7 +495,7 @@ def _launch(cfg: Any, out: Path, opts: LaunchOptions, claim: DomainClaim) -> dic
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     wall = time.monotonic() - wall0
-    return write_summary(cfg, opts, record, out, reason, wall, children)
+    return write_summary(cfg, opts, record, out, reason, wall, children, t_end=decided_at)
 
 
 def write_processes(out: Path, domain_id: int, children: list[Child]) -> None:
@@ -539,8 +539,18 @@ def wait_for_publishers(executor, node, robots, children, opts, stop) -> None:
     raise StateError(f"no publisher on {', '.join(missing)} after {STARTUP_TIMEOUT_S} s")
 
 
-def supervise(cfg, opts, executor, recorder, children, wall0, stop: _StopRequest) -> str:
-    """Spin the recorder until a stop condition; return why the run stopped.
+def supervise(
+    cfg, opts, executor, recorder, children, wall0, stop: _StopRequest
+) -> tuple[str, float | None]:
+    """Spin the recorder until a stop condition; return why the run stopped and, for a run that
+    converged, the last sample time of the samples that showed it.
+
+    The run goes on a little after the decision (the recorder lags the simulation; on a loaded
+    machine by up to the fleet simulator's ``recorder_lag``); the summary is made of the samples
+    the decision was made on (:func:`write_summary` ``t_end``), so that the convergence it
+    reports is the one that stopped the run: with later samples, the last run of balanced
+    samples may restart at a sample that strays out of the tolerances, and a run stopped as
+    converged would report that it had not dwelt long enough.
 
     A required node that ends, or any node that refused its parameters (exit status 2), ends
     the run: the reason is :meth:`Child.failure`. A controller that dies otherwise does not:
@@ -554,7 +564,7 @@ def supervise(cfg, opts, executor, recorder, children, wall0, stop: _StopRequest
     while True:
         executor.spin_once(timeout_sec=0.02)
         if stop.requested:
-            return stop.reason
+            return stop.reason, None
         now = time.monotonic()
         if opts.real and now >= next_snapshot:
             record.snapshot(int((now - wall0) * 1e9))
@@ -568,18 +578,18 @@ def supervise(cfg, opts, executor, recorder, children, wall0, stop: _StopRequest
         for c in children:
             code = c.proc.poll()
             if code is not None and (c.required or code == 2):
-                return c.failure()
+                return c.failure(), None
         if now - wall0 > opts.wall_timeout:
-            return f"wall timeout ({opts.wall_timeout} s)"
+            return f"wall timeout ({opts.wall_timeout} s)", None
         t, x, _, _ = record.samples()
         if len(t) == 0:
             continue
         if t[-1] - (t[0] if opts.real else 0.0) >= sim["t_final"] - 1e-9:
-            return "t_final"
+            return "t_final", None
         if opts.stop_on_convergence:
             conv = convergence(t, x[None], v=robots_cfg["v"], omega0=omega0, criteria=criteria)
             if conv["converged"][0]:
-                return "converged"
+                return "converged", float(t[-1])
 
 
 FINISHED = ("converged", "t_final")
@@ -647,14 +657,20 @@ def rates(record: Any, sim_s: float, wall_s: float) -> dict[str, Any]:
     return out
 
 
-def write_summary(cfg, opts, record, out: Path, reason: str, wall_s: float, children) -> dict:
-    """Build the Trajectory of the run, then ``summary.json`` with the ``ros`` statistics."""
+def write_summary(
+    cfg, opts, record, out: Path, reason: str, wall_s: float, children, t_end: float | None = None
+) -> dict:
+    """Build the Trajectory of the run, then ``summary.json`` with the ``ros`` statistics.
+
+    The samples after ``t_end`` (the stop decision's last sample; None: all) and after
+    ``sim.t_final`` are left out (they stay in the recording)."""
     from circform.sim import make_problem
     from circform.trajectory import Trajectory
 
     t, x, omega, vis = record.samples()
     speed = record.speeds()
-    keep = t <= cfg.section("sim")["t_final"] + 1e-9 if not opts.real else slice(None)
+    last = cfg.section("sim")["t_final"] if t_end is None else t_end
+    keep = t <= last + 1e-9 if not opts.real else slice(None)
     t, x, omega, vis, speed = t[keep], x[keep], omega[keep], vis[keep], speed[keep]
     if len(t) < 2:
         raise StateError(
@@ -667,6 +683,10 @@ def write_summary(cfg, opts, record, out: Path, reason: str, wall_s: float, chil
     config = dict(problem.config)
     params = node_parameters(cfg, opts)
     config["ros"] = {"mode": "real" if opts.real else "sim", "parameters": params}
+    # bodies (the fleet simulator's MuJoCo engine): the contacts it reported, as `circform run`
+    # records them; no contact model (None) for the kinematic unicycle or real robots
+    bodies = cfg.section("plant")["kind"] != "kinematic" and not opts.real
+    contacts = record.contacts(float(t[-1])) if bodies else None
     traj = Trajectory(
         t=t - t[0] if opts.real else t,
         x=x[None],
@@ -676,6 +696,7 @@ def write_summary(cfg, opts, record, out: Path, reason: str, wall_s: float, chil
         config=config,
         status="ok" if reason in FINISHED else reason,
         wall_time_s=wall_s,
+        contacts=contacts,
     )
     traj.save(out / "trajectory.npz")
     summary = traj.summary()

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from circform.ros import topic
-from circform.ros.fleet_sim import STATS_TOPIC
+from circform.ros.fleet_sim import CONTACTS_TOPIC, STATS_TOPIC
 from circform.ros.messages import message_definition, pose_xyt, type_name
 
 RECORDING_CHUNK_BYTES = 256 * 1024
@@ -53,6 +53,8 @@ class RunRecord:
     controller_stats: dict[int, list[float]] = field(default_factory=dict)
     fleet_stats: list[float] = field(default_factory=list)
     loop_latency_s: list[float] = field(default_factory=list)
+    contact_rows: list[tuple[float, int, int, float]] = field(default_factory=list)
+    """``(t, i, j, impulse)`` of every robot-robot contact the fleet simulator reported."""
     pending_odom_wall: dict[int, float] = field(default_factory=dict)
     wall_start: float = field(default_factory=time.monotonic)
 
@@ -103,6 +105,23 @@ class RunRecord:
         sent = self.pending_odom_wall.pop(i, None)
         if sent is not None:
             self.loop_latency_s.append(wall - sent)
+
+    def add_contacts(self, flat: list[float]) -> None:
+        """A step's contacts from ``/fleet_sim/contacts``: flat ``[t, i, j, impulse, ...]``."""
+        for k in range(0, len(flat) - 3, 4):
+            t, i, j, impulse = flat[k : k + 4]
+            self.contact_rows.append((float(t), int(i), int(j), float(impulse)))
+
+    def contacts(self, t_end: float) -> np.ndarray:
+        """The contacts up to ``t_end`` (s) as ``Trajectory.contacts`` rows (trial 0), in time
+        order (:data:`circform.plants.CONTACT_DTYPE`)."""
+        from circform.plants import CONTACT_DTYPE
+
+        rows = sorted(r for r in self.contact_rows if r[0] <= t_end + 1e-9)
+        out = np.zeros(len(rows), dtype=CONTACT_DTYPE)  # trial 0
+        for k, name in enumerate(("t", "i", "j", "impulse")):
+            out[name] = [r[k] for r in rows]
+        return out
 
     def add_tracked(self, i: int, stamp_ns: int, n_visible: int) -> None:
         self.visible.setdefault(stamp_ns, np.zeros(self.n, dtype=np.int64))[i] = n_visible
@@ -186,6 +205,7 @@ def make_recorder(
             qos = QoSProfile(depth=RECORDER_DEPTH)
             self.watch("/clock", Clock, None, qos)
             self.watch(STATS_TOPIC, Float64MultiArray, self.on_fleet_stats, qos)
+            self.watch(CONTACTS_TOPIC, Float64MultiArray, self.on_contacts, qos)
             for i, robot in enumerate(robots):
                 self.watch(topic(robot, "odom"), Odometry, lambda m, i=i: self.on_odom(i, m), qos)
                 self.watch(topic(robot, "cmd_vel"), Twist, lambda m, i=i: self.on_cmd(i, m), qos)
@@ -242,6 +262,9 @@ def make_recorder(
 
         def on_ctrl_stats(self, i: int, msg: Any) -> None:
             self.record.controller_stats[i] = list(msg.data)
+
+        def on_contacts(self, msg: Any) -> None:
+            self.record.add_contacts(list(msg.data))
 
         def on_fleet_stats(self, msg: Any) -> None:
             self.record.fleet_stats = list(msg.data)
