@@ -13,7 +13,9 @@ Robustness:
 - A simulated-time launch runs in a ROS domain of its own (:mod:`circform.ros.domain`): the first
   free one, or ``--domain-id`` if that one is free (else refused); the claim lasts as long as any
   process of the launch.
-- Every node dies with the launcher, whatever ends it (:mod:`circform.ros.lifeline`).
+- Every node dies with the launcher, whatever ends it (:mod:`circform.ros.lifeline`), and the
+  launcher stops quickly, writing its outputs, when the process that started it has ended
+  (``ros.stopped_because`` = ``parent ended``).
 - The recording is flushed in small chunks every :data:`FLUSH_EVERY_S`: after a SIGKILL it can be
   read up to its last complete chunk (:mod:`circform.ros.recording`).
 - A required node (fleet simulator, tracker) that dies ends the run: the summary and the
