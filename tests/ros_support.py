@@ -115,6 +115,30 @@ def start_launch(env: dict[str, str], *args: str) -> subprocess.Popen:
     )
 
 
+def launch_and_run(
+    config: Path, out: Path, *launch_args: str, timeout: float = 300.0
+) -> tuple[Path, Path, str]:
+    """``circform ros launch CONFIG`` into ``out/ros`` (its own domain) and ``circform run CONFIG``
+    into ``out/run``; both must exit 0. Returns the two folders and the launch's stdout."""
+    env, claim = isolated_env(out / "roslog")
+    ros = start_launch(env, str(config), "--out", str(out / "ros"), *launch_args)
+    try:
+        stdout, stderr = ros.communicate(timeout=timeout)
+    finally:
+        kill_tree(ros)
+        claim.release()
+    assert ros.returncode == 0, stderr
+    sim = subprocess.run(
+        circform_cmd("run", str(config), "--out", str(out / "run"), "--no-plots", "--quiet"),
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+    assert sim.returncode == 0, sim.stderr
+    return out / "ros", out / "run", stdout
+
+
 def launch_processes(out: Path, timeout: float = 90.0) -> dict:
     """``processes.json`` of a launch writing into ``out`` once it lists the fleet simulator."""
 

@@ -15,7 +15,6 @@ as ``circform run`` does (a head-on pair under law (17) collides, in both, at th
 from __future__ import annotations
 
 import json
-import subprocess
 
 import numpy as np
 import pytest
@@ -24,14 +23,7 @@ pytest.importorskip("mujoco")
 
 from circform.ros.fleet_engine import FleetEngine  # noqa: E402
 from circform.trajectory import Trajectory  # noqa: E402
-from tests.ros_support import (  # noqa: E402
-    ROOT,
-    circform_cmd,
-    isolated_env,
-    kill_tree,
-    read_mcap,
-    start_launch,
-)
+from tests.ros_support import ROOT, launch_and_run, read_mcap  # noqa: E402
 
 FIG8 = ROOT / "examples" / "physics" / "fig8.toml"
 
@@ -82,26 +74,7 @@ def test_engine_stops_a_robot_whose_command_went_stale():
 @pytest.fixture(scope="module")
 def fig8(tmp_path_factory):
     out = tmp_path_factory.mktemp("fig8_mujoco")
-    env, claim = isolated_env(out / "roslog")
-    ros = start_launch(
-        env,
-        *(str(FIG8), "--out", str(out / "ros"), "--lockstep-timeout", "20"),
-        *("--wall-timeout", "300"),
-    )
-    try:
-        stdout, stderr = ros.communicate(timeout=360)
-    finally:
-        kill_tree(ros)
-        claim.release()
-    assert ros.returncode == 0, stderr
-    sim = subprocess.run(
-        circform_cmd("run", str(FIG8), "--out", str(out / "run"), "--no-plots", "--quiet"),
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=180,
-    )
-    assert sim.returncode == 0, sim.stderr
+    launch_and_run(FIG8, out, *("--lockstep-timeout", "20", "--wall-timeout", "300"), timeout=360)
     return out
 
 
@@ -155,26 +128,12 @@ def test_ros_launch_records_the_contacts_of_a_head_on_pair(tmp_path):
     profile = (ROOT / "examples" / "robots" / "scarab.toml").read_text()
     (tmp_path / "scarab.toml").write_text(profile)  # a profile lives beside its config
     config.write_text(HEAD_ON.format(profile="scarab.toml"))
-    env, claim = isolated_env(tmp_path / "roslog")
-    ros = start_launch(
-        env,
-        *(str(config), "--out", str(tmp_path / "ros"), "--lockstep-timeout", "20"),
-        *("--no-stop-on-convergence", "--wall-timeout", "300"),
+    launch_and_run(
+        config,
+        tmp_path,
+        *("--lockstep-timeout", "20", "--no-stop-on-convergence", "--wall-timeout", "300"),
+        timeout=360,
     )
-    try:
-        stdout, stderr = ros.communicate(timeout=360)
-    finally:
-        kill_tree(ros)
-        claim.release()
-    assert ros.returncode == 0, stderr
-    sim = subprocess.run(
-        circform_cmd("run", str(config), "--out", str(tmp_path / "run"), "--no-plots", "--quiet"),
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=180,
-    )
-    assert sim.returncode == 0, sim.stderr
     summary = json.loads((tmp_path / "ros" / "summary.json").read_text())
     reference = json.loads((tmp_path / "run" / "summary.json").read_text())
     ros_traj = Trajectory.load(tmp_path / "ros" / "trajectory.npz")
