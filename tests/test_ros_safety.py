@@ -320,7 +320,9 @@ def test_real_mode_drives_robots_that_publish_odometry(ros_env, processes, tmp_p
             (stamp_seconds(m.header.stamp), m.twist.linear.x)
             for _, m in messages[f"/{r}/cmd_vel_stamped"]
         ]
-        drives = [stamp for stamp, v in answers if v > 0]
+        # (from the recorder's first view on: the controllers may drive before it has matched
+        # the tracker's publishers; those first views are not in the recording)
+        drives = [stamp for stamp, v in answers if v > 0 and stamp >= min(tracked)]
         # every drive command answers a measurement the tracker sent (never one it made up),
         # each measurement at most once; the tracker sent one view per odometry message
         assert set(drives) <= set(tracked), r
