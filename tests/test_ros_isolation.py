@@ -269,3 +269,37 @@ def test_killed_parent_ends_the_launch_and_its_outputs_are_written(processes, tm
     messages = read_mcap(out / "recording.mcap")
     assert max(m.clock.sec + 1e-9 * m.clock.nanosec for _, m in messages["/clock"]) >= 3.0
     assert "stopped=parent ended" in stdout.read_text()
+
+
+def test_only_an_interactive_shell_parent_is_not_watched():
+    """The launcher watches its parent unless that is an interactive shell on a terminal."""
+    import pty
+
+    from circform.ros.lifeline import parent_is_interactive_shell
+
+    pid, fd = pty.fork()  # a shell on a terminal of its own, as a user types at
+    if pid == 0:
+        os.execvp("bash", ["bash", "--norc", "--noprofile", "-i"])
+    try:
+        assert wait_for(lambda: ppid(pid) == os.getpid() and _comm(pid) == "bash", 10)
+        assert parent_is_interactive_shell(pid)
+    finally:
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+        os.close(fd)
+    script = subprocess.Popen(["bash", "-c", "sleep 30"])  # a script, no terminal
+    try:
+        assert wait_for(lambda: _comm(script.pid) in ("bash", "sleep"), 10)
+        assert not parent_is_interactive_shell(script.pid)
+    finally:
+        script.kill()
+        script.wait()
+    assert not parent_is_interactive_shell(os.getpid())  # pytest
+    assert not parent_is_interactive_shell(2**22 + 1)  # no such process
+
+
+def _comm(pid: int) -> str:
+    try:
+        return open(f"/proc/{pid}/comm").read().strip()
+    except OSError:
+        return ""

@@ -12,8 +12,9 @@ The launcher itself has outputs to write, so it is not killed: :func:`watch_pare
 parent pid (every :data:`PARENT_POLL_S`) and calls back when the parent has gone (the process is
 re-parented: a test runner or script that was killed, a terminal that closed), and the launcher
 stops as on SIGTERM, quickly. The process-level parent is watched, not the thread that forked it
-(what ``PR_SET_PDEATHSIG`` follows). A launch started under ``nohup`` (SIGHUP ignored: asked to
-outlive its terminal) is not watched.
+(what ``PR_SET_PDEATHSIG`` follows). A launch typed at an interactive shell is not watched
+(:func:`parent_is_interactive_shell`: ``nohup circform ros launch ... &`` then ``exit`` asks it
+to outlive the shell; the terminal's hangup still stops it, unless ``nohup`` ignores SIGHUP).
 """
 
 from __future__ import annotations
@@ -79,14 +80,39 @@ def detached() -> bool:
     return signal.getsignal(signal.SIGHUP) == signal.SIG_IGN
 
 
+SHELLS = frozenset({"sh", "bash", "dash", "zsh", "ksh", "mksh", "fish", "tcsh", "csh", "ash"})
+"""Names of the shells whose interactive instances :func:`parent_is_interactive_shell` knows."""
+
+
+def parent_is_interactive_shell(pid: int | None = None) -> bool:
+    """Whether process ``pid`` (default: the parent) is an interactive shell on a terminal.
+
+    From ``/proc``: a shell by name, with a controlling terminal, running no script and no
+    ``-c`` command (``bash ci.sh`` or ``sh -c "..."`` are not interactive). False where
+    ``/proc`` cannot tell (then the parent is watched).
+    """
+    pid = os.getppid() if pid is None else pid
+    try:
+        argv = open(f"/proc/{pid}/cmdline", "rb").read().split(b"\0")
+        stat = open(f"/proc/{pid}/stat").read()
+    except OSError:
+        return False
+    argv = [a.decode(errors="replace") for a in argv if a]
+    if not argv or os.path.basename(argv[0]).lstrip("-") not in SHELLS:
+        return False
+    tty = int(stat[stat.rindex(")") + 2 :].split()[4])  # tty_nr: 0 without a terminal
+    script = any(a == "-c" or not a.startswith("-") for a in argv[1:])
+    return tty != 0 and not script
+
+
 def watch_parent(on_gone: Callable[[], None], every_s: float = PARENT_POLL_S) -> bool:
     """Call ``on_gone()`` once, from a daemon thread, when this process's parent has ended.
 
-    Returns False (nothing watched) for a :func:`detached` process or one whose parent is
-    already gone (re-parented to init at start: nothing to follow).
+    Returns False (nothing watched) when the parent is an interactive shell (the user may ask
+    the launch to outlive it) or already gone (re-parented to init at start: nothing to follow).
     """
     parent = os.getppid()
-    if detached() or parent <= 1:
+    if parent <= 1 or parent_is_interactive_shell(parent):
         return False
 
     def watch() -> None:
