@@ -88,6 +88,12 @@ STATS_TOPIC = "/fleet_sim/stats"
 CONTACTS_TOPIC = "/fleet_sim/contacts"
 """``std_msgs/Float64MultiArray`` ``[t, i, j, impulse, t, i, j, ...]``: a step's contacts."""
 
+APPLIED_TOPIC = "/fleet_sim/applied"
+"""``std_msgs/Float64MultiArray`` ``[t, v_0, ..., v_{N-1}]``: the forward speed each robot is
+commanded from ``t`` on, after the simulator's own rules (zero for a stale command), before the
+actuator and the plant. With bodies the odometry's twist is what the wheels did (a robot pushed
+against another stands still without any safety stop); this is what the robot was told."""
+
 STATS_EVERY = 10
 """Steps between two messages on :data:`STATS_TOPIC`."""
 
@@ -173,6 +179,7 @@ def make_node():
             self.clock_pub = self.create_publisher(Clock, "/clock", pub_qos)
             self.stats_pub = self.create_publisher(Float64MultiArray, STATS_TOPIC, pub_qos)
             self.contacts_pub = self.create_publisher(Float64MultiArray, CONTACTS_TOPIC, pub_qos)
+            self.applied_pub = self.create_publisher(Float64MultiArray, APPLIED_TOPIC, pub_qos)
             self.odom_pubs = [
                 self.create_publisher(Odometry, topic(r, "odom"), pub_qos) for r in self.robots
             ]
@@ -315,7 +322,11 @@ def make_node():
                     self.wait_for(lambda: False, wall_next - time.monotonic())
                 else:
                     wall_next = time.monotonic()
-                contacts = self.engine.step(*self.applied())
+                v, w = self.applied()
+                if not self.wall_clock:
+                    told = [self.t_ns * 1e-9, *(float(s) for s in v)]
+                    self.applied_pub.publish(Float64MultiArray(data=told))
+                contacts = self.engine.step(v, w)
                 self.x = self.engine.x
                 if contacts is not None and len(contacts):
                     t = self.t_ns * 1e-9 + self.dt

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from circform.ros import topic
-from circform.ros.fleet_sim import CONTACTS_TOPIC, STATS_TOPIC
+from circform.ros.fleet_sim import APPLIED_TOPIC, CONTACTS_TOPIC, STATS_TOPIC
 from circform.ros.messages import message_definition, pose_xyt, type_name
 
 RECORDING_CHUNK_BYTES = 256 * 1024
@@ -53,6 +53,8 @@ class RunRecord:
     controller_stats: dict[int, list[float]] = field(default_factory=dict)
     fleet_stats: list[float] = field(default_factory=list)
     loop_latency_s: list[float] = field(default_factory=list)
+    commanded_v: dict[int, np.ndarray] = field(default_factory=dict)
+    """Stamp (ns) -> forward speed each robot was commanded from then on (/fleet_sim/applied)."""
     contact_rows: list[tuple[float, int, int, float]] = field(default_factory=list)
     """``(t, i, j, impulse)`` of every robot-robot contact the fleet simulator reported."""
     pending_odom_wall: dict[int, float] = field(default_factory=dict)
@@ -135,12 +137,23 @@ class RunRecord:
         """Stamps (ns) of the steps with every robot's pose, in order."""
         return sorted(s for s, x in self.states.items() if np.all(np.isfinite(x)))
 
+    def add_commanded(self, flat: list[float]) -> None:
+        """``/fleet_sim/applied``: ``[t, v_0, ..., v_{N-1}]``."""
+        if len(flat) == self.n + 1:
+            self.commanded_v[int(round(flat[0] * 1e9))] = np.asarray(flat[1:], dtype=float)
+
     def speeds(self) -> np.ndarray:
-        """``(T, N)`` forward speed applied from each complete step on (as :meth:`samples`)."""
+        """``(T, N)`` forward speed applied from each complete step on (as :meth:`samples`).
+
+        The speed the fleet simulator commanded (``/fleet_sim/applied``) where it reported it,
+        else the speed the odometry reported (real robots).
+        """
         stamps = self.complete_stamps()
         if not stamps:
             return np.zeros((0, self.n))
         nan = np.full(self.n, np.nan)
+        if self.commanded_v:
+            return np.stack([self.commanded_v.get(s, nan) for s in stamps])
         reported = np.stack([self.applied_v.get(s, nan) for s in stamps])
         return np.concatenate([reported[1:], reported[-1:]]) if len(stamps) > 1 else reported
 
@@ -206,6 +219,7 @@ def make_recorder(
             self.watch("/clock", Clock, None, qos)
             self.watch(STATS_TOPIC, Float64MultiArray, self.on_fleet_stats, qos)
             self.watch(CONTACTS_TOPIC, Float64MultiArray, self.on_contacts, qos)
+            self.watch(APPLIED_TOPIC, Float64MultiArray, self.on_applied, qos)
             for i, robot in enumerate(robots):
                 self.watch(topic(robot, "odom"), Odometry, lambda m, i=i: self.on_odom(i, m), qos)
                 self.watch(topic(robot, "cmd_vel"), Twist, lambda m, i=i: self.on_cmd(i, m), qos)
@@ -262,6 +276,9 @@ def make_recorder(
 
         def on_ctrl_stats(self, i: int, msg: Any) -> None:
             self.record.controller_stats[i] = list(msg.data)
+
+        def on_applied(self, msg: Any) -> None:
+            self.record.add_commanded(list(msg.data))
 
         def on_contacts(self, msg: Any) -> None:
             self.record.add_contacts(list(msg.data))
