@@ -217,3 +217,56 @@ def test_metric_curves_grow_to_the_frame_time_and_stay_thin():
     assert np.all(np.diff(xs) > 0) and len(xs) < 2 * 640
     assert renderer.s_line.get_xdata()[-1] == xs[-1]
     renderer.close()
+
+
+def test_run_animate_takes_the_options_of_animate(tmp_path, capsys):
+    """`run --animate` with `--animate-*` options writes the same file as `circform animate` with
+    the same options on the saved run: one implementation of the options."""
+    from tests.conftest import PAPER
+
+    run_gif, saved_gif = tmp_path / "run.gif", tmp_path / "saved.gif"
+    options = ["fps", "5", "speed", "4", "size", "160x120", "start", "2", "end", "10",
+               "trail", "3", "trial", "1"]  # fmt: skip
+    prefixed = [f"--animate-{a}" if k % 2 == 0 else a for k, a in enumerate(options)]
+    plain = [f"--{a}" if k % 2 == 0 else a for k, a in enumerate(options)]
+    code = main(["run", str(PAPER / "fig6.toml"), "--out", str(tmp_path / "out"), "--set",
+                 "sim.t_final=12", "--set", "init.batch=2", "--no-plots", "--quiet",
+                 "--animate", str(run_gif), *prefixed])  # fmt: skip
+    assert code == 0
+    assert f"animation: {run_gif} (11 frames, 2.2 s)" in capsys.readouterr().out  # 8 s at 0.8 s
+    code = main(["animate", str(tmp_path / "out"), "--out", str(saved_gif), "--quiet", *plain])
+    assert code == 0
+    assert run_gif.read_bytes() == saved_gif.read_bytes()
+    code = main(["animate", str(tmp_path / "out"), "--out", str(saved_gif), "--quiet",
+                 *plain[:-2], "--trial", "0"])  # fmt: skip
+    assert code == 0 and run_gif.read_bytes() != saved_gif.read_bytes()  # trial 1 was drawn
+
+
+@pytest.mark.parametrize(
+    "option, value, named",
+    [
+        ("--animate-fps", "0", "--animate-fps: got 0"),
+        ("--animate-size", "12x9000", "--animate-size: got '12x9000'"),
+        ("--animate-end", "50", "--animate-end: got 50"),
+        ("--animate-start", "-1", "--animate-start: got -1"),
+        ("--animate-trail", "nan", "--animate-trail: got nan"),
+        ("--animate-trial", "2", "--animate-trial: got 2"),
+    ],
+)
+def test_run_animate_options_are_checked_before_simulating(tmp_path, capsys, option, value, named):
+    from tests.conftest import PAPER
+
+    out = tmp_path / "out"
+    code = main(["run", str(PAPER / "fig6.toml"), "--out", str(out), "--set", "sim.t_final=12",
+                 "--quiet", "--animate", str(tmp_path / "a.gif"), option, value])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and named in err, err
+    assert not out.exists() and not (tmp_path / "a.gif").exists()
+
+
+def test_run_animate_trial_defaults_to_the_scene_trial(tmp_path, capsys):
+    from tests.conftest import PAPER
+
+    code = main(["run", str(PAPER / "fig6.toml"), "--set", "sim.t_final=12", "--quiet",
+                 "--animate", str(tmp_path / "a.gif"), "--trial", "1"])  # fmt: skip
+    assert code == 2 and "--trial: got 1" in capsys.readouterr().err

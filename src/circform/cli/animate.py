@@ -5,34 +5,59 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 from circform.cli.main import CLIError
 
 
-def add_animation_options(p: argparse.ArgumentParser, *, prefix: str = "") -> None:
-    """Frame rate, speed-up, size, time window, trail and trial options (shared with ``run``)."""
-    p.add_argument(f"--{prefix}fps", type=float, default=30.0, help="frames per second (30)")
+def add_animation_options(p: Any, *, prefix: str = "", trial_help: str | None = None) -> None:
+    """Frame rate, speed-up, size, time window, trail and trial options (shared with ``run``,
+    where they are ``--animate-fps``, ... : ``prefix="animate-"``; its ``--animate-trial``
+    defaults to ``run --trial``)."""
+    p.add_argument(
+        f"--{prefix}fps", metavar="FPS", type=float, default=30.0, help="frames per second (30)"
+    )
     p.add_argument(
         f"--{prefix}speed",
+        metavar="X",
         type=float,
         default=10.0,
         help="simulated seconds per second of video (default 10: a 200 s run lasts 20 s)",
     )
     p.add_argument(
-        f"--{prefix}size", default="1280x720", help="WIDTHxHEIGHT or 720p (default 1280x720)"
+        f"--{prefix}size",
+        metavar="WxH",
+        default="1280x720",
+        help="WIDTHxHEIGHT or 720p (default 1280x720)",
     )
-    p.add_argument(f"--{prefix}start", type=float, default=None, help="first simulated second")
-    p.add_argument(f"--{prefix}end", type=float, default=None, help="last simulated second")
     p.add_argument(
-        f"--{prefix}trail", type=float, default=20.0, help="trail length, simulated s (20)"
+        f"--{prefix}start", metavar="S", type=float, default=None, help="first simulated second"
     )
-    p.add_argument(f"--{prefix}trial", type=int, default=0, help="trial of a batch (default 0)")
+    p.add_argument(
+        f"--{prefix}end", metavar="S", type=float, default=None, help="last simulated second"
+    )
+    p.add_argument(
+        f"--{prefix}trail",
+        metavar="S",
+        type=float,
+        default=20.0,
+        help="trail length, simulated s (20)",
+    )
+    p.add_argument(
+        f"--{prefix}trial",
+        metavar="K",
+        type=int,
+        default=None if trial_help else 0,
+        help=trial_help or "trial of a batch (default 0)",
+    )
 
 
-def animation_kwargs(args: argparse.Namespace, *, prefix: str = "") -> dict:
+def animation_kwargs(args: argparse.Namespace, *, prefix: str = "", trial: int = 0) -> dict:
+    """The :func:`circform.viz.animation.animate` keywords of the options (``trial``: the
+    default of an unset ``--{prefix}trial``)."""
     get = lambda name: getattr(args, prefix.replace("-", "_") + name)  # noqa: E731
     return {
-        "trial": get("trial"),
+        "trial": trial if get("trial") is None else get("trial"),
         "fps": get("fps"),
         "speed": get("speed"),
         "size": get("size"),

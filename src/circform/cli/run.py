@@ -8,6 +8,7 @@ import tomllib
 from pathlib import Path
 
 from circform.budget import check_config
+from circform.cli.animate import add_animation_options, animation_kwargs
 from circform.cli.main import CLIError
 from circform.cli.scene_options import (
     add_scene_arguments,
@@ -16,6 +17,7 @@ from circform.cli.scene_options import (
     write_scene_outputs,
 )
 from circform.config import RunConfig, run_config
+from circform.errors import ConfigError
 from circform.io import run_output_names, write_run_outputs
 from circform.outputs import output_dir
 
@@ -73,6 +75,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="FILE",
         help="also render the run as a video (.mp4, .webm or .gif; see `circform animate`)",
     )
+    add_animation_options(
+        p.add_argument_group("video (with --animate; as `circform animate`'s options)"),
+        prefix="animate-",
+        trial_help="trial of a batch (default: --trial)",
+    )
     p.add_argument(
         "--render",
         type=Path,
@@ -92,10 +99,7 @@ def handle(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
     check_config(cfg.data)  # refuse what cannot finish, before anything is allocated
     check_scene_arguments(args, cfg)
-    if args.animate is not None:
-        from circform.viz.animation import check_output
-
-        check_output(args.animate)  # before simulating
+    video_options = _animation_check(args, cfg)
     render = _render_check(args, cfg)
     plots = not args.no_plots
     with live_server(args) as live:
@@ -110,7 +114,8 @@ def handle(args: argparse.Namespace) -> int:
         if args.animate is not None:
             from circform.viz.animation import animate
 
-            video = animate(traj, args.animate, progress=not args.quiet and sys.stderr.isatty())
+            progress = not args.quiet and sys.stderr.isatty()
+            video = animate(traj, args.animate, progress=progress, **video_options)
         if render:
             from circform.plants.mujoco_render import render_run
 
@@ -136,11 +141,29 @@ def print_summary_line(args: argparse.Namespace, summary: dict) -> None:
     )
 
 
+def _animation_check(args: argparse.Namespace, cfg: RunConfig) -> dict:
+    """``--animate``'s file and options, checked before simulating; the animate keywords."""
+    if args.animate is None:
+        return {}
+    from circform.viz.animation import check_options, check_output
+
+    check_output(args.animate)
+    options = animation_kwargs(args, prefix="animate-", trial=args.trial)
+    batch = int(cfg.initial_states().shape[0])
+    try:
+        check_options(**options, t_final=float(cfg.section("sim")["t_final"]), batch=batch)
+    except ConfigError as exc:  # name the option as the user typed it
+        name = {"trail_s": "trail"}.get(exc.field, exc.field)
+        if name == "trial" and args.animate_trial is None:
+            raise ConfigError("--trial", exc.value, exc.allowed) from None
+        raise ConfigError(f"--animate-{name}", exc.value, exc.allowed) from None
+    return options
+
+
 def _render_check(args: argparse.Namespace, cfg: RunConfig) -> bool:
     """Whether to render ``--render``: checked before simulating; False (one line) without EGL."""
     if args.render is None:
         return False
-    from circform.errors import ConfigError
     from circform.viz.encoding import check_output
 
     if cfg.section("plant")["kind"] != "mujoco":

@@ -85,6 +85,35 @@ def frame_times(
     return t0 + step * np.arange(count)
 
 
+def check_options(
+    *,
+    trial: int = 0,
+    fps: float = 30.0,
+    speed: float = 10.0,
+    size: str | tuple[int, int] = (1280, 720),
+    start: float | None = None,
+    end: float | None = None,
+    trail_s: float = 20.0,
+    t_final: float | None = None,
+    batch: int | None = None,
+) -> None:
+    """Reject bad :func:`animate` options before anything is computed (``circform run
+    --animate``): a ConfigError naming the option, its value and what is allowed. ``t_final``
+    and ``batch``, when given, are the run's length (s) and trial count to check the time
+    window and the trial against."""
+    parse_size(size)
+    _positive("trail_s", trail_s)
+    if t_final is not None:
+        frame_times(np.array([0.0, float(t_final)]), fps=fps, speed=speed, start=start, end=end)
+    else:
+        _positive("fps", fps)
+        _positive("speed", speed)
+    if batch is not None and (
+        isinstance(trial, bool) or not isinstance(trial, int) or not 0 <= trial < batch
+    ):
+        raise ConfigError("trial", trial, f"must be in 0..{batch - 1} (the run has {batch})")
+
+
 def _positive(name: str, value: Any) -> float:
     try:
         number = float(value)
