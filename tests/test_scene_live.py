@@ -185,3 +185,107 @@ def test_stream_rate_limit_bounds_the_frames_sent():
     assert stats.frames == len(traj.t)
     assert 2 <= stats.sent <= 2 + 5.0 * stats.wall_s
     assert not stats.subscribed
+
+
+class Client:
+    """A loopback client in its own thread: subscribes to /scene and /tf and notes each
+    message's log time and how many samples the simulator had handed out when it arrived."""
+
+    def __init__(self, url: str, produced: list[int]) -> None:
+        import threading
+
+        self.url, self.produced = url, produced
+        self.received: dict[str, list[tuple[int, object]]] = {"/scene": [], "/tf": []}
+        self.arrived_after: list[int] = []  # per /scene message: samples produced by then
+        self.changed = threading.Condition()
+        self.error: BaseException | None = None
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        try:
+            asyncio.run(asyncio.wait_for(self._read(), CLIENT_TIMEOUT_S))
+        except BaseException as exc:  # noqa: BLE001 - reported by the test
+            self.error = exc
+        with self.changed:
+            self.changed.notify_all()
+
+    async def _read(self) -> None:
+        async with websockets.connect(self.url, subprotocols=[SUBPROTOCOL]) as ws:
+            channels: dict[str, dict] = {}
+            while not {"/scene", "/tf"} <= set(channels):
+                msg = json.loads(await ws.recv())
+                if msg["op"] == "advertise":
+                    channels.update({c["topic"]: c for c in msg["channels"]})
+            topics = ["/tf", "/scene"]
+            subs = [{"id": k, "channelId": channels[t]["id"]} for k, t in enumerate(topics)]
+            await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+            decode = [message_class(channels[t]).FromString for t in topics]
+            try:
+                async for msg in ws:
+                    if isinstance(msg, bytes) and msg[0] == 1:
+                        sub = int.from_bytes(msg[1:5], "little")
+                        log_time = int.from_bytes(msg[5:13], "little")
+                        with self.changed:
+                            self.received[topics[sub]].append((log_time, decode[sub](msg[13:])))
+                            if topics[sub] == "/scene":
+                                self.arrived_after.append(len(self.produced))
+                            self.changed.notify_all()
+            except websockets.ConnectionClosed:
+                pass
+
+    def wait_for(self, log_time: int) -> None:
+        """Block until the /scene message of ``log_time`` arrived (bounded)."""
+        with self.changed:
+            ok = self.changed.wait_for(
+                lambda: (
+                    self.error is not None or any(s == log_time for s, _ in self.received["/scene"])
+                ),
+                timeout=CLIENT_TIMEOUT_S,
+            )
+        assert ok and self.error is None, self.error
+
+
+@pytest.mark.parametrize("fixture", ["fig6", "limited"])
+def test_live_frames_arrive_while_the_run_goes(fixture):
+    """Frame k reaches the client before the simulator produces sample k + 1: the observer
+    blocks after publishing sample k until the client has it (an event, not a clock). A view
+    that simulated first and streamed after could not pass (the client would wait for frames
+    of a run still blocked). The streamed poses are the trajectory's."""
+    from circform.config import RunConfig, run_config
+    from circform.scene.live import LiveObserver
+
+    overrides = {"sim.t_final": 6.0}
+    if fixture == "limited":  # the reference loop, with what each robot saw recorded
+        overrides.update({"sensing.kind": "bearing", "sensing.fov_deg": 150.0})
+    cfg = RunConfig.from_toml(PAPER / "fig6.toml").with_overrides(overrides)
+    produced: list[int] = []
+    with LiveServer(port=0) as server:
+        client = Client(f"ws://127.0.0.1:{server.port}", produced)
+        assert server.wait_for_subscriber(CLIENT_TIMEOUT_S)
+        live = LiveObserver(server, speed=math.inf, max_rate_hz=1e9)
+
+        def observer(sample) -> None:
+            live(sample)  # publishes (the rate limit of 1e9 Hz skips nothing here)
+            client.wait_for(round(sample.t * 1e9))
+            produced.append(sample.index)
+
+        observer.start = live.start  # the run's description reaches the view
+        traj = run_config(cfg, observer=observer)
+        stats = live.finish()
+        assert server.linger(0.0) is False  # the client is still there: it saw the whole run
+    client.thread.join(CLIENT_TIMEOUT_S)
+    assert client.error is None, client.error
+    assert stats.frames == stats.sent == len(traj.t)
+    # /scene message k arrived when exactly k samples had been handed out: during the run
+    assert client.arrived_after == list(range(len(traj.t)))
+    assert [s for s, _ in client.received["/scene"]] == [round(t * 1e9) for t in traj.t]
+    check_poses(client.received, traj)
+    # every frame is the one the recorded run gives (trails, edges: what each robot saw)
+    from circform.scene.encode import scene_update
+
+    expected = [scene_update(f).encode() for f in trajectory_frames(traj)]
+    got = [update.SerializeToString(deterministic=True) for _, update in client.received["/scene"]]
+    assert got == expected
+    if fixture == "limited":
+        assert traj.seen is not None and not traj.visibility(0)[0].all()  # some unseen

@@ -408,8 +408,12 @@ def load_config(path: str | Path) -> RunConfig:
     return RunConfig.from_toml(path)
 
 
-def run_config(cfg: RunConfig, *, progress: bool = False):
-    """Simulate a config; returns the :class:`~circform.trajectory.Trajectory`."""
+def run_config(cfg: RunConfig, *, progress: bool = False, observer: Any = None):
+    """Simulate a config; returns the :class:`~circform.trajectory.Trajectory`.
+
+    ``observer``: shown every recorded sample while the run goes (:mod:`circform.sim.observe`).
+    """
     from circform.sim import simulate
 
-    return simulate(cfg.initial_states(), progress=progress, **cfg.simulate_kwargs())
+    kwargs = cfg.simulate_kwargs()
+    return simulate(cfg.initial_states(), progress=progress, observer=observer, **kwargs)

@@ -102,24 +102,26 @@ def handle(args: argparse.Namespace) -> int:
     video_options = _animation_check(args, cfg)
     render = _render_check(args, cfg)
     plots = not args.no_plots
-    with live_server(args) as live:
+    progress = not args.quiet and sys.stderr.isatty()
+    with live_server(args) as live:  # streams each sample while the run goes
         if args.out is not None:
             # the folder is checked before anything is computed, filled all at once after
             with output_dir(args.out, names=run_output_names(plots=plots)) as out:
-                traj = run_config(cfg, progress=not args.quiet and sys.stderr.isatty())
+                traj = run_config(cfg, progress=progress, observer=live)
                 summary = write_run_outputs(traj, out, plots=plots)
         else:
-            traj = run_config(cfg, progress=not args.quiet and sys.stderr.isatty())
+            traj = run_config(cfg, progress=progress, observer=live)
             summary = traj.summary()
+        if live is not None:
+            live.finish()  # the last frame goes now, not after the files below
         if args.animate is not None:
             from circform.viz.animation import animate
 
-            progress = not args.quiet and sys.stderr.isatty()
             video = animate(traj, args.animate, progress=progress, **video_options)
         if render:
             from circform.plants.mujoco_render import render_run
 
-            scene = render_run(traj, args.render, progress=not args.quiet and sys.stderr.isatty())
+            scene = render_run(traj, args.render, progress=progress)
         print_summary_line(args, summary)
         if args.animate is not None:
             print(f"animation: {video.path} ({video.frames} frames, {video.duration_s:.1f} s)")

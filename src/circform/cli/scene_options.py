@@ -36,7 +36,7 @@ def add_scene_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--live",
         action="store_true",
-        help="stream the scene to Foxglove over WebSocket (ws://HOST:PORT) after the run",
+        help="stream the scene to Foxglove over WebSocket (ws://HOST:PORT) while the run goes",
     )
     g.add_argument("--host", default="127.0.0.1", help="--live: address (default 127.0.0.1)")
     g.add_argument("--port", type=int, default=8765, help="--live: port (default 8765; 0: any)")
@@ -103,42 +103,42 @@ def _raise_interrupt(signum: int, frame: Any) -> None:
 
 @contextlib.contextmanager
 def live_server(args: argparse.Namespace) -> Iterator[Any]:
-    """The ``--live`` server, started before the run so Foxglove can connect meanwhile (or None).
+    """The ``--live`` view, started before the run so Foxglove can connect meanwhile (or None):
+    a :class:`~circform.scene.live.LiveObserver` to hand the simulator, which streams each
+    sample as it is computed. ``--wait`` holds the run until a client subscribes.
 
     SIGTERM interrupts like Ctrl-C while it runs; the server stops on the way out.
     """
     if not args.live:
         yield None
         return
-    from circform.scene.live import LiveServer
+    from circform.scene.live import LiveObserver, LiveServer
 
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
         with LiveServer(host=args.host, port=args.port) as server:
             print(f"live: {server.url} (in Foxglove: Open connection, Foxglove WebSocket)")
             sys.stdout.flush()
-            yield server
+            if args.wait > 0 and not server.wait_for_subscriber(args.wait):
+                print(f"live: no client subscribed within {args.wait:g} s; streaming anyway")
+                sys.stdout.flush()
+            yield LiveObserver(
+                server, trial=args.trial, speed=args.speed, max_rate_hz=args.max_rate
+            )
     finally:
         signal.signal(signal.SIGTERM, previous)
 
 
 def write_scene_outputs(args: argparse.Namespace, traj: Any, live: Any = None) -> None:
-    """After the run: the MCAP file and the live stream the options asked for."""
+    """After the run: the MCAP file, and the end of the live stream (its last frame, linger)."""
     if args.mcap is not None:
         from circform.scene.mcap import write_mcap
 
         write_mcap(traj, args.mcap, trial=args.trial, every=args.scene_every)
         print(f"scene: trial {args.trial} -> {args.mcap}")
     if live is not None:
-        from circform.scene.model import check_trial, trajectory_frames
-
-        check_trial(traj, args.trial)
-        if args.wait > 0 and not live.wait_for_subscriber(args.wait):
-            print(f"live: no client subscribed within {args.wait:g} s; streaming anyway")
-        stats = live.stream(
-            trajectory_frames(traj, trial=args.trial), speed=args.speed, max_rate_hz=args.max_rate
-        )
-        left = live.linger(args.linger)
+        stats = live.finish()
+        left = live.server.linger(args.linger)
         print(
             f"live: sent {stats.sent} of {stats.frames} frames in {stats.wall_s:.1f} s"
             + ("" if left else f"; a client was still subscribed after --linger {args.linger:g} s")

@@ -37,6 +37,7 @@ from circform.laws import BearingAvoidanceLaw, BearingOnlyLaw
 from circform.plants import no_contacts
 from circform.progress import Progress
 from circform.sensing import IdealSensor
+from circform.sim.observe import Observer, Skipping, sample
 from circform.sim.problem import Problem
 from circform.trajectory import Trajectory
 
@@ -145,12 +146,22 @@ def _run_chunks(chunks, graph, common, out, status) -> None:
         status[b, lanes] = failed
 
 
-def run(problem: Problem, *, parallel: bool | None = None) -> Trajectory | None:
+OBSERVE_SPAN_STEPS = 256
+"""With an observer, the kernel runs at most about this many steps per call (from one recorded
+control step to another); the observer sees each span's records when it ends."""
+
+
+def run(
+    problem: Problem, *, parallel: bool | None = None, observer: Observer | None = None
+) -> Trajectory | None:
     """Run ``problem`` (a :class:`circform.sim.problem.Problem`) compiled; None when not handled.
 
     Args:
         parallel: force splitting each evaluation over threads (True) or not (False); default by
             size (:func:`choose_parallel`). The numbers agree to round-off either way.
+        observer: called with each recorded :class:`~circform.sim.observe.Sample` while the
+            run goes: the kernel then runs in spans of at most :data:`OBSERVE_SPAN_STEPS`
+            steps, each continuing exactly where the last stopped (same bits as one call).
     """
     if unsupported(problem) is not None:
         return None
@@ -176,43 +187,27 @@ def run(problem: Problem, *, parallel: bool | None = None) -> Trajectory | None:
     rec = p.record_steps().astype(np.int64)
     x0 = np.ascontiguousarray(p.x0, dtype=np.float64)
     batch, n, t_count = x0.shape[0], x0.shape[1], len(rec)
-    rk4 = p.integrator == "rk4"
     split = choose_parallel(p.graph) if parallel is None else parallel
     split = split and threads_allowed()
-    common = (deg, prm, flags, rk4, p.control_every, p.n_steps, rec)
     progress = Progress(batch, enabled=p.progress, label="simulate", unit="trials")
     # records of the real trials only: padding lanes are computed but never stored
     xs = np.empty((batch, t_count, n, 3))
     oms = np.empty((batch, t_count, n))
     vis = np.zeros((batch, t_count, n), dtype=np.int32)
-    if n <= LANES_MAX_ROBOTS and not split:
-        lanes = LANES  # fixed, even for one trial: a trial's bits must not depend on B
-        chunks = _lane_chunks(x0, lanes)
-        status = np.zeros((chunks.shape[0], lanes + 1), dtype=np.int64)
-        _run_chunks(chunks, graph, common, (xs, oms, vis), status)
-        coincident = status[:, :lanes].reshape(-1)[:batch].copy()
-        failed = bool((status[:, lanes] >= 0).any())
+    kernel = _Kernel(graph, deg, prm, flags, p, split, progress)
+    if observer is None:
+        coincident, failed = kernel.span(x0, p.n_steps, rec, (xs, oms, vis))
     else:
-        if split:
-            coincident = np.zeros(batch, dtype=np.int64)
-            failed = False
-            for b in range(batch):
-                hits, step = run_parallel(x0[b], graph, *common, (xs[b], oms[b], vis[b]))
-                coincident[b] = hits
-                failed |= step >= 0
-                progress.update(b + 1)
-        else:
-            status = np.zeros((batch, 2), dtype=np.int64)
-            _run_chunks(x0[:, :, None, :], graph, common, (xs, oms, vis), status)
-            coincident = status[:, 0].copy()
-            failed = bool((status[:, 1] >= 0).any())
+        coincident, failed, shown = _observed(kernel, x0, rec, (xs, oms, vis), observer)
     progress.update(batch)
     progress.close()
     if failed:
         # a state went non-finite: the reference path defines where and how the run stops
         from circform.sim.reference import run_numpy
 
-        return run_numpy(p)
+        if observer is None:
+            return run_numpy(p)
+        return run_numpy(p, observer=Skipping(observer, shown))
     return Trajectory(
         t=rec * p.dt,
         x=xs,
@@ -225,3 +220,90 @@ def run(problem: Problem, *, parallel: bool | None = None) -> Trajectory | None:
         speed=np.full(oms.shape, p.v),
         contacts=no_contacts(),
     )
+
+
+class _Kernel:
+    """The compiled loop of one problem over a span of steps, by the driver its size takes."""
+
+    def __init__(self, graph, deg, prm, flags, p: Problem, split: bool, progress) -> None:
+        self.graph, self.deg, self.prm, self.flags = graph, deg, prm, flags
+        self.rk4 = p.integrator == "rk4"
+        self.control_every = p.control_every
+        self.split, self.progress = split, progress
+        self.n = p.x0.shape[1]
+
+    def span(self, x0: np.ndarray, n_steps: int, rec: np.ndarray, out: tuple):
+        """Run ``n_steps`` steps from ``x0`` ``(B, N, 3)``, recording steps ``rec`` into
+        ``out = (xs, oms, vis)``; returns ``(coincident (B,), failed)``."""
+        graph, batch = self.graph, x0.shape[0]
+        common = (self.deg, self.prm, self.flags, self.rk4, self.control_every, n_steps, rec)
+        xs, oms, vis = out
+        if self.n <= LANES_MAX_ROBOTS and not self.split:
+            lanes = LANES  # fixed, even for one trial: a trial's bits must not depend on B
+            chunks = _lane_chunks(x0, lanes)
+            status = np.zeros((chunks.shape[0], lanes + 1), dtype=np.int64)
+            _run_chunks(chunks, graph, common, out, status)
+            coincident = status[:, :lanes].reshape(-1)[:batch].copy()
+            return coincident, bool((status[:, lanes] >= 0).any())
+        if self.split:
+            coincident = np.zeros(batch, dtype=np.int64)
+            failed = False
+            for b in range(batch):
+                hits, step = run_parallel(x0[b], graph, *common, (xs[b], oms[b], vis[b]))
+                coincident[b] = hits
+                failed |= step >= 0
+                self.progress.update(b + 1)
+            return coincident, failed
+        status = np.zeros((batch, 2), dtype=np.int64)
+        _run_chunks(x0[:, :, None, :], graph, common, out, status)
+        return status[:, 0].copy(), bool((status[:, 1] >= 0).any())
+
+
+def span_bounds(rec: np.ndarray, control_every: int, max_steps: int) -> list[tuple[int, int]]:
+    """Record slots ``(s0, s1)`` of the spans an observed run is cut into: each from a recorded
+    control step to the next one at least ``max_steps`` later (or the last record), so that a
+    span restarts from a recorded state where the law is evaluated anew (the held command of
+    the sampled loop is recomputed, not carried)."""
+    last = len(rec) - 1
+    bounds, s0 = [], 0
+    cuts = np.flatnonzero(rec % control_every == 0)
+    while s0 < last:
+        later = cuts[(cuts > s0) & (rec[cuts] - rec[s0] >= max_steps)]
+        s1 = int(later[0]) if len(later) else last
+        bounds.append((s0, s1))
+        s0 = s1
+    return bounds or [(0, 0)]
+
+
+def _observed(kernel: _Kernel, x0, rec, out, observer: Observer):
+    """The run in spans (:func:`span_bounds`), each span's records shown to ``observer``.
+
+    A span starts from the recorded state its predecessor ended on and records that slot again
+    (the same bits); the law's coincidences at that step, counted by both spans, are counted
+    once (``deg - n_visible`` of the slot: what the law found there)."""
+    xs, oms, vis = out
+    batch = x0.shape[0]
+    coincident = np.zeros(batch, dtype=np.int64)
+    shown = 0
+    every = 1 if kernel.rk4 else kernel.control_every
+    for s0, s1 in span_bounds(rec, every, OBSERVE_SPAN_STEPS):
+        start = x0 if s0 == 0 else np.ascontiguousarray(xs[:, s0])
+        size = s1 - s0 + 1
+        buf = (
+            np.empty((batch, size, kernel.n, 3)),
+            np.empty((batch, size, kernel.n)),
+            np.zeros((batch, size, kernel.n), dtype=np.int32),
+        )
+        hits, failed = kernel.span(start, int(rec[s1] - rec[s0]), rec[s0 : s1 + 1] - rec[s0], buf)
+        if failed:
+            return coincident, True, shown
+        first = 0 if s0 == 0 else 1  # the slot the last span recorded is not written again
+        if s0 > 0:
+            hits = hits - (kernel.deg[None, :] - buf[2][:, 0]).sum(axis=1)
+        coincident += hits
+        for whole, part in zip(out, buf, strict=True):
+            whole[:, s0 + first : s1 + 1] = part[:, first:]
+        for k in range(s0 + first, s1 + 1):
+            observer(sample(k, rec[k] * kernel.prm[5], xs[:, k], oms[:, k], vis[:, k]))
+            shown = k + 1
+    return coincident, False, shown

@@ -19,7 +19,7 @@ from typing import Any
 
 from circform.errors import ConfigError
 from circform.scene.encode import SCENE_TOPIC, SceneChannels, sdk
-from circform.scene.model import SceneFrame, SceneStyle, trajectory_frames
+from circform.scene.model import SceneBuilder, SceneFrame, SceneStyle, trajectory_frames
 
 DEFAULT_PORT = 8765
 DEFAULT_MAX_RATE_HZ = 30.0
@@ -144,39 +144,13 @@ class LiveServer:
         max_rate_hz: float = DEFAULT_MAX_RATE_HZ,
     ) -> LiveStats:
         """Send ``frames`` paced to ``speed`` x real time, at most ``max_rate_hz`` per second."""
-        speed = check_speed(speed)
-        if not (max_rate_hz > 0 and math.isfinite(max_rate_hz)):
-            raise ConfigError("max_rate_hz", max_rate_hz, "must be a finite number > 0")
-        min_gap = 1.0 / max_rate_hz
-        started = time.monotonic()
-        last_sent = -math.inf
-        t0: float | None = None
-        count = sent = 0
-        last: SceneFrame | None = None
-        last_published = False
+        pacer = Pacer(self, speed=speed, max_rate_hz=max_rate_hz)
         for frame in frames:
-            count += 1
-            t0 = frame.t if t0 is None else t0
-            if math.isfinite(speed):
-                wait = started + (frame.t - t0) / speed - time.monotonic()
-                if wait > 0:
-                    time.sleep(wait)
-            last = frame
-            now = time.monotonic()
-            if now - last_sent < min_gap:
-                last_published = False
-                continue
-            self.publish(frame)
-            sent, last_sent, last_published = sent + 1, now, True
-        if last is not None and not last_published:
-            self.publish(last)
-            sent += 1
-        return LiveStats(
-            frames=count,
-            sent=sent,
-            wall_s=time.monotonic() - started,
-            subscribed=self.subscriptions.count > 0,
-        )
+            if pacer.due(frame.t):
+                pacer.send(frame)
+            else:
+                pacer.skip(frame)
+        return pacer.finish()
 
     def close(self) -> None:
         """Stop the server (clients see the connection close)."""
@@ -188,6 +162,128 @@ class LiveServer:
 
     def __exit__(self, *exc: Any) -> None:
         self.close()
+
+
+class Pacer:
+    """Paces frames to ``speed`` x real time and at most ``max_rate_hz`` per wall second.
+
+    For each frame in simulated-time order: :meth:`due` sleeps until the frame's wall-clock
+    time and says whether it is to be sent (False: less than ``1/max_rate_hz`` after the last
+    one sent); then :meth:`send` or :meth:`skip` it. :meth:`finish` sends the last frame if it
+    was skipped and returns the :class:`LiveStats`.
+    """
+
+    def __init__(
+        self, server: LiveServer, *, speed: float = 1.0, max_rate_hz: float = DEFAULT_MAX_RATE_HZ
+    ) -> None:
+        self.speed = check_speed(speed)
+        if not (max_rate_hz > 0 and math.isfinite(max_rate_hz)):
+            raise ConfigError("max_rate_hz", max_rate_hz, "must be a finite number > 0")
+        self.server = server
+        self.min_gap = 1.0 / max_rate_hz
+        self.started = time.monotonic()
+        self.last_sent = -math.inf
+        self.t0: float | None = None
+        self.count = self.sent = 0
+        self.pending: SceneFrame | None = None
+
+    def due(self, t: float) -> bool:
+        """Wait until simulated time ``t`` is due; whether its frame is to be sent."""
+        self.count += 1
+        self.t0 = t if self.t0 is None else self.t0
+        if math.isfinite(self.speed):
+            wait = self.started + (t - self.t0) / self.speed - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
+        return time.monotonic() - self.last_sent >= self.min_gap
+
+    def send(self, frame: SceneFrame) -> None:
+        self.server.publish(frame)
+        self.sent, self.last_sent, self.pending = self.sent + 1, time.monotonic(), None
+
+    def skip(self, frame: SceneFrame | None) -> None:
+        """Not sent now; ``frame`` goes at :meth:`finish` if no later one is sent (None: the
+        frame is built only if it is needed, see :class:`LiveObserver`)."""
+        self.pending = frame
+
+    def finish(self, last: SceneFrame | None = None) -> LiveStats:
+        """Send the last frame if it was skipped (``last``: it, when it was not built)."""
+        frame = self.pending if self.pending is not None else last
+        if frame is not None:
+            self.send(frame)
+        return LiveStats(
+            frames=self.count,
+            sent=self.sent,
+            wall_s=time.monotonic() - self.started,
+            subscribed=self.server.subscriptions.count > 0,
+        )
+
+
+class LiveObserver:
+    """Streams a run to Foxglove while it is computed: an observer of
+    :func:`circform.sim.simulate` (:mod:`circform.sim.observe`).
+
+    Each recorded sample of trial ``trial`` becomes a scene frame, paced by a :class:`Pacer`
+    (the simulator waits while the frame is not due). A frame the rate limit skips is not built
+    (the trails are still extended); the last sample always goes, at :meth:`finish`.
+
+    Args:
+        server: the :class:`LiveServer`.
+        trial: the trial of a batch to show.
+        speed, max_rate_hz: as :meth:`LiveServer.stream`.
+        config: the run's description (default: the one :meth:`start` is handed by
+            :func:`circform.sim.run_problem`).
+    """
+
+    def __init__(
+        self,
+        server: LiveServer,
+        *,
+        trial: int = 0,
+        speed: float = 1.0,
+        max_rate_hz: float = DEFAULT_MAX_RATE_HZ,
+        config: dict | None = None,
+        style: SceneStyle | None = None,
+    ) -> None:
+        self.server, self.trial, self.style = server, int(trial), style
+        self.pacer = Pacer(server, speed=speed, max_rate_hz=max_rate_hz)
+        self.builder: SceneBuilder | None = None
+        self.last: Any = None
+        self.sent_last = False
+        self.stats: LiveStats | None = None
+        if config is not None:
+            self.start(config)
+
+    def start(self, config: dict) -> None:
+        """Begin a run described by ``config`` (a Trajectory's ``config``)."""
+        self.builder = SceneBuilder.from_description(config, style=self.style)
+        self.slots = self.builder.graph.neighbor_table().shape[1]
+
+    def __call__(self, sample: Any) -> None:
+        if self.builder is None:
+            raise ConfigError("config", None, "LiveObserver needs the run's description first")
+        if not 0 <= self.trial < sample.x.shape[0]:
+            batch = sample.x.shape[0]
+            raise ConfigError("trial", self.trial, f"allowed: 0..{batch - 1} (B = {batch})")
+        self.last = sample
+        self.sent_last = self.pacer.due(sample.t)
+        if self.sent_last:
+            self.pacer.send(self._frame(sample))
+        else:
+            self.builder.advance(sample.t, sample.x[self.trial])
+            self.pacer.skip(None)
+
+    def _frame(self, sample: Any) -> SceneFrame:
+        seen = sample.visible(self.trial, self.slots)
+        return self.builder.step(sample.t, sample.x[self.trial], seen=seen)
+
+    def finish(self) -> LiveStats:
+        """After the run: send the last sample's frame if the rate limit skipped it (once; a
+        second call returns the same stats)."""
+        if self.stats is None:  # once
+            skipped = self.last is not None and not self.sent_last
+            self.stats = self.pacer.finish(self._frame(self.last) if skipped else None)
+        return self.stats
 
 
 def stream_live(

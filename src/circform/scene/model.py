@@ -201,14 +201,9 @@ class SceneBuilder:
         if not np.all(np.isfinite(x)):
             raise StateError(f"scene state at t = {t:g} s is not finite")
         t = float(t)
+        self.advance(t, x)
         trails = []
         for i, trail in enumerate(self._trails):
-            if trail and t < trail[-1][0]:
-                trail.clear()  # time went back: a new run
-            if not trail or t - trail[-1][0] >= self.style.trail_spacing_s:
-                trail.append((t, x[i, 0], x[i, 1]))
-            while trail and t - trail[0][0] > self.style.trail_s:
-                trail.popleft()
             points = np.array([(px, py) for _, px, py in trail]).reshape(-1, 2)
             if not len(points) or not np.array_equal(points[-1], x[i, :2]):
                 points = np.vstack([points, x[i, :2]])
@@ -226,6 +221,18 @@ class SceneBuilder:
             body_radius=self.body_radius,
             metrics=self.metrics(x),
         )
+
+    def advance(self, t: float, x: np.ndarray) -> None:
+        """Extend the trails by the state ``x`` ``(N, 3)`` at time ``t`` without building a
+        frame (:meth:`step` does this too; a live view calls it for the frames it skips)."""
+        t = float(t)
+        for i, trail in enumerate(self._trails):
+            if trail and t < trail[-1][0]:
+                trail.clear()  # time went back: a new run
+            if not trail or t - trail[-1][0] >= self.style.trail_spacing_s:
+                trail.append((t, x[i, 0], x[i, 1]))
+            while trail and t - trail[0][0] > self.style.trail_s:
+                trail.popleft()
 
     def metrics(self, x: np.ndarray) -> dict[str, float]:
         """``|p|``, centre spread (m) and potential energy (18) of one state ``(N, 3)``."""

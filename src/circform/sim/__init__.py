@@ -4,12 +4,14 @@
 |---|---|
 | :mod:`~circform.sim.problem` | :class:`Problem`, :func:`make_problem`, initial states |
 | :mod:`~circform.sim.reference` | :func:`run_numpy`, the reference loop (any plant) |
+| :mod:`~circform.sim.observe` | :class:`Sample`, the observer seam (watching a run as it goes) |
 
 Backends are registered in :data:`BACKENDS` by ``"module:attr"`` and imported on first use:
 ``"numpy"`` is the reference; ``"numba"`` (:mod:`circform.fast`) is the compiled path for the
 kinematic plant and must agree with the reference to 1e-12. A backend is
 ``run(problem) -> Trajectory | None`` (None: it does not handle this problem); ``meta``
-``auto=True`` makes ``backend="auto"`` try it before the reference.
+``auto=True`` makes ``backend="auto"`` try it before the reference; ``observe=True`` says it
+takes ``observer=`` (:mod:`circform.sim.observe`).
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from circform.laws import Law
 from circform.plants import Plant
 from circform.registry import Registry
 from circform.sensing import Sensor
+from circform.sim.observe import Observer, Sample, replay
 from circform.sim.problem import (
     INTEGRATORS,
     Problem,
@@ -40,8 +43,8 @@ from circform.trajectory import Trajectory
 
 BACKENDS = Registry("sim.backend")
 """Simulation backends by name: ``run(problem) -> Trajectory | None``."""
-BACKENDS.register("numpy", "circform.sim.reference:run_numpy")
-BACKENDS.register("numba", "circform.fast:run", auto=True)
+BACKENDS.register("numpy", "circform.sim.reference:run_numpy", observe=True)
+BACKENDS.register("numba", "circform.fast:run", auto=True, observe=True)
 BACKENDS.register("camera", "circform.fast.camera_loop:run_camera", auto=True)
 
 
@@ -65,6 +68,7 @@ def simulate(
     progress: bool = False,
     config: dict[str, Any] | None = None,
     limits: Limits | None = None,
+    observer: Observer | None = None,
 ) -> Trajectory:
     """Simulate ``B`` independent trials of ``N`` unicycles under a bearing law.
 
@@ -94,6 +98,9 @@ def simulate(
         limits: the largest run allowed (memory, time); default
             :meth:`circform.budget.Limits.default`. A run estimated beyond it is refused before
             anything is allocated (see docs/FILES.md, "Size limits").
+        observer: called with each recorded :class:`~circform.sim.observe.Sample` while the
+            run goes (:mod:`circform.sim.observe`); the run's numbers are the same with and
+            without it.
 
     Returns:
         A :class:`~circform.trajectory.Trajectory`.
@@ -117,31 +124,55 @@ def simulate(
         config=config,
         limits=limits,
     )
-    return run_problem(problem, backend=backend)
+    return run_problem(problem, backend=backend, observer=observer)
 
 
-def run_problem(problem: Problem, *, backend: str = "auto") -> Trajectory:
-    """Run a validated :class:`Problem` on ``backend`` (see :func:`simulate`)."""
+def run_problem(
+    problem: Problem, *, backend: str = "auto", observer: Observer | None = None
+) -> Trajectory:
+    """Run a validated :class:`Problem` on ``backend`` (see :func:`simulate`).
+
+    An ``observer`` with a ``start`` method is first handed the run's description (the
+    ``config`` the trajectory will carry), then every sample."""
+    start = getattr(observer, "start", None)
+    if start is not None:
+        start(problem.config)
     if backend == "auto":
         for name in BACKENDS:
             if BACKENDS.meta(name).get("auto"):
-                result = BACKENDS.resolve(name)(problem)
+                result = _run_on(name, problem, observer)
                 if result is not None:
                     return result
-        return run_numpy(problem)
+        return run_numpy(problem, observer=observer)
     if backend not in BACKENDS:
         allowed = ", ".join(["auto", *BACKENDS.names()])
         raise ConfigError("backend", backend, f"allowed: {allowed}")
-    result = BACKENDS.resolve(backend)(problem)
+    result = _run_on(backend, problem, observer)
     if result is None:
         raise ConfigError("backend", backend, "this backend cannot run this configuration")
+    return result
+
+
+def _run_on(name: str, problem: Problem, observer: Observer | None) -> Trajectory | None:
+    """Backend ``name`` on ``problem``; the observer is passed to a backend registered with
+    ``observe=True`` (and to the reference), else handed the samples after the run."""
+    run = BACKENDS.resolve(name)
+    if observer is None:
+        return run(problem)
+    if BACKENDS.meta(name).get("observe"):
+        return run(problem, observer=observer)
+    result = run(problem)
+    if result is not None:
+        replay(result, observer)
     return result
 
 
 __all__ = [
     "BACKENDS",
     "INTEGRATORS",
+    "Observer",
     "Problem",
+    "Sample",
     "check_states",
     "make_problem",
     "random_initial_states",

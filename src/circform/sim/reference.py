@@ -23,12 +23,17 @@ from circform.angles import wrap
 from circform.dynamics import rk4_step, unicycle_rhs
 from circform.plants import CONTACT_DTYPE, no_contacts
 from circform.progress import Progress
+from circform.sim.observe import Observer, sample
 from circform.sim.problem import Problem
 from circform.trajectory import Trajectory
 
 
-def run_numpy(p: Problem) -> Trajectory:
-    """Run ``p`` on the reference path; returns the :class:`~circform.trajectory.Trajectory`."""
+def run_numpy(p: Problem, *, observer: Observer | None = None) -> Trajectory:
+    """Run ``p`` on the reference path; returns the :class:`~circform.trajectory.Trajectory`.
+
+    ``observer``: called with each recorded :class:`~circform.sim.observe.Sample` as it is
+    recorded (:mod:`circform.sim.observe`); it only reads.
+    """
     started = time.perf_counter()
     x = p.x0.copy()
     batch, n = x.shape[0], x.shape[1]
@@ -81,6 +86,11 @@ def run_numpy(p: Problem) -> Trajectory:
             visible[:, slot] = meas.n_visible
             if seen is not None:
                 seen[:, slot] = np.packbits(meas.valid, axis=-1)  # what each robot saw
+            if observer is not None:
+                observer(
+                    sample(slot, t_out[slot], xs[:, slot], omegas[:, slot], visible[:, slot],
+                           None if seen is None else seen[:, slot])
+                )  # fmt: skip
             slot += 1
         if k == p.n_steps:
             break
