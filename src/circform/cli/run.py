@@ -153,7 +153,7 @@ def _animation_check(args: argparse.Namespace, cfg: RunConfig) -> dict:
     options = animation_kwargs(args, prefix="animate-", trial=args.trial)
     batch = int(cfg.initial_states().shape[0])
     try:
-        check_options(**options, t_final=float(cfg.section("sim")["t_final"]), batch=batch)
+        check_options(options, t_final=float(cfg.section("sim")["t_final"]), batch=batch)
     except ConfigError as exc:  # name the option as the user typed it
         name = {"trail_s": "trail"}.get(exc.field, exc.field)
         if name == "trial" and args.animate_trial is None:

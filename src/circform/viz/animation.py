@@ -86,28 +86,24 @@ def frame_times(
 
 
 def check_options(
-    *,
-    trial: int = 0,
-    fps: float = 30.0,
-    speed: float = 10.0,
-    size: str | tuple[int, int] = (1280, 720),
-    start: float | None = None,
-    end: float | None = None,
-    trail_s: float = 20.0,
-    t_final: float | None = None,
-    batch: int | None = None,
+    options: dict[str, Any], *, t_final: float | None = None, batch: int | None = None
 ) -> None:
-    """Reject bad :func:`animate` options before anything is computed (``circform run
-    --animate``): a ConfigError naming the option, its value and what is allowed. ``t_final``
-    and ``batch``, when given, are the run's length (s) and trial count to check the time
-    window and the trial against."""
-    parse_size(size)
-    _positive("trail_s", trail_s)
+    """Reject bad :func:`animate` keywords (``trial``, ``fps``, ``speed``, ``size``, ``start``,
+    ``end``, ``trail_s``) before anything is computed (``circform run --animate``): a
+    ConfigError naming the option, its value and what is allowed. ``t_final`` and ``batch``,
+    when given, are the run's length (s) and trial count to check the window and trial by."""
+    get = {"trial": 0, "fps": 30.0, "speed": 10.0, "start": None, "end": None, **options}.get
+    parse_size(get("size", (1280, 720)))
+    _positive("trail_s", get("trail_s", 20.0))
     if t_final is not None:
-        frame_times(np.array([0.0, float(t_final)]), fps=fps, speed=speed, start=start, end=end)
+        frame_times(
+            np.array([0.0, float(t_final)]),
+            fps=get("fps"), speed=get("speed"), start=get("start"), end=get("end"),
+        )  # fmt: skip
     else:
-        _positive("fps", fps)
-        _positive("speed", speed)
+        _positive("fps", get("fps"))
+        _positive("speed", get("speed"))
+    trial = get("trial")
     if batch is not None and (
         isinstance(trial, bool) or not isinstance(trial, int) or not 0 <= trial < batch
     ):
