@@ -174,6 +174,7 @@ def make_node():
                 self.lockstep, self.rtf, self.t_final_ns = False, 1.0, math.inf
             self.t_ns = time.time_ns() if self.wall_clock else 0
             self.lockstep_misses = 0
+            self.last_applied: tuple[np.ndarray, np.ndarray] | None = None
             qos = QoSProfile(depth=10)
             pub_qos = QoSProfile(depth=PUBLISH_DEPTH)
             self.clock_pub = self.create_publisher(Clock, "/clock", pub_qos)
@@ -226,7 +227,10 @@ def make_node():
             set_stamp(clock.clock, self.t_ns)
             if not self.wall_clock:
                 self.clock_pub.publish(clock)
-            v, w = self.applied() if self.engine.kind == "kinematic" else self.engine.odometry[0].T
+            if self.engine.kind != "kinematic":  # the wheels' odometry
+                v, w = self.engine.odometry[0].T
+            else:  # what drove the last step (before the first: what would drive now)
+                v, w = self.last_applied if self.last_applied is not None else self.applied()
             for i, pub in enumerate(self.odom_pubs):
                 msg = Odometry()
                 set_stamp(msg.header.stamp, self.t_ns)
@@ -322,7 +326,7 @@ def make_node():
                     self.wait_for(lambda: False, wall_next - time.monotonic())
                 else:
                     wall_next = time.monotonic()
-                v, w = self.applied()
+                v, w = self.last_applied = self.applied()
                 if not self.wall_clock:
                     told = [self.t_ns * 1e-9, *(float(s) for s in v)]
                     self.applied_pub.publish(Float64MultiArray(data=told))

@@ -490,14 +490,49 @@ def _launch(cfg: Any, out: Path, opts: LaunchOptions, claim: DomainClaim) -> dic
         if recorder is not None and not stop.parent_gone:
             drain(executor, record)
         stop_children(children)
-        if recorder is not None:
-            recorder.close()
-            recorder.destroy_node()
-        rclpy.try_shutdown(context=context)
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-    wall = time.monotonic() - wall0
-    return write_summary(cfg, opts, record, out, reason, wall, children, t_end=decided_at)
+        try:
+            if recorder is not None:
+                recorder.close()  # the recording is finished on disk
+                wall = time.monotonic() - wall0
+                summary = write_summary(
+                    cfg, opts, record, out, reason, wall, children, t_end=decided_at
+                )
+        finally:  # the ROS side last, once every output is written
+            limit = PARENT_GONE_TEARDOWN_S if stop.parent_gone else TEARDOWN_S
+            with bounded(limit, logs / "teardown.log"):
+                if recorder is not None:
+                    recorder.destroy_node()
+                rclpy.try_shutdown(context=context)
+    return summary
+
+
+TEARDOWN_S = 10.0
+"""Wall seconds the launcher's own ROS teardown may take (destroying the recorder node, shutting
+down its context), once the outputs are written; past that the process ends (exit status 1,
+the stacks in ``logs/teardown.log``). Fast DDS can deadlock there: seen once, destroying a
+publisher after the nodes had been killed while the fleet simulator was stopped (SIGSTOP)."""
+
+PARENT_GONE_TEARDOWN_S = 1.0
+""":data:`TEARDOWN_S` when the launcher's parent has ended (the whole launch must be gone fast)."""
+
+
+@contextlib.contextmanager
+def bounded(limit_s: float, log: Path) -> Iterator[None]:
+    """End the process if the block takes longer than ``limit_s`` wall seconds, even if it hangs
+    in C code holding the GIL (:func:`faulthandler.dump_traceback_later`: a thread of its own
+    writes every stack to ``log``, then exits with status 1)."""
+    import faulthandler
+
+    with open(log, "w") as fh:
+        faulthandler.dump_traceback_later(limit_s, exit=True, file=fh)
+        try:
+            yield
+        finally:
+            faulthandler.cancel_dump_traceback_later()
+    if log.stat().st_size == 0:
+        log.unlink()
 
 
 def write_processes(out: Path, domain_id: int, children: list[Child]) -> None:
