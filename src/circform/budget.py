@@ -220,11 +220,12 @@ def estimate_config(data: dict) -> Estimate:
     if counted is not None:  # a kind the robot count determines (circform.graphs.GRAPHS)
         degree = float(counted(n))
     else:  # an edge list: at most every edge in both directions, spread over the robots
-        edges = graph.get("edges") or []
+        edges = graph.get("edges")
+        edges = edges if isinstance(edges, list) else []  # malformed: the graph kind refuses it
         degree = max(1.0, min(n - 1.0, 2.0 * len(edges) / max(n, 1)))
     states = init.get("states")
     batch = int(init.get("batch") or 1)
-    if states is not None and len(states) and isinstance(states[0], list) and states[0]:
+    if isinstance(states, list) and states and isinstance(states[0], list) and states[0]:
         if isinstance(states[0][0], list):  # (B, N, 3) explicit states
             batch = len(states)
     dt = float(sim["dt"])

@@ -15,7 +15,8 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,13 +27,14 @@ from circform.analysis.metrics import ConvergenceCriteria
 from circform.budget import check_config
 from circform.config_files import read_profile, read_toml_file
 from circform.dynamics import ACTUATORS, Actuator
-from circform.errors import ConfigError, as_int
+from circform.errors import ConfigError, as_int, check_magnitude
 from circform.graphs import GRAPHS, Graph
 from circform.laws import LAWS, Law
 from circform.plants import PLANTS, Plant
 from circform.registry import Registry
 from circform.sensing import SENSORS, Sensor
 from circform.sim import INTEGRATORS, check_states, random_initial_states
+from circform.sim.problem import check_control_dt, check_sampling
 
 _REQUIRED = object()
 
@@ -51,10 +53,10 @@ def _number(
             raise ConfigError(field, value, "expected an integer")
         if integer:
             as_int(field, value)  # within int64: every count and index is an array index
-        elif abs(value) > 1e300 and not math.isinf(value):
-            raise ConfigError(field, value, "is too large")
         if not (math.isfinite(value) or (allow_inf and value == math.inf)):
             raise ConfigError(field, value, "must be finite")
+        if not integer:
+            check_magnitude(field, value, value)  # the one bound of every real parameter
         if minimum is not None and (value <= minimum if strict else value < minimum):
             raise ConfigError(field, value, f"must be {'>' if strict else '>='} {minimum}")
         return value
@@ -94,6 +96,16 @@ def _optional_positive(field: str, value: Any) -> Any:
     return _number(0.0)(field, value)
 
 
+def _backend(field: str, value: Any) -> str:
+    """``sim.backend``: ``"auto"`` or a name of :data:`circform.sim.BACKENDS`."""
+    from circform.sim import BACKENDS
+
+    if not isinstance(value, str) or (value != "auto" and value not in BACKENDS):
+        allowed = ", ".join(["auto", *BACKENDS.names()])
+        raise ConfigError(field, value, f"allowed: {allowed}")
+    return value
+
+
 SCHEMA: dict[str, dict[str, tuple[Callable[[str, Any], Any], Any]]] = {
     "robots": {
         "n": (_number(1, integer=True), _REQUIRED),
@@ -107,7 +119,7 @@ SCHEMA: dict[str, dict[str, tuple[Callable[[str, Any], Any], Any]]] = {
         "control_dt": (_number(0.0), None),
         "t_final": (_number(0.0), _REQUIRED),
         "record_every": (_number(0, integer=True), 1),
-        "backend": (_string, "auto"),
+        "backend": (_backend, "auto"),
         "memory_limit_gb": (_number(0.0, allow_inf=True), None),
         "time_limit_s": (_number(0.0, allow_inf=True), None),
     },
@@ -236,6 +248,39 @@ def _cross_check(data: dict) -> None:
     sim = data["sim"]
     if sim["integrator"] == "rk4" and sim["control_dt"] not in (None, sim["dt"]):
         raise ConfigError("sim.control_dt", sim["control_dt"], "rk4 is continuous; use sampled")
+    if sim["control_dt"] is not None:
+        check_control_dt(sim["control_dt"], sim["dt"], field="sim.control_dt")
+
+
+CONFIG_FIELDS = {
+    "v": "robots.v",
+    "omega_max": "robots.omega_max",
+    "dt": "sim.dt",
+    "t_final": "sim.t_final",
+    "integrator": "sim.integrator",
+    "control_dt": "sim.control_dt",
+    "record_every": "sim.record_every",
+    "backend": "sim.backend",
+    "sensor": "sensing.kind",
+    "actuator": "actuation.kind",
+    "plant": "plant.kind",
+    "x0": "init.states",
+}
+"""The config field of each argument of :func:`circform.sim.simulate` a config sets: an error
+raised while a config runs names the field the user wrote (``sim.control_dt``), not the
+argument (``control_dt``)."""
+
+
+@contextmanager
+def config_field_names() -> Iterator[None]:
+    """Re-raise a :class:`ConfigError` about a simulate argument under its config field name."""
+    try:
+        yield
+    except ConfigError as exc:
+        field = CONFIG_FIELDS.get(exc.field)
+        if field is None:
+            raise
+        raise type(exc)(field, exc.value, exc.allowed) from None
 
 
 @dataclass(frozen=True, eq=False)
@@ -249,12 +294,15 @@ class RunConfig:
         object.__setattr__(self, "_graph", None)
 
     def check_kinds(self) -> RunConfig:
-        """Build every kind once (each validates its own keys); returns ``self``."""
+        """Build every kind once (each validates its own keys), and check that the sampling
+        (``sim.integrator``) suits the sensor and plant; returns ``self``."""
         self.make_graph()
         self.make_law()
         self.make_actuator()
-        self.make_sensor()
-        self.make_plant()
+        sensor = self.make_sensor()
+        plant = self.make_plant()
+        with config_field_names():
+            check_sampling(self.data["sim"]["integrator"], sensor, plant)
         return self
 
     # -- construction -----------------------------------------------------------------------
@@ -412,4 +460,5 @@ def run_config(cfg: RunConfig, *, progress: bool = False):
     """Simulate a config; returns the :class:`~circform.trajectory.Trajectory`."""
     from circform.sim import simulate
 
-    return simulate(cfg.initial_states(), progress=progress, **cfg.simulate_kwargs())
+    with config_field_names():
+        return simulate(cfg.initial_states(), progress=progress, **cfg.simulate_kwargs())

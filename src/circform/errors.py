@@ -53,10 +53,48 @@ class ConfigTypeError(ConfigError, TypeError):
 INT64_MAX = 2**63 - 1
 """Largest integer a count or index may be (NumPy's int64, what every array index is)."""
 
+MAX_MAGNITUDE = 1e12
+"""Largest magnitude of a physical number (SI units: metres, seconds, rad/s, degrees, ...).
+
+A gain, speed or length of ``1e308`` passes "finite" but overflows the first product it enters
+(``kappa * sum cos``, a variance ``std**2``), and a subnormal ``5e-324`` divides to ``inf``: every
+real parameter circform checks is 0 or has a magnitude in
+``[MIN_MAGNITUDE, MAX_MAGNITUDE]`` (``inf`` only where a limit allows it, e.g. ``omega_max``).
+Products and squares of two such numbers stay far inside float range."""
+
+MIN_MAGNITUDE = 1e-12
+"""Smallest magnitude of a non-zero physical number (see :data:`MAX_MAGNITUDE`)."""
+
+_RANGE = f"a magnitude of at most {MAX_MAGNITUDE:g}"
+
+
+def check_magnitude(field: str, value: Any, number: float) -> float:
+    """``number`` if it is 0, or finite with ``MIN_MAGNITUDE <= |number| <= MAX_MAGNITUDE``.
+
+    The one bound behind every real parameter (:data:`MAX_MAGNITUDE`); ``value`` is what the user
+    gave, shown in the message."""
+    size = abs(number)
+    if size > MAX_MAGNITUDE and size != float("inf"):
+        raise ConfigError(field, _Short(value), f"is too large; a physical number has {_RANGE}")
+    if 0 < size < MIN_MAGNITUDE:
+        raise ConfigError(
+            field,
+            _Short(value),
+            f"is too small; a non-zero physical number has a magnitude of at least "
+            f"{MIN_MAGNITUDE:g} (write 0 for none, where 0 is allowed)",
+        )
+    return number
+
 
 def _short(value: Any) -> str:
     text = repr(value)
     return text if len(text) <= 60 else text[:57] + "..."
+
+
+def short_repr(value: Any) -> Any:
+    """``value`` to show in an error's message: its ``repr``, cut to 60 characters (a huge
+    array or string stays readable)."""
+    return _Short(value)
 
 
 def as_number(field: str, value: Any) -> float:
@@ -115,7 +153,7 @@ def require_positive(field: str, value: float, *, allow_zero: bool = False) -> f
     if not (ok and number < float("inf")):
         bound = ">= 0" if allow_zero else "> 0"
         raise ConfigError(field, value, f"must be a finite number {bound}")
-    return number
+    return check_magnitude(field, value, number)
 
 
 def require_finite(field: str, value: float) -> float:
@@ -123,7 +161,7 @@ def require_finite(field: str, value: float) -> float:
     number = as_number(field, value)
     if number != number or abs(number) == float("inf"):
         raise ConfigError(field, value, "must be a finite number")
-    return number
+    return check_magnitude(field, value, number)
 
 
 def require_limit(field: str, value: Any, *, unit: str = "") -> float:
@@ -131,7 +169,7 @@ def require_limit(field: str, value: Any, *, unit: str = "") -> float:
     number = as_number(field, value)
     if not number > 0:  # NaN fails too
         raise ConfigError(field, value, f"must be > 0{unit} (inf for no limit)")
-    return number
+    return check_magnitude(field, value, number)
 
 
 def require_protocol(field: str, value: Any, members: tuple[str, ...], what: str) -> Any:
@@ -139,6 +177,12 @@ def require_protocol(field: str, value: Any, members: tuple[str, ...], what: str
 
     For objects given by protocol (a law, a sensor, an actuator): ``law=None`` or a string is
     one clear error naming the field and what was expected, never an ``AttributeError`` later."""
+    if isinstance(value, type):
+        raise ConfigTypeError(
+            field,
+            _Short(value),
+            f"expected {what}, not the class itself (call it: {value.__name__}())",
+        )
     missing = [name for name in members if not hasattr(value, name)]
     if value is None or missing:
         got = type(value).__name__

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from circform.errors import ConfigError
+from circform.errors import ConfigError, short_repr
 from circform.registry import Registry, take_params
 
 GRAPH_KINDS = ("complete", "ring", "directed_ring", "custom")
@@ -251,6 +251,10 @@ def from_edges(n: int, edges: Any, *, directed: bool = False) -> Graph:
             if isinstance(value, bool | np.bool_) or not isinstance(value, int | np.integer):
                 raise ConfigError(f"graph.edges[{k}]", pair, "robot indices must be integers")
     pairs = raw.astype(np.int64).reshape(-1, 2)
+    if len(pairs) == 0:
+        raise ConfigError(
+            "graph.edges", edges, "needs at least one [i, j] pair (nobody sees anyone)"
+        )
     bad = (pairs < 0) | (pairs >= n)
     if bad.any():
         raise ConfigError(
@@ -271,7 +275,12 @@ def from_edges(n: int, edges: Any, *, directed: bool = False) -> Graph:
 
 def from_adjacency(adjacency: Any) -> Graph:
     """A graph from an ``(n, n)`` 0/1 matrix, ``A[i, j] != 0`` when ``i`` sees ``j``."""
-    a = np.asarray(adjacency, dtype=float)
+    try:
+        a = np.asarray(adjacency, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(
+            "graph.adjacency", short_repr(adjacency), "expected an (n, n) matrix of 0/1"
+        ) from None
     if a.ndim != 2 or a.shape[0] != a.shape[1]:
         raise ConfigError("graph.adjacency", a.shape, "expected a square (n, n) matrix")
     if not np.all(np.isfinite(a)):

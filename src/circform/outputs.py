@@ -80,6 +80,13 @@ def check_out_path(out: str | Path, *, field: str = "--out", names: Iterable[str
         target = out / name
         if target.is_dir():
             raise ConfigError(field, str(out), f"{target} is a folder where a result file goes")
+        if target.exists() and not target.is_file():
+            raise ConfigError(
+                field,
+                str(out),
+                f"{target} is not a regular file (a device, FIFO or socket) where a result file "
+                "goes; circform replaces only regular files",
+            )
         for parent in Path(name).parents:
             if str(parent) != "." and (out / parent).exists() and not (out / parent).is_dir():
                 raise ConfigError(field, str(out), f"{out / parent} is a file, expected a folder")
@@ -204,6 +211,32 @@ def output_dir(
     target.commit()
 
 
+def check_file_target(path: str | os.PathLike, field: str = "out") -> Path:
+    """``path`` as a place to write a file by replacing it whole, else :class:`ConfigError`.
+
+    Refused: a folder, a path under a file, and an existing entry that is not a regular file (a
+    device such as ``/dev/null``, a FIFO, a socket): an atomic ``os.replace`` would put a
+    regular file in its place (as root, ``/dev/null`` itself)."""
+    path = Path(path)
+    if path.is_dir():
+        raise ConfigError(field, str(path), "is a folder; expected a file name")
+    if path.exists() and not path.is_file():
+        raise ConfigError(
+            field,
+            str(path),
+            "is not a regular file (a device, FIFO or socket); circform writes files whole "
+            "and replaces only regular files: choose another path",
+        )
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ConfigError(field, str(path), f"{parent} is a file, not a folder")
+            break
+    return path
+
+
 def atomic_path(path: Path) -> Path:
-    """A temporary sibling of ``path`` to write and then :func:`os.replace` onto it."""
+    """A temporary sibling of ``path`` to write and then :func:`os.replace` onto it (``path``
+    checked by :func:`check_file_target`)."""
+    path = check_file_target(path, str(path))
     return path.with_name(f".{path.name}.{os.getpid()}.tmp")

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from circform.dynamics import ACTUATORS, Actuator
+from circform.errors import ConfigError, ConfigTypeError
 from circform.graphs import Graph, graph_from_description
 from circform.laws import LAWS, Law
 from circform.plants import PLANTS, Plant
@@ -61,6 +62,17 @@ def rebuild_models(description: dict[str, Any]) -> RunModels:
     is not handed to the actuator's section. A run saved before plants existed ran the
     kinematic unicycle.
     """
+    if not isinstance(description, dict):
+        raise ConfigTypeError(
+            "description", type(description).__name__, "expected a run's config (a dict)"
+        )
+    missing = [key for key in ("graph", "law", "sensor", "actuation") if key not in description]
+    if missing:
+        raise ConfigError(
+            "description",
+            f"no {', '.join(missing)}",
+            "expected a run's config (Trajectory.config) with graph, law, sensor, actuation",
+        )
     graph = graph_from_description(description["graph"])
     ctx = _DescribedRun(description, graph)
     actuation = {k: v for k, v in description["actuation"].items() if k != "omega_max"}

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from circform.errors import StateError
+from circform.errors import ConfigError, StateError, TrajectoryFileError, as_int
 
 SCHEMA = "circform.trajectory/1"
 
@@ -69,8 +69,18 @@ class Trajectory:
         """``(B, N, 3)`` states at the last sample."""
         return self.x[:, -1]
 
+    def check_trial(self, trial: Any, field: str = "trial") -> int:
+        """``trial`` as an index ``0..B-1`` of this run, else a :class:`ConfigError` naming it."""
+        b = as_int(field, trial, minimum=0)
+        if b >= self.batch:
+            raise ConfigError(
+                field, b, f"must be in 0..{self.batch - 1} (the run has {self.batch})"
+            )
+        return b
+
     def trial(self, b: int) -> Trajectory:
         """Trial ``b`` alone, as a ``B = 1`` trajectory."""
+        b = self.check_trial(b)
         sl = slice(b, b + 1)
         return Trajectory(
             self.t,
@@ -90,6 +100,7 @@ class Trajectory:
         """``(seen (T, N, K) bool, neighbours (N, K) int)``: whether robot ``i`` saw the
         neighbour in slot ``k`` (robot ``neighbours[i, k]``; ``-1`` pads) at each sample;
         ``(None, None)`` when the run did not record it (ideal sensing: every neighbour seen)."""
+        trial = self.check_trial(trial)
         if self.seen is None:
             return None, None
         from circform.analysis.summary import graph_of
@@ -110,8 +121,7 @@ class Trajectory:
 
         Written to a temporary file in the same folder and renamed into place, so ``path`` holds
         either the previous file or the complete new one, never half of it."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
+        path = _save_path(path)
         optional = {}
         if self.speed is not None:
             optional["speed"] = self.speed
@@ -119,7 +129,9 @@ class Trajectory:
             optional["contacts"] = self.contacts
         if self.seen is not None:
             optional["seen"] = self.seen
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        from circform.outputs import atomic_path
+
+        tmp = atomic_path(path)
         try:
             with open(tmp, "wb") as fh:
                 np.savez_compressed(
@@ -171,10 +183,23 @@ class Trajectory:
     # -- views ------------------------------------------------------------------------------
 
     def summary(self, **convergence_options: float) -> dict[str, Any]:
-        """The ``summary.json`` of trial 0 (see :func:`circform.analysis.summary.summarize`)."""
-        from circform.analysis.summary import summarize
+        """The ``summary.json`` of trial 0 (see :func:`circform.analysis.summary.summarize`).
 
-        return summarize(self, **convergence_options)
+        ``convergence_options`` are fields of
+        :class:`~circform.analysis.metrics.ConvergenceCriteria` (``order_parameter_tol``,
+        ``center_spread_tol_m``, ``dwell_s``) replacing the run's own criteria."""
+        from dataclasses import fields, replace
+
+        from circform.analysis.summary import criteria_of, summarize
+
+        if not convergence_options:
+            return summarize(self)
+        base = criteria_of(self)
+        allowed = [f.name for f in fields(base)]
+        for key in convergence_options:
+            if key not in allowed:
+                raise ConfigError(key, convergence_options[key], f"allowed: {', '.join(allowed)}")
+        return summarize(self, criteria=replace(base, **convergence_options))
 
     def to_pandas(self, trial: int = 0):
         """Long table of trial ``trial``: one row per sample and robot (needs pandas)."""
@@ -185,6 +210,7 @@ class Trajectory:
 
             raise MissingExtraError("Trajectory.to_pandas", "sweep") from None
 
+        trial = self.check_trial(trial)
         t_count, n = self.x.shape[1], self.x.shape[2]
         return pd.DataFrame(
             {
@@ -203,18 +229,21 @@ class Trajectory:
         Figure, or ``ax`` drawn into (see :func:`circform.viz.plot_paths`)."""
         from circform import viz
 
+        self.check_trial(trial)
         return viz.plot_paths(self, trial=trial, snapshots=snapshots, ax=ax)
 
     def plot_metrics(self, *, trial: int = 0):
         """``|p|`` and centre spread against time."""
         from circform import viz
 
+        self.check_trial(trial)
         return viz.plot_metrics(self, trial=trial)
 
     def plot_energy(self, *, trial: int = 0, ax: Any = None, label: str | None = None):
         """Total potential energy against time (paper's Fig. 7)."""
         from circform import viz
 
+        self.check_trial(trial)
         return viz.plot_energy(self, trial=trial, ax=ax, label=label)
 
     def animate(self, out: str | Path, **options: Any):
@@ -224,6 +253,17 @@ class Trajectory:
         from circform.viz.animation import animate
 
         return animate(self, out, **options)
+
+
+def _save_path(path: Any) -> Path:
+    """Where :meth:`Trajectory.save` may write: a file path whose folders exist or can be made."""
+    if not isinstance(path, str | os.PathLike) or str(path) == "":
+        raise TrajectoryFileError(f"{path!r}: expected a file path (trajectory.npz)")
+    from circform.outputs import check_file_target
+
+    path = check_file_target(path, "path")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path
 
 
 def _optional_equal(a: np.ndarray | None, b: np.ndarray | None) -> bool:

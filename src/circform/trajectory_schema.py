@@ -160,6 +160,8 @@ def read_trajectory_arrays(path: str | Path) -> dict[str, Any]:
         raise _fail(path, "n_visible or coincident_events holds a negative count")
 
     status = _scalar_text(path, arrays, "status")
+    if not status.strip():
+        raise _fail(path, "'status' is empty; expected 'ok' or why the run stopped")
     if status == "ok" and not np.isfinite(omega).all():
         raise _fail(path, f"omega holds a non-finite turn rate {_first_bad(omega)}")
     text = _scalar_text(path, arrays, "config")
@@ -173,6 +175,8 @@ def read_trajectory_arrays(path: str | Path) -> dict[str, Any]:
     wall = arrays["wall_time_s"]
     if wall.shape != () or wall.dtype.kind not in "fiu" or not math.isfinite(float(wall)):
         raise _fail(path, f"'wall_time_s' must be a finite number; got {wall!r}")
+    if float(wall) < 0:
+        raise _fail(path, f"'wall_time_s' must be >= 0 seconds; got {float(wall)!r}")
     return {
         "t": t,
         "x": x,

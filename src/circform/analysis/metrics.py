@@ -11,7 +11,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from circform.errors import StateError, require_finite, require_positive
+from circform.errors import (
+    ConfigError,
+    ConfigTypeError,
+    StateError,
+    require_finite,
+    require_positive,
+)
 from circform.graphs import Graph
 from circform.laws import potential
 
@@ -29,15 +35,40 @@ def finite_array(name: str, value: np.ndarray) -> np.ndarray:
     return a
 
 
+def finite_states(name: str, value: np.ndarray, *, min_robots: int = 1) -> np.ndarray:
+    """:func:`finite_array` of states ``(..., N, 3)`` with ``N >= min_robots``."""
+    a = finite_array(name, value)
+    if a.ndim < 2 or a.shape[-1] != 3 or a.shape[-2] < min_robots:
+        raise StateError(
+            f"{name}: got shape {a.shape}; expected states (..., N, 3) with N >= {min_robots}"
+        )
+    return a
+
+
+def finite_headings(name: str, value: np.ndarray) -> np.ndarray:
+    """:func:`finite_array` of headings ``(..., N)`` with ``N >= 1``."""
+    a = finite_array(name, value)
+    if a.ndim < 1 or a.shape[-1] == 0:
+        raise StateError(f"{name}: got shape {a.shape}; expected headings (..., N) with N >= 1")
+    return a
+
+
+def _check_graph(graph: Graph, x: np.ndarray) -> None:
+    if not isinstance(graph, Graph):
+        raise ConfigTypeError("graph", type(graph).__name__, "expected a circform.graphs.Graph")
+    if graph.n != x.shape[-2]:
+        raise StateError(f"x: got {x.shape[-2]} robots; the graph has {graph.n}")
+
+
 def order_parameter(theta: np.ndarray) -> np.ndarray:
     """``|p| = |(1/N) sum_i exp(i theta_i)|``: 0 balanced (splay), 1 synchronised."""
-    theta = finite_array("theta", theta)
+    theta = finite_headings("theta", theta)
     return np.abs(np.exp(1j * theta).mean(axis=-1))
 
 
 def lyapunov_w(theta: np.ndarray) -> np.ndarray:
     """Eq. (5): ``w(z) = N/2 |p|^2``, minimised (0) by balanced formations."""
-    theta = finite_array("theta", theta)
+    theta = finite_headings("theta", theta)
     return 0.5 * theta.shape[-1] * order_parameter(theta) ** 2
 
 
@@ -46,15 +77,18 @@ def ring_s(theta: np.ndarray, graph: Graph) -> np.ndarray:
 
     The function of the proof of Theorem 3.5, maximised by balanced formations of the ring.
     """
-    theta = finite_array("theta", theta)
+    theta = finite_headings("theta", theta)
     e = graph.undirected_edges()
     return (1.0 - np.cos(theta[..., e[:, 0]] - theta[..., e[:, 1]])).sum(axis=-1)
 
 
 def circle_centers(x: np.ndarray, v: float, omega0: float) -> np.ndarray:
     """``c_i = r_i + (v/omega0) v_i_perp`` (Fig. 1): circle centres, ``(..., N, 2)``."""
-    x = finite_array("x", x)
-    radius = require_finite("v", v) / require_finite("omega0", omega0)
+    x = finite_states("x", x)
+    omega0 = require_finite("omega0", omega0)
+    if omega0 == 0:
+        raise ConfigError("omega0", omega0, "must be non-zero: the circle radius is v/|omega0|")
+    radius = require_finite("v", v) / omega0
     theta = x[..., 2]
     return np.stack(
         [x[..., 0] - radius * np.sin(theta), x[..., 1] + radius * np.cos(theta)], axis=-1
@@ -72,21 +106,28 @@ def potential_energy(x: np.ndarray, graph: Graph, d0: float) -> np.ndarray:
 
     ``f_ij = d0/r + log r``; each undirected pair counts twice, as in the paper's ``sum_i f_i``.
     """
-    x = finite_array("x", x)
+    x = finite_states("x", x)
     d0 = require_positive("d0", d0)
+    _check_graph(graph, x)
     table = graph.neighbor_table()
     slot = table >= 0
     safe = np.where(slot, table, np.arange(graph.n)[:, None])
     xy = x[..., :2]
     diff = xy[..., safe, :] - xy[..., :, None, :]
     rho = np.linalg.norm(diff, axis=-1)
+    if np.any(slot & (rho == 0)):  # f = d0/rho is infinite: refuse rather than return inf/NaN
+        index = [int(k) for k in np.argwhere(slot & (rho == 0))[0]]
+        raise StateError(
+            f"x: robots {index[-2]} and {int(table[index[-2], index[-1]])} are at the same point "
+            f"(at index {index[:-1]}); the potential d0/|r| is infinite there"
+        )
     f = np.where(slot, potential(np.where(slot, rho, 1.0), d0), 0.0)
     return f.sum(axis=(-1, -2))
 
 
 def min_pairwise_distance(x: np.ndarray) -> np.ndarray:
     """Smallest distance (m) between any two robots, over the last two axes ``(N, 3)``."""
-    x = finite_array("x", x)
+    x = finite_states("x", x, min_robots=2)
     xy = x[..., :2]
     n = xy.shape[-2]
     iu, ju = np.triu_indices(n, k=1)
@@ -103,7 +144,8 @@ def ring_polygon(theta: np.ndarray, *, tol: float = 1e-2) -> tuple[int | None, f
     Returns:
         ``(d, phi0)`` with ``d`` in ``1..N-1`` and ``phi0`` in ``[0, 2 pi)``, or ``(None, None)``.
     """
-    theta = finite_array("theta", theta)
+    theta = finite_headings("theta", theta)
+    tol = require_positive("tol", tol)
     n = theta.shape[-1]
     phi = np.mod(np.roll(theta, -1) - theta, 2 * np.pi)
     mean = np.angle(np.exp(1j * phi).mean())

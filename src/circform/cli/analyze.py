@@ -212,6 +212,7 @@ def _roa_shares(rows: list[Any]) -> tuple[dict, dict]:
 
 
 def handle_roa(args: argparse.Namespace) -> int:
+    from circform.errors import as_int
     from circform.progress import Progress
     from circform.studies.roa import default_horizon, roa_study
     from circform.sweep.executors import process_executor
@@ -220,6 +221,8 @@ def handle_roa(args: argparse.Namespace) -> int:
     ns = parse_n_range(args.n)
     if args.trials < 1:
         raise CLIError(f"--trials: got {args.trials}; expected an integer >= 1")
+    as_int("--seed", args.seed, minimum=0)  # a trial seed's entropy is a non-negative integer
+    as_int("--batch", args.batch, minimum=1)
     if args.trials * len(ns) > MAX_SWEEP_TRIALS:
         raise CLIError(
             f"--trials: got {args.trials}; {args.trials * len(ns):,} trials in all, at most "

@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import math
 import os
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from circform import __version__
-from circform.errors import CircformError
+from circform.errors import INT64_MAX, CircformError, ConfigError
 from circform.viz.backend import headless_backend
 
 SUBCOMMANDS = ["run", "paper", "analyze", "sweep", "robustness", "ros", "animate", "report"]
@@ -36,14 +38,77 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in SUBCOMMANDS:
         importlib.import_module(f"circform.cli.{name}").register(sub)
+    checked_types(parser)
     return parser
+
+
+def _finite_float(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"got {text!r}; expected a finite number")
+    return value
+
+
+def _int64(text: str) -> int:
+    value = int(text)
+    if abs(value) > INT64_MAX:
+        raise argparse.ArgumentTypeError(f"got {text!r}; expected an integer within int64")
+    return value
+
+
+def _path(text: str) -> Path:
+    if not text.strip():  # Path("") is ".": an empty --out would write into the current folder
+        raise argparse.ArgumentTypeError(f"got {text!r}; expected a file or folder name")
+    if "\0" in text:
+        raise argparse.ArgumentTypeError(f"got {text!r}; a path holds no NUL byte")
+    return Path(text)
+
+
+_finite_float.__name__ = "finite float"  # argparse: "invalid finite float value: 'abc'"
+_int64.__name__ = "int"
+_path.__name__ = "path"
+
+_CHECKED = {float: _finite_float, int: _int64, Path: _path}
+"""What every ``type=float`` / ``int`` / ``Path`` argument of every subcommand is parsed by: no
+NaN or infinity for a number (``--fps nan``), an integer within int64, no empty path (``--out ''``
+would be the current folder). Bounds of a particular flag (``> 0``) are checked where it is used,
+and named by its flag (:func:`flag_error`)."""
+
+
+def checked_types(parser: argparse.ArgumentParser) -> None:
+    """Replace the plain types of ``parser``'s arguments (and its subparsers') by
+    :data:`_CHECKED`, keeping argparse's own message ``argument --fps: invalid ... value``."""
+    for action in parser._actions:
+        checked = _CHECKED.get(action.type)  # type: ignore[arg-type]
+        if checked is not None:
+            action.type = checked
+        for sub in getattr(action, "choices", None) or ():
+            if isinstance(action.choices, dict) and isinstance(
+                action.choices[sub], argparse.ArgumentParser
+            ):
+                checked_types(action.choices[sub])
+
+
+def flag_error(exc: ConfigError, argv: Sequence[str]) -> ConfigError:
+    """``exc`` renamed after the command-line flag that gave its value, when one did.
+
+    A value given as ``--fps 0`` is refused by the code that uses it as ``fps`` (or a config
+    field ``sim.t_final`` for ``--t-final``): the user should read the flag they typed."""
+    field = str(exc.field)
+    name = field.rsplit(".", 1)[-1].replace("_", "-")
+    for flag in (f"--{name}", f"--{name.removesuffix('-size')}"):
+        if any(arg == flag or arg.startswith(f"{flag}=") for arg in argv):
+            shown = flag if field.replace("_", "-") == flag[2:] else f"{flag} ({field})"
+            return type(exc)(shown, exc.value, exc.allowed)
+    return exc
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit status (0 ok, 1 run failed, 2 user error)."""
     parser = build_parser()
+    argv_list = list(sys.argv[1:] if argv is None else argv)
     try:
-        args = parser.parse_args(argv)
+        args = parser.parse_args(argv_list)
     except SystemExit:  # --help, --version, a usage error: argparse printed and exits
         try:
             sys.stdout.flush()
@@ -62,6 +127,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return status
     except BrokenPipeError:
         return closed_stdout()
+    except ConfigError as exc:
+        print(f"circform: error: {flag_error(exc, argv_list)}", file=sys.stderr)
+        return 2
     except (CircformError, ValueError) as exc:
         print(f"circform: error: {exc}", file=sys.stderr)
         return 2

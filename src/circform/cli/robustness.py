@@ -19,7 +19,7 @@ import numpy as np
 
 from circform.analysis.metrics import ConvergenceCriteria
 from circform.config import RunConfig
-from circform.errors import ConfigError
+from circform.errors import ConfigError, require_positive
 from circform.outputs import OutputDir, output_dir
 from circform.studies.robustness import AXES, COLUMNS, breaking_points, robustness_study
 
@@ -94,9 +94,9 @@ def parse_axes(names: str, values: list[str]) -> dict[str, tuple[float, ...]]:
 def _criteria(cfg: RunConfig, args: argparse.Namespace) -> ConvergenceCriteria:
     conv = dict(cfg.data["convergence"])
     if args.order_tol is not None:
-        conv["order_parameter_tol"] = args.order_tol
+        conv["order_parameter_tol"] = require_positive("--order-tol", args.order_tol)
     if args.spread_tol is not None:
-        conv["center_spread_tol_m"] = args.spread_tol
+        conv["center_spread_tol_m"] = require_positive("--spread-tol", args.spread_tol)
     return ConvergenceCriteria(**conv)
 
 

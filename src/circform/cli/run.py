@@ -25,6 +25,8 @@ def parse_override(text: str) -> tuple[str, object]:
     if "=" not in text:
         raise CLIError(f"--set: got {text!r}; expected section.key=value")
     key, raw = text.split("=", 1)
+    if not key.strip():
+        raise CLIError(f"--set: got {text!r}; expected section.key=value (no field name)")
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
     except tomllib.TOMLDecodeError:

@@ -30,7 +30,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from circform.errors import ConfigError, require_positive
+from circform.errors import ConfigError, require_limit, require_positive
 from circform.registry import take_params
 
 
@@ -62,7 +62,7 @@ class OmegaLimit:
     """The unicycle's actuator: ``|omega| <= omega_max``, forward speed as commanded."""
 
     def __init__(self, omega_max: float = np.inf) -> None:
-        self.omega_max = _positive_or_inf("omega_max", omega_max)
+        self.omega_max = require_limit("omega_max", omega_max)
 
     @classmethod
     def from_config(cls, params: dict, ctx: Any) -> OmegaLimit:
@@ -118,8 +118,8 @@ class DifferentialDrive:
     ) -> None:
         self.wheel_base = require_positive("actuation.wheel_base_m", wheel_base)
         self.wheel_radius = require_positive("actuation.wheel_radius_m", wheel_radius)
-        self.wheel_speed_max = _positive_or_inf("actuation.wheel_speed_max_radps", wheel_speed_max)
-        self.omega_max = _positive_or_inf("actuation.omega_max", omega_max)
+        self.wheel_speed_max = require_limit("actuation.wheel_speed_max_radps", wheel_speed_max)
+        self.omega_max = require_limit("actuation.omega_max", omega_max)
 
     @classmethod
     def from_config(cls, params: dict, ctx: Any) -> DifferentialDrive:
@@ -132,12 +132,21 @@ class DifferentialDrive:
             ("wheel_base_m", "wheel_radius_m", "wheel_speed_max_radps"),
             required=("wheel_base_m", "wheel_radius_m"),
         )
-        return cls(
+        drive = cls(
             p["wheel_base_m"],
             p["wheel_radius_m"],
             p.get("wheel_speed_max_radps", math.inf),
             _robots_omega_max(ctx),
         )
+        v = ctx.section("robots").get("v") if hasattr(ctx, "section") else None
+        if isinstance(v, int | float) and v > drive.rim_speed_max:  # not even straight ahead
+            raise ConfigError(
+                "robots.v",
+                v,
+                f"the wheels reach at most {drive.rim_speed_max:g} m/s (actuation.wheel_radius_m"
+                " x wheel_speed_max_radps): lower robots.v or raise the wheel limit",
+            )
+        return drive
 
     @property
     def rim_speed_max(self) -> float:
@@ -166,15 +175,6 @@ class DifferentialDrive:
             "wheel_speed_max_radps": _json_number(self.wheel_speed_max),
             "omega_max": _json_number(self.omega_max),
         }
-
-
-def _positive_or_inf(field: str, value: float) -> float:
-    try:
-        if float(value) == math.inf:
-            return math.inf
-    except (TypeError, ValueError):
-        raise ConfigError(field, value, "expected a number > 0 (inf for no limit)") from None
-    return require_positive(field, value)
 
 
 def _json_number(value: float) -> float | None:

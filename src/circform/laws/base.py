@@ -15,7 +15,13 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from circform.errors import ConfigError, require_finite
+from circform.errors import (
+    ConfigError,
+    ConfigTypeError,
+    StateError,
+    require_finite,
+    short_repr,
+)
 from circform.laws.registry import LAWS
 from circform.registry import build_from_signature
 from circform.sensing.base import Measurements
@@ -34,6 +40,70 @@ class Law(Protocol):
     ) -> np.ndarray: ...
 
     def describe(self) -> dict: ...
+
+
+def _real_array(field: str, value: Any) -> np.ndarray:
+    """``value`` as a float array if it holds real numbers, else :class:`ConfigTypeError`."""
+    try:
+        arr = np.asarray(value)
+    except ValueError:  # a ragged list
+        raise ConfigTypeError(
+            field, short_repr(value), "expected an array of real numbers"
+        ) from None
+    if arr.dtype.kind not in "iuf" or arr.ndim == 0:
+        raise ConfigTypeError(
+            field,
+            short_repr(value),
+            f"expected an array (..., K) of real numbers, not {arr.dtype} of shape {arr.shape}",
+        )
+    return arr.astype(float, copy=False)
+
+
+def check_measurements(
+    bearing: Any, valid: Any, range: Any = None, *, needs_range: bool = False
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """The arrays of a direct ``law.omega(bearing, valid, range)`` call, checked.
+
+    ``bearing`` is ``(..., K)`` real (radians), ``valid`` a boolean array of the same shape,
+    ``range`` (when the law needs it) real of the same shape; every *valid* slot holds a finite
+    bearing and a finite range > 0 (what an invalid slot holds is ignored). A wrong type or shape
+    is a :class:`ConfigTypeError` / :class:`ConfigError`, a NaN or infinite measurement in a
+    valid slot a :class:`StateError` naming the array, the value and its index, never a NaN turn
+    rate. The simulator calls the laws' unchecked core (its sensors are trusted)."""
+    bearing = _real_array("bearing", bearing)
+    if valid is None or np.asarray(valid).dtype != bool:
+        kind = None if valid is None else np.asarray(valid).dtype
+        raise ConfigTypeError("valid", short_repr(valid), f"expected a boolean array, not {kind}")
+    valid = np.asarray(valid)
+    if valid.shape != bearing.shape:
+        raise ConfigError("valid", f"shape {valid.shape}", f"must be bearing's {bearing.shape}")
+    _finite_where("bearing", bearing, valid)
+    if not needs_range:
+        return bearing, valid, None
+    if range is None:
+        raise ConfigError("range", None, "this law needs ranges (metres) of the valid slots")
+    range = _real_array("range", range)
+    if range.shape != bearing.shape:
+        raise ConfigError("range", f"shape {range.shape}", f"must be bearing's {bearing.shape}")
+    _finite_where("range", range, valid)
+    bad = valid & ~(range > 0)
+    if bad.any():
+        index = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise StateError(
+            f"range: got {float(range[index])!r} at index {list(index)}; a valid slot's range "
+            "must be > 0 metres"
+        )
+    return bearing, valid, range
+
+
+def _finite_where(field: str, arr: np.ndarray, valid: np.ndarray) -> None:
+    bad = valid & ~np.isfinite(arr)
+    if bad.any():
+        index = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise StateError(
+            f"{field}: got {float(arr[index])!r} at index {list(index)}; a valid slot must hold "
+            "a finite measurement (mark a missing one invalid)"
+        )
 
 
 def law_from_signature(cls: Any, params: dict[str, Any]) -> Any:

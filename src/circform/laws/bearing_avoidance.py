@@ -8,9 +8,14 @@ from typing import Any
 
 import numpy as np
 
-from circform.errors import ConfigError, as_int, require_positive
+from circform.errors import ConfigError, ConfigTypeError, as_int, require_positive
 from circform.graphs import Graph
-from circform.laws.base import balancing_term, check_omega0, potential_gradient_norm
+from circform.laws.base import (
+    balancing_term,
+    check_measurements,
+    check_omega0,
+    potential_gradient_norm,
+)
 from circform.registry import take_params
 from circform.sensing.base import Measurements
 
@@ -71,16 +76,23 @@ class BearingAvoidanceLaw:
     def omega(
         self, bearing: np.ndarray, valid: np.ndarray, range: np.ndarray | None = None
     ) -> np.ndarray:
-        """Turn rate from ``(..., K)`` bearings, validity and ranges; returns ``(...)``."""
+        """Turn rate from ``(..., K)`` bearings, validity and ranges; returns ``(...)``.
+
+        The arrays are checked (:func:`~circform.laws.base.check_measurements`)."""
+        bearing, valid, range = check_measurements(bearing, valid, range, needs_range=True)
+        return self._omega(bearing, valid, range)
+
+    def _omega(self, bearing: np.ndarray, valid: np.ndarray, range: np.ndarray | None):
         if range is None:
             raise ConfigError("measurements.range", None, "the avoidance law (21) needs ranges")
         rho = np.where(valid, range, 1.0)
         mu = np.where(valid, potential_gradient_norm(rho, self.d0), 0.0)
-        alpha = self.kappa_s * (mu * np.sin(bearing)).sum(axis=-1)
+        sin_b = np.where(valid, np.sin(bearing), 0.0)  # an invalid slot's bearing is ignored
+        alpha = self.kappa_s * (mu * sin_b).sum(axis=-1)
         return self.omega0 + balancing_term(bearing, valid, self.omega0, self.kappa) + alpha
 
     def __call__(self, meas: Measurements) -> np.ndarray:
-        return self.omega(meas.bearing, meas.valid, meas.range)
+        return self._omega(meas.bearing, meas.valid, meas.range)
 
     def describe(self) -> dict:
         return {
@@ -110,8 +122,15 @@ def balanced_d0(graph: Graph, radius: float, d: int = 1) -> float:
     Returns:
         ``d0`` in metres.
     """
+    if not isinstance(graph, Graph):
+        raise ConfigTypeError("graph", type(graph).__name__, "expected a circform.graphs.Graph")
     radius = require_positive("radius", radius)
     n = graph.n
+    d = as_int("law.polygon_d", d, minimum=1)
+    if d >= n:
+        raise ConfigError(
+            "law.polygon_d", d, f"the polygon {{{n}/d}} has d in 1..{n - 1} (robots.n = {n})"
+        )
     if graph.kind == "complete":  # every robot sees all others: one row, never an N x N table
         rows = [(0, np.arange(1, n))]
     else:
@@ -127,7 +146,9 @@ def balanced_d0(graph: Graph, radius: float, d: int = 1) -> float:
             )
         s = np.abs(np.sin(np.pi * d * (js - i) / n))
         if np.any(s < 1e-12):
-            raise ConfigError("d", d, f"polygon {{{n}/{d}}} puts neighbours at the same point")
+            raise ConfigError(
+                "law.polygon_d", d, f"polygon {{{n}/{d}}} puts neighbours at the same point"
+            )
         values.append(2 * radius * len(js) / np.sum(1.0 / s))
     values = np.asarray(values)
     if np.ptp(values) > 1e-9 * values.mean():

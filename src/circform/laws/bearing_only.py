@@ -8,7 +8,12 @@ from typing import Any
 import numpy as np
 
 from circform.errors import require_positive
-from circform.laws.base import balancing_term, check_omega0, law_from_signature
+from circform.laws.base import (
+    balancing_term,
+    check_measurements,
+    check_omega0,
+    law_from_signature,
+)
 from circform.sensing.base import Measurements
 
 
@@ -37,11 +42,17 @@ class BearingOnlyLaw:
     def omega(
         self, bearing: np.ndarray, valid: np.ndarray, range: np.ndarray | None = None
     ) -> np.ndarray:
-        """Turn rate from ``(..., K)`` bearings and validity; returns ``(...)``."""
+        """Turn rate from ``(..., K)`` bearings and validity; returns ``(...)``.
+
+        The arrays are checked (:func:`~circform.laws.base.check_measurements`)."""
+        bearing, valid, _ = check_measurements(bearing, valid)
+        return self._omega(bearing, valid)
+
+    def _omega(self, bearing: np.ndarray, valid: np.ndarray) -> np.ndarray:
         return self.omega0 + balancing_term(bearing, valid, self.omega0, self.kappa)
 
     def __call__(self, meas: Measurements) -> np.ndarray:
-        return self.omega(meas.bearing, meas.valid)
+        return self._omega(meas.bearing, meas.valid)
 
     def describe(self) -> dict:
         return {"kind": "bearing_only", "omega0": self.omega0, "kappa": self.kappa}

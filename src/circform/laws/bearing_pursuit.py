@@ -32,6 +32,7 @@ import numpy as np
 
 from circform.angles import wrap
 from circform.errors import ConfigError, require_finite, require_positive
+from circform.laws.base import check_measurements
 from circform.registry import take_params
 from circform.sensing.base import Measurements
 
@@ -108,7 +109,13 @@ class BearingPursuitLaw:
     def omega(
         self, bearing: np.ndarray, valid: np.ndarray, range: np.ndarray | None = None
     ) -> np.ndarray:
-        """Turn rate from ``(..., K)`` bearings and validity (slot order is irrelevant)."""
+        """Turn rate from ``(..., K)`` bearings and validity (slot order is irrelevant).
+
+        The arrays are checked (:func:`~circform.laws.base.check_measurements`)."""
+        bearing, valid, _ = check_measurements(bearing, valid)
+        return self._omega(bearing, valid)
+
+    def _omega(self, bearing: np.ndarray, valid: np.ndarray) -> np.ndarray:
         bearing = np.asarray(bearing, dtype=float)
         valid = np.asarray(valid, dtype=bool)
         if bearing.shape[-1] == 0:
@@ -122,7 +129,7 @@ class BearingPursuitLaw:
         return self.omega0 if self.omega_search is None else self.omega_search
 
     def __call__(self, meas: Measurements) -> np.ndarray:
-        return self.omega(meas.bearing, meas.valid)
+        return self._omega(meas.bearing, meas.valid)
 
     def describe(self) -> dict:
         return {

@@ -22,7 +22,7 @@ import math
 
 import numpy as np
 
-from circform.errors import ConfigError, require_positive
+from circform.errors import ConfigError, require_limit, require_positive
 
 BOUNDARY_TOL = 1e-9
 """Slack (rad for the field of view, m for the range) within which the boundary is inside."""
@@ -40,13 +40,7 @@ def check_fov_deg(field: str, fov_deg: float) -> float:
 
 def check_max_range(field: str, max_range_m: float) -> float:
     """Validate a maximum range in metres: ``> 0``, ``inf`` for unlimited."""
-    try:
-        value = float(max_range_m)
-    except (TypeError, ValueError):
-        raise ConfigError(field, max_range_m, "expected a number of metres") from None
-    if not value > 0:
-        raise ConfigError(field, max_range_m, "must be > 0 metres (inf for unlimited)")
-    return value
+    return require_limit(field, max_range_m, unit=" metres")
 
 
 def visible_mask(

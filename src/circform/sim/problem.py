@@ -17,6 +17,7 @@ from circform.angles import wrap
 from circform.budget import Limits, check_estimate, estimate_run
 from circform.dynamics import Actuator, OmegaLimit
 from circform.errors import (
+    MAX_MAGNITUDE,
     ConfigError,
     ConfigTypeError,
     StateError,
@@ -27,6 +28,7 @@ from circform.errors import (
 )
 from circform.graphs import Graph
 from circform.laws import Law
+from circform.laws.base import check_omega0
 from circform.plants import KinematicUnicycle, Plant
 from circform.sensing import COINCIDENT_DISTANCE, IdealSensor, Sensor
 
@@ -56,6 +58,13 @@ def check_states(x0: Any, graph: Graph | None = None, *, field: str = "x0") -> n
         b, i, c = np.argwhere(bad)[0]
         raise StateError(
             f"{field}[{b}, {i}, {c}]: got {x[b, i, c]}; every state entry must be finite"
+        )
+    big = np.abs(x) > MAX_MAGNITUDE
+    if big.any():
+        b, i, c = np.argwhere(big)[0]
+        raise StateError(
+            f"{field}[{b}, {i}, {c}]: got {x[b, i, c]}; every state entry must have a magnitude "
+            f"of at most {MAX_MAGNITUDE:g} (metres, radians)"
         )
     if graph is not None and x.shape[1] != graph.n:
         raise StateError(f"{field}: got N = {x.shape[1]} robots; the graph has {graph.n}")
@@ -225,6 +234,8 @@ def make_problem(
     if not isinstance(graph, Graph):
         raise ConfigTypeError("graph", type(graph).__name__, "expected a circform.graphs.Graph")
     require_protocol("law", law, LAW_MEMBERS, "a law (circform.laws.Law)")
+    if hasattr(law, "omega0"):  # a law built around its own checks (or changed after) too
+        check_omega0(law.omega0)
     for name, value, members, what in (
         ("sensor", sensor, ("reset", "measure"), "a sensor (circform.sensing.Sensor)"),
         ("actuator", actuator, ("apply", "describe"), "an actuator (circform.dynamics.Actuator)"),
@@ -247,10 +258,7 @@ def make_problem(
     record_every = as_int("record_every", record_every, minimum=1)
     control_every = 1
     if control_dt is not None:
-        control_dt = require_positive("control_dt", control_dt)
-        control_every = round(control_dt / dt)
-        if control_every < 1 or abs(control_every * dt - control_dt) > 1e-9 * control_dt:
-            raise ConfigError("control_dt", control_dt, f"must be a whole multiple of dt = {dt}")
+        control_every = check_control_dt(control_dt, dt)
         if integrator == "rk4" and control_every != 1:
             raise ConfigError(
                 "control_dt", control_dt, "the rk4 integrator is continuous; use 'sampled'"
@@ -280,17 +288,7 @@ def make_problem(
     actuator = actuator if actuator is not None else OmegaLimit(omega_max)
     sensor = sensor if sensor is not None else IdealSensor()
     plant = plant if plant is not None else KinematicUnicycle()
-    if integrator == "rk4" and not getattr(sensor, "stateless", False):
-        raise ConfigError(
-            "sensor", type(sensor).__name__, "a stateful sensor needs integrator = 'sampled'"
-        )
-    if integrator == "rk4" and not getattr(plant, "stateless_kinematic", False):
-        raise ConfigError(
-            "plant",
-            type(plant).__name__,
-            "a plant other than the kinematic unicycle needs "
-            "integrator = 'sampled' (it steps under a held command)",
-        )
+    check_sampling(integrator, sensor, plant)
     rng = rng if rng is not None else np.random.default_rng(0)
     graph.warn_lost_guarantees(type(law).__name__)
     description = run_description(graph, law, sensor, actuator, config, plant=plant)
@@ -321,6 +319,33 @@ def make_problem(
         progress=bool(progress),
         config=description,
     )
+
+
+def check_control_dt(control_dt: Any, dt: float, *, field: str = "control_dt") -> int:
+    """``control_dt / dt`` if ``control_dt`` is a whole multiple (>= 1) of ``dt``, else
+    :class:`~circform.errors.ConfigError` naming ``field``."""
+    control_dt = require_positive(field, control_dt)
+    control_every = round(control_dt / dt)
+    if control_every < 1 or abs(control_every * dt - control_dt) > 1e-9 * control_dt:
+        raise ConfigError(field, control_dt, f"must be a whole multiple of dt = {dt}")
+    return control_every
+
+
+def check_sampling(integrator: str, sensor: Any, plant: Any) -> None:
+    """The continuous ``rk4`` loop takes only a stateless sensor and the kinematic plant."""
+    if integrator != "rk4":
+        return
+    if not getattr(sensor, "stateless", False):
+        raise ConfigError(
+            "sensor", type(sensor).__name__, "a stateful sensor needs integrator = 'sampled'"
+        )
+    if not getattr(plant, "stateless_kinematic", False):
+        raise ConfigError(
+            "plant",
+            type(plant).__name__,
+            "a plant other than the kinematic unicycle needs "
+            "integrator = 'sampled' (it steps under a held command)",
+        )
 
 
 LAW_MEMBERS = ("__call__", "needs_range", "describe")

@@ -33,6 +33,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,7 +42,7 @@ import numpy as np
 
 from circform.config import RunConfig
 from circform.config_files import read_toml_file
-from circform.errors import ConfigError
+from circform.errors import ConfigError, as_int, require_finite, require_positive
 from circform.studies.roa import COLLISION_DISTANCE_M
 
 SWEEP_KEYS = ("name", "seed", "trials", "chunk", "collision_distance_m", "grid", "random")
@@ -83,10 +84,26 @@ class SweepSpec:
         _int("sweep.seed", self.seed, 0)
         _int("sweep.trials", self.trials, 1)
         _int("sweep.chunk", self.chunk, 1)
+        if not isinstance(self.name, str) or not re.fullmatch(
+            r"[A-Za-z0-9][A-Za-z0-9._-]*", self.name
+        ):
+            raise ConfigError(
+                "sweep.name", self.name, "expected a name of letters, digits, '.', '_', '-'"
+            )
+        require_positive("sweep.collision_distance_m", self.collision_distance_m)
+        for section in ("grid", "random"):
+            if not isinstance(getattr(self, section), dict):
+                raise ConfigError(f"sweep.{section}", getattr(self, section), "expected a table")
         RunConfig.from_dict(self.base)  # the base must be a valid run config
         for key, values in self.grid.items():
             if not isinstance(values, list) or not values:
                 raise ConfigError(f"sweep.grid.{key}", values, "expected a non-empty list")
+            seen = [json.dumps(value, sort_keys=True) for value in values]
+            if len(set(seen)) != len(seen):
+                twice = next(v for v in values if seen.count(json.dumps(v, sort_keys=True)) > 1)
+                raise ConfigError(
+                    f"sweep.grid.{key}", twice, "appears twice (its trials would run twice)"
+                )
             fields = key.split(",")
             for name in fields:
                 self._check_field(f"sweep.grid.{key}", name.strip())
@@ -103,15 +120,22 @@ class SweepSpec:
             self._check_field(f"sweep.random.{key}", key)
             ok = isinstance(rule, dict) and len(rule) == 1
             kind, args = next(iter(rule.items())) if ok else (None, None)
-            if kind == "uniform" and isinstance(args, list) and len(args) == 2:
+            if kind in ("uniform", "integers") and isinstance(args, list) and len(args) == 2:
+                _check_bounds(f"sweep.random.{key}", kind, args)
                 continue
-            if kind in ("choice", "integers") and isinstance(args, list) and args:
+            if kind == "choice" and isinstance(args, list) and args:
                 continue
             raise ConfigError(
                 f"sweep.random.{key}",
                 rule,
                 "expected {uniform = [lo, hi]}, {integers = [lo, hi]} or {choice = [...]}",
             )
+        grid_fields = {name.strip() for key in self.grid for name in key.split(",")}
+        for key in self.random:
+            if key in grid_fields:
+                raise ConfigError(
+                    f"sweep.random.{key}", self.random[key], "is a grid axis too; sweep it once"
+                )
         if self.random and "samples" not in self.random:
             raise ConfigError("sweep.random.samples", None, "a random axis needs `samples`")
         total = self.trials * self.random.get("samples", 1)
@@ -220,6 +244,16 @@ class SweepSpec:
         """Hash of the whole spec: a results folder belongs to exactly one sweep."""
         text = json.dumps(self.to_dict(), sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _check_bounds(field: str, kind: str, args: list) -> None:
+    """``[lo, hi]`` of a random axis: finite numbers (integers for ``integers``), ``lo <= hi``."""
+    if kind == "integers":
+        lo, hi = (as_int(field, value) for value in args)
+    else:
+        lo, hi = (require_finite(field, value) for value in args)
+    if lo > hi:
+        raise ConfigError(field, args, f"{kind} = [lo, hi] needs lo <= hi")
 
 
 def sweep_from_dict(raw: dict[str, Any], *, base_dir: Path | None = None) -> SweepSpec:

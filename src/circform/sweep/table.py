@@ -85,7 +85,7 @@ def quarantine(out_dir: Path, path: Path) -> Path:
     while target.exists():
         target = folder / f"{path.name}.{k}"
         k += 1
-    os.replace(path, target)
+    os.replace(path, target)  # a file, a folder or a link: whatever sits where a part goes
     return target
 
 
@@ -126,7 +126,7 @@ def done_chunks(
         elif schema is not None:
             reason = _check_part(path, chunk, schema, seeds_of(chunk) if seeds_of else None)
         if reason:
-            moved = quarantine(out_dir, path) if path.is_file() else path
+            moved = quarantine(out_dir, path)
             if notify is not None:
                 notify(f"part {path.name} {reason}: moved to {moved}; its trials are run again")
             continue

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from circform.analysis.metrics import circle_centers
-from circform.errors import ConfigError
+from circform.errors import ConfigError, require_positive
 from circform.viz.encoding import MIME, FrameWriter, check_output
 from circform.viz.figures import robot_triangle
 from circform.viz.run_view import RunView, robot_colors, view_of
@@ -81,18 +81,23 @@ def frame_times(
     if not t0 < t1 <= t[-1] + 1e-9 and not (t0 == t1 == t[-1]):
         raise ConfigError("end", end, f"must be after start ({t0:g} s) and at most {t[-1]:g} s")
     step = speed / fps
-    count = int(math.floor((t1 - t0) / step + 1e-9)) + 1
-    return t0 + step * np.arange(count)
+    frames = math.floor((t1 - t0) / step + 1e-9) + 1
+    if frames > MAX_FRAMES:  # every frame is drawn and encoded: refuse before the first one
+        raise ConfigError(
+            "fps",
+            fps,
+            f"the video would have {frames:,} frames ({t1 - t0:g} s of run at speed {speed:g}), "
+            f"at most {MAX_FRAMES:,}: lower --fps, raise --speed or shorten --start..--end",
+        )
+    return t0 + step * np.arange(int(frames))
+
+
+MAX_FRAMES = 200_000
+"""The most frames one video may have (about 1.9 h at 30 fps)."""
 
 
 def _positive(name: str, value: Any) -> float:
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(name, value, "expected a number > 0") from None
-    if not (math.isfinite(number) and number > 0):
-        raise ConfigError(name, value, "must be a finite number > 0")
-    return number
+    return require_positive(name, value)
 
 
 def parse_size(text: str | tuple[int, int]) -> tuple[int, int]:

@@ -87,17 +87,12 @@ class FrameWriter:
 
 def check_output(path: str | Path) -> Path:
     """The output path, its suffix one of :data:`FORMATS` and its folder creatable."""
-    path = Path(path)
-    if path.is_dir():
-        raise ConfigError("out", str(path), "is a directory; expected a file name")
+    from circform.outputs import check_file_target
+
+    path = check_file_target(path)
     if path.suffix.lower() not in FORMATS:
         allowed = ", ".join(FORMATS)
         raise ConfigError("out", str(path), f"unknown video format; allowed suffixes: {allowed}")
-    for parent in path.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise ConfigError("out", str(path), f"{parent} is a file, not a folder")
-            break
     if path.suffix.lower() in (".mp4", ".webm"):
         try:
             import imageio_ffmpeg  # noqa: F401

@@ -8,6 +8,7 @@ usual; the ``circform`` commands pick a non-interactive backend when no display 
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -266,11 +267,21 @@ def plot_energy_panels(runs: Mapping[str, Any], *, d0: float, trial: int = 0) ->
     return fig
 
 
-def save(fig: Any, path: str | Path, *, dpi: int = 110) -> Path:
-    """Save a figure as PNG and close it."""
+def save(fig: Any, path: str | Path, *, dpi: int = 110, **options: Any) -> Path:
+    """Save a figure (PNG unless ``path`` says otherwise) and close it.
+
+    Atomic: drawn into a temporary sibling and renamed into place, so ``path`` holds the previous
+    figure or the complete new one, never half a file (a full disk, an interrupt)."""
+    from circform.outputs import atomic_path
+
     plt = pyplot()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
+    tmp = atomic_path(path)
+    try:
+        fig.savefig(tmp, dpi=dpi, format=path.suffix.lstrip(".").lower() or "png", **options)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+        plt.close(fig)
     return path

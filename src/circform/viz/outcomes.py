@@ -80,11 +80,9 @@ def outcome_bars(
     ax.set_title(title, fontsize=9)
     ax.legend(fontsize=7, bbox_to_anchor=(1.02, 1), loc="upper left")
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    from circform.viz.figures import save
+
+    return save(fig, path, dpi=120)
 
 
 def shares_with_intervals(

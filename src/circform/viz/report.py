@@ -142,6 +142,9 @@ def _drop_none(value: Any) -> Any:
 
 
 def _write(out: Path, text: str) -> Path:
+    from circform.outputs import check_file_target
+
+    check_file_target(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.partial")
     tmp.write_text(text, encoding="utf-8")
