@@ -610,7 +610,8 @@ def config_cross() -> None:
     (tmp / "self.toml").write_text('[robots]\nprofile = "self.toml"\nv = 0.2\n')
     (tmp / "bad.toml").write_bytes(b"[robots]\nv = \xff\n")
     (tmp / "sub" / "run.toml").write_text(
-        '[robots]\nn = 4\nv = 0.2\nprofile = "../self.toml"\n[law]\nkind="bearing_only"\nomega0=0.2\nkappa=0.1\n[sim]\nt_final=1.0\n'
+        '[robots]\nn = 4\nv = 0.2\nprofile = "../self.toml"\n'
+        '[law]\nkind="bearing_only"\nomega0=0.2\nkappa=0.1\n[sim]\nt_final=1.0\n'
     )
     from circform.config import RunConfig
 
@@ -627,7 +628,8 @@ def config_cross() -> None:
     ):
         path = tmp / "sub" / f"case{abs(hash(name)) % 10**6}.toml"
         path.write_text(
-            f"[robots]\nn = 4\nv = 0.2\n{text}\n[law]\nkind='bearing_only'\nomega0=0.2\nkappa=0.1\n[sim]\nt_final=1.0\n"
+            f"[robots]\nn = 4\nv = 0.2\n{text}\n"
+            "[law]\nkind='bearing_only'\nomega0=0.2\nkappa=0.1\n[sim]\nt_final=1.0\n"
         )
         api_case(prof, name, lambda path=path: RunConfig.from_toml(path), names=names)
     shutil.rmtree(tmp, ignore_errors=True)
@@ -1167,10 +1169,10 @@ def api(tmp: Path) -> None:
             api_case(
                 group,
                 f"{lname}.omega {label}",
-                lambda law=law, b=b, v=v, r=r: law.omega(
+                lambda law=law, b=b, v=v, r=r, ranged=lname == "law21": law.omega(
                     b if b is None else np.asarray(b) if not isinstance(b, np.ndarray) else b,
                     v if v is None else np.asarray(v),
-                    r if lname == "law21" else None,
+                    r if ranged else None,
                 ),
                 names=names or (),
                 ok=finite if names is None else None,
@@ -1793,7 +1795,8 @@ def sweeps(tmp: Path) -> None:
         ("10^8 trials", "trials = 100000000", ("trials",)),
         (
             "field on both axes",
-            '[sweep.grid]\n"law.kappa" = [0.1]\n[sweep.random]\nsamples = 1\n"law.kappa" = { uniform = [0.1, 0.2] }',
+            '[sweep.grid]\n"law.kappa" = [0.1]\n[sweep.random]\nsamples = 1\n'
+            '"law.kappa" = { uniform = [0.1, 0.2] }',
             ("law.kappa",),
         ),
     ]
@@ -2094,7 +2097,8 @@ def processes(tmp: Path) -> None:
     spec = tmp / "sig-sweep.toml"
     spec.write_text(
         SWEEP_BASE.format(
-            sweep='name = "s"\nseed = 1\ntrials = 8\nchunk = 1\n[sweep.grid]\n"law.kappa" = [0.1, 0.2]\n'
+            sweep='name = "s"\nseed = 1\ntrials = 8\nchunk = 1\n'
+            '[sweep.grid]\n"law.kappa" = [0.1, 0.2]\n'
         )
         .replace("t_final = 4.0", "t_final = 3000.0")
         .replace("dt = 0.2", "dt = 0.05")
