@@ -202,7 +202,8 @@ def test_pool_workers_die_with_the_sweep(tmp_path, signum, executor):
         for pid in workers:  # a failed test must not leave its orphans running either
             if _alive(pid):
                 os.kill(pid, signal.SIGKILL)
-    assert proc.returncode == -signum
+    # SIGTERM unwinds like Ctrl-C (exit 128 + 15, workers stopped); SIGKILL cannot be handled
+    assert proc.returncode == (-signum if signum == signal.SIGKILL else 128 + signum)
     done = len(list((out / "parts").glob("part-*.parquet")))
     assert 1 <= done < 40  # stopped mid-sweep; what was finished stays
 

@@ -7,7 +7,11 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import stat
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -196,3 +200,46 @@ def test_outputs_never_replace_a_device_or_fifo(run_dir, config, device, tmp_pat
         (out / "summary.json").stat().st_mode
     )
     assert fifo.is_fifo() and fifo_gif.is_fifo()
+
+
+LONG = CONFIG.replace("t_final = 1.0", "t_final = 100000.0").replace("dt = 0.1", "dt = 0.01")
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP])
+def test_sigterm_mid_run_leaves_the_folder_as_it_was(tmp_path, signum):
+    """SIGTERM/SIGHUP unwind like Ctrl-C: the staging folder goes, earlier results stay, exit
+    128 + signal. Triggered on an event (the staging folder exists), not on a timer."""
+    config = tmp_path / "long.toml"
+    config.write_text(LONG)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "summary.json").write_text('{"earlier": true}')
+    cmd = [sys.executable, "-m", "circform.cli.main", "run", str(config), "--out", str(out)]
+    proc = subprocess.Popen([*cmd, "--no-plots", "--quiet"], stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not any(p.name.startswith(".circform-staging") for p in out.iterdir()):
+            assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
+            time.sleep(0.05)
+        proc.send_signal(signum)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 128 + signum, err
+    assert "Traceback" not in err and "interrupted" in err
+    assert sorted(p.name for p in out.iterdir()) == ["summary.json"]
+    assert (out / "summary.json").read_text() == '{"earlier": true}'
+
+
+def test_stdout_closed_before_start_is_not_a_traceback(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "circform.cli.main", "analyze", "ring", "--n", "4"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        timeout=120,
+        preexec_fn=lambda: os.close(1),  # fd 1 closed: Python's sys.stdout is None
+    )
+    assert "Traceback" not in proc.stderr and proc.returncode == 0, proc.stderr

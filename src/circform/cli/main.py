@@ -8,12 +8,16 @@ Each module named in :data:`SUBCOMMANDS` (under ``circform.cli``) defines
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import math
 import os
+import signal
 import sys
-from collections.abc import Sequence
+import threading
+from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 from circform import __version__
 from circform.errors import INT64_MAX, CircformError, ConfigError
@@ -111,7 +115,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv_list)
     except SystemExit:  # --help, --version, a usage error: argparse printed and exits
         try:
-            sys.stdout.flush()
+            _flush_stdout()
         except BrokenPipeError:
             raise SystemExit(closed_stdout()) from None
         raise
@@ -122,8 +126,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     headless_backend()  # Agg when no display is set and MPLBACKEND chose none
     try:
-        status = int(args.func(args) or 0)
-        sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's exit
+        with terminate_as_interrupt():
+            status = int(args.func(args) or 0)
+        _flush_stdout()  # a closed pipe shows here, not in the interpreter's exit
         return status
     except BrokenPipeError:
         return closed_stdout()
@@ -142,9 +147,51 @@ def main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 1
-    except KeyboardInterrupt:
-        print("circform: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        signum = getattr(exc, "signum", signal.SIGINT)
+        print(f"circform: interrupted ({signal.Signals(signum).name})", file=sys.stderr)
+        return 128 + signum
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP arrived: unwound like Ctrl-C, so every ``finally`` and ``except
+    BaseException`` runs (an output folder is left as it was, pool workers are stopped)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def terminate_as_interrupt() -> Iterator[None]:
+    """While a command runs, SIGTERM and SIGHUP raise :class:`Terminated` in this process (not
+    in a forked worker, which dies as before). A handler a command sets itself wins."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    owner = os.getpid()
+
+    def handler(signum: int, frame: Any) -> None:
+        if os.getpid() != owner:  # a forked pool worker: the default action, as before
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+            return
+        raise Terminated(signum)
+
+    previous = {}
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        if signal.getsignal(sig) is signal.SIG_DFL:
+            previous[sig] = signal.signal(sig, handler)
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+def _flush_stdout() -> None:
+    if sys.stdout is not None:  # None when the command was started with stdout closed
+        sys.stdout.flush()
 
 
 SIGPIPE_STATUS = 141
