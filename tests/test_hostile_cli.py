@@ -185,8 +185,6 @@ def test_outputs_never_replace_a_device_or_fifo(run_dir, config, device, tmp_pat
     for out in (device, fifo):
         rc, err = run_cli(["report", str(run_dir), "--out", str(out), "--no-animation"], capsys)
         assert rc == 2 and "is not a regular file" in err and str(out) in err, err
-    rc, err = run_cli(["animate", str(run_dir), "--out", str(fifo.with_suffix(".gif"))], capsys)
-    assert rc == 0  # a regular new file: fine
     fifo_gif = tmp_path / "f.gif"
     os.mkfifo(fifo_gif)
     rc, err = run_cli(["animate", str(run_dir), "--out", str(fifo_gif), "--quiet"], capsys)

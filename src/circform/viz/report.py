@@ -322,6 +322,10 @@ def write_report(source: str | Path, out: str | Path | None = None, **options: A
     :func:`runs_report`). An unknown option is a TypeError."""
     source = Path(source)
     VideoOptions(**options)  # unknown keywords fail here, for every kind of folder
+    if out is not None:  # before anything is computed (a device or FIFO is never replaced)
+        from circform.outputs import check_file_target
+
+        check_file_target(out)
     if (source / "sweep.json").is_file():
         return sweep_report(source, out)
     if (source / "trajectory.npz").is_file():
