@@ -66,24 +66,26 @@ def test_every_number_and_path_flag_is_checked():
 
 
 @pytest.mark.parametrize(
-    ("command", "flag", "bad"),
+    ("command", "flag", "bad", "shown"),
     [
-        (command, action.option_strings[-1], bad)
+        (command, action.option_strings[-1], bad, shown)
         for command, action in ACTIONS
-        for bad, name in (("nan", "finite float"), ("-inf", "finite float"), ("", "path"))
-        if action.type.__name__ == name
+        for bad, plain, shown in (
+            ("nan", float, "got nan; expected a finite number"),
+            ("-inf", float, "got -inf; expected a finite number"),
+            ("1e400", float, "got 1e400; expected a finite number"),
+            ("abc", float, "got 'abc'; expected a number"),
+            (str(2**64), int, f"got {2**64}; expected an integer within int64"),
+            ("", Path, "got ''; expected a file or folder name"),
+        )
+        if action.type.plain is plain
     ],
 )
-def test_a_non_finite_number_or_empty_path_names_the_flag(command, flag, bad, capsys):
-    action = next(a for c, a in ACTIONS if c == command and flag in a.option_strings)
-    with pytest.raises(argparse.ArgumentTypeError) as info:
-        action.type(bad)
-    assert repr(bad) in str(info.value)
-    parser = build_parser()
-    with pytest.raises(SystemExit) as exit_info:
-        parser.parse_args([*command.split(), f"{flag}={bad}", *_required(command)])
-    assert exit_info.value.code == 2
-    assert f"argument {flag}" in capsys.readouterr().err
+def test_a_non_finite_number_or_empty_path_names_the_flag(command, flag, bad, shown, capsys):
+    argv = [*command.split(), f"{flag}={bad}", *_required(command)]
+    rc, err = run_cli(argv, capsys)
+    assert rc == 2
+    assert err.strip().splitlines() == [f"circform: error: {flag}: {shown}"], err
 
 
 def _required(command: str) -> list[str]:

@@ -44,7 +44,7 @@ def test_sizes_and_outputs_are_checked(tmp_path):
         parse_size("big")
     with pytest.raises(ConfigError, match="allowed suffixes: .mp4, .webm, .gif"):
         check_output(tmp_path / "run.avi")
-    with pytest.raises(ConfigError, match="is a directory"):
+    with pytest.raises(ConfigError, match="is a folder"):
         check_output(tmp_path)
     (tmp_path / "file").write_text("x")
     with pytest.raises(ConfigError, match="is a file, not a folder"):

@@ -46,45 +46,61 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _finite_float(text: str) -> float:
-    value = float(text)
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"got {text!r}; expected a finite number")
-    return value
+def _finite_float(flag: str):
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise CLIError(f"{flag}: got {text!r}; expected a number") from None
+        if not math.isfinite(value):
+            raise CLIError(f"{flag}: got {text}; expected a finite number")
+        return value
+
+    return parse
 
 
-def _int64(text: str) -> int:
-    value = int(text)
-    if abs(value) > INT64_MAX:
-        raise argparse.ArgumentTypeError(f"got {text!r}; expected an integer within int64")
-    return value
+def _int64(flag: str):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise CLIError(f"{flag}: got {text!r}; expected an integer") from None
+        if abs(value) > INT64_MAX:
+            raise CLIError(f"{flag}: got {text}; expected an integer within int64")
+        return value
+
+    return parse
 
 
-def _path(text: str) -> Path:
-    if not text.strip():  # Path("") is ".": an empty --out would write into the current folder
-        raise argparse.ArgumentTypeError(f"got {text!r}; expected a file or folder name")
-    if "\0" in text:
-        raise argparse.ArgumentTypeError(f"got {text!r}; a path holds no NUL byte")
-    return Path(text)
+def _path(flag: str):
+    def parse(text: str) -> Path:
+        if not text.strip():  # Path("") is ".": an empty --out would write into the current folder
+            raise CLIError(f"{flag}: got {text!r}; expected a file or folder name")
+        if "\0" in text:
+            raise CLIError(f"{flag}: got {text!r}; a path holds no NUL byte")
+        return Path(text)
 
+    return parse
 
-_finite_float.__name__ = "finite float"  # argparse: "invalid finite float value: 'abc'"
-_int64.__name__ = "int"
-_path.__name__ = "path"
 
 _CHECKED = {float: _finite_float, int: _int64, Path: _path}
 """What every ``type=float`` / ``int`` / ``Path`` argument of every subcommand is parsed by: no
 NaN or infinity for a number (``--fps nan``), an integer within int64, no empty path (``--out ''``
-would be the current folder). Bounds of a particular flag (``> 0``) are checked where it is used,
-and named by its flag (:func:`flag_error`)."""
+would be the current folder); a refusal is one line naming the flag and the value
+(``circform: error: --kappa: got nan; expected a finite number``), exit 2. Bounds of a
+particular flag (``> 0``) are checked where it is used, and named by its flag
+(:func:`flag_error`)."""
 
 
 def checked_types(parser: argparse.ArgumentParser) -> None:
     """Replace the plain types of ``parser``'s arguments (and its subparsers') by
-    :data:`_CHECKED`, keeping argparse's own message ``argument --fps: invalid ... value``."""
+    :data:`_CHECKED`."""
     for action in parser._actions:
-        checked = _CHECKED.get(action.type)  # type: ignore[arg-type]
-        if checked is not None:
+        make = _CHECKED.get(action.type)  # type: ignore[arg-type]
+        if make is not None:
+            flag = action.option_strings[-1] if action.option_strings else action.metavar
+            checked = make(flag or action.dest)
+            checked.plain = action.type  # what it stands for (tests, introspection)
             action.type = checked
         for sub in getattr(action, "choices", None) or ():
             if isinstance(action.choices, dict) and isinstance(
@@ -121,6 +137,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise
     except BrokenPipeError:
         return closed_stdout()
+    except CircformError as exc:  # a checked argument type (checked_types): one line
+        print(f"circform: error: {exc}", file=sys.stderr)
+        return 2
     if getattr(args, "func", None) is None:
         parser.print_help()
         return 2

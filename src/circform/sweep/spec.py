@@ -98,12 +98,6 @@ class SweepSpec:
         for key, values in self.grid.items():
             if not isinstance(values, list) or not values:
                 raise ConfigError(f"sweep.grid.{key}", values, "expected a non-empty list")
-            seen = [json.dumps(value, sort_keys=True) for value in values]
-            if len(set(seen)) != len(seen):
-                twice = next(v for v in values if seen.count(json.dumps(v, sort_keys=True)) > 1)
-                raise ConfigError(
-                    f"sweep.grid.{key}", twice, "appears twice (its trials would run twice)"
-                )
             fields = key.split(",")
             for name in fields:
                 self._check_field(f"sweep.grid.{key}", name.strip())
@@ -148,6 +142,15 @@ class SweepSpec:
                 f"the sweep has {total:,} trials (points x trials); at most "
                 f"{MAX_SWEEP_TRIALS:,} per sweep: split it into several sweeps",
             )
+        for key, values in self.grid.items():  # after the size: a huge axis is not scanned
+            seen: dict[str, int] = {}
+            for value in values:
+                text = json.dumps(value, sort_keys=True)
+                if text in seen:
+                    raise ConfigError(
+                        f"sweep.grid.{key}", value, "appears twice (its trials would run twice)"
+                    )
+                seen[text] = 1
 
     @staticmethod
     def _check_field(where: str, key: str) -> None:
