@@ -58,8 +58,8 @@ ACTIONS = list(_typed_actions(build_parser()))
 
 
 def test_every_number_and_path_flag_is_checked():
-    """No ``type=float`` / ``int`` / ``Path`` is left plain: NaN, infinity and '' are refused by
-    argparse, naming the flag (the walk in ``build_parser``)."""
+    """No ``type=float`` / ``int`` / ``Path`` is left plain: NaN, an integer beyond int64 and ''
+    are refused in one line naming the flag (the walk in ``build_parser``)."""
     assert len(ACTIONS) > 30
     for _command, action in ACTIONS:
         assert action.type not in (float, int, Path), action.option_strings
@@ -71,9 +71,8 @@ def test_every_number_and_path_flag_is_checked():
         (command, action.option_strings[-1], bad, shown)
         for command, action in ACTIONS
         for bad, plain, shown in (
-            ("nan", float, "got nan; expected a finite number"),
-            ("-inf", float, "got -inf; expected a finite number"),
-            ("1e400", float, "got 1e400; expected a finite number"),
+            ("nan", float, "got nan; expected a number, not NaN"),
+            ("-nan", float, "got -nan; expected a number, not NaN"),
             ("abc", float, "got 'abc'; expected a number"),
             (str(2**64), int, f"got {2**64}; expected an integer within int64"),
             ("", Path, "got ''; expected a file or folder name"),

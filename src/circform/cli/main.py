@@ -52,8 +52,8 @@ def _finite_float(flag: str):
             value = float(text)
         except ValueError:
             raise CLIError(f"{flag}: got {text!r}; expected a number") from None
-        if not math.isfinite(value):
-            raise CLIError(f"{flag}: got {text}; expected a finite number")
+        if math.isnan(value):  # inf may mean "no limit" (--speed inf): the flag's user decides
+            raise CLIError(f"{flag}: got {text}; expected a number, not NaN")
         return value
 
     return parse
@@ -85,11 +85,11 @@ def _path(flag: str):
 
 _CHECKED = {float: _finite_float, int: _int64, Path: _path}
 """What every ``type=float`` / ``int`` / ``Path`` argument of every subcommand is parsed by: no
-NaN or infinity for a number (``--fps nan``), an integer within int64, no empty path (``--out ''``
-would be the current folder); a refusal is one line naming the flag and the value
-(``circform: error: --kappa: got nan; expected a finite number``), exit 2. Bounds of a
-particular flag (``> 0``) are checked where it is used, and named by its flag
-(:func:`flag_error`)."""
+NaN for a number (``--fps nan``; ``inf`` passes, for flags where it means "no limit" such as
+``--speed inf``), an integer within int64, no empty path (``--out ''`` would be the current
+folder); a refusal is one line naming the flag and the value (``circform: error: --kappa: got
+nan; expected a number, not NaN``), exit 2. Bounds of a particular flag (``> 0``, finite) are
+checked where it is used, and named by its flag (:func:`flag_error`)."""
 
 
 def checked_types(parser: argparse.ArgumentParser) -> None:
