@@ -21,6 +21,12 @@ Simulated time advances as fast as the robots are commanded:
   the one applied (it pairs the command with the step it answers); a robot that only ever sends
   ``cmd_vel`` (a third-party controller) is driven by that and not waited for. With a perfect
   tracker this is the sampled-data loop of ``circform run``, step for step.
+- ``stamped = true`` (the launcher: every controller is a circform controller): a robot is
+  waited for until its first ``cmd_vel_stamped`` arrives, before the first step too. Without it a
+  robot that has sent only ``cmd_vel`` so far counts as a third-party controller and is not
+  waited for, and a ``cmd_vel`` subscription that matched before the ``cmd_vel_stamped`` one let
+  the simulation start unpaced (seen: 1 s of simulated time ahead of the controllers, whose
+  measurements then went stale and stopped the robots at the start).
 - ``real_time_factor > 0`` caps the speed at that multiple of wall time (0: no cap).
 - While a robot whose commands are live is held stopped by its controller (a zero command: the
   controller's stale-measurement stop), simulated time runs no faster than wall time: the
@@ -67,6 +73,7 @@ PARAMETERS = {
     "lockstep": ("bool", True),
     "lockstep_every": ("int", 1),
     "lockstep_timeout": ("float", 0.5),
+    "stamped": ("bool", False),
     "startup_timeout": ("float", 60.0),
     "odom_subscribers": ("int", 1),
     "recorder_topic": ("str_or_empty", ""),
@@ -139,6 +146,7 @@ def make_node():
                 raise ConfigError("lockstep_every", p["lockstep_every"], "must be >= 1")
             self.lockstep_every = p["lockstep_every"]
             self.lockstep_timeout = require_positive("lockstep_timeout", p["lockstep_timeout"])
+            self.require_stamped = bool(p["stamped"])
             self.startup_timeout = require_positive("startup_timeout", p["startup_timeout"])
             self.odom_subscribers = p["odom_subscribers"]
             self.follow_recorder = bool(p["recorder_topic"]) and not p["wall_clock"]
@@ -241,8 +249,10 @@ def make_node():
                 pub.publish(msg)
 
         def answered(self) -> np.ndarray:
-            """Robots whose command answers the state just published (or that send no stamps)."""
-            return ~self.stamped | (self.acked_ns >= self.t_ns)
+            """Robots whose command answers the state just published (or that send no stamps,
+            unless ``stamped`` says every controller does)."""
+            unstamped = ~self.stamped & (not self.require_stamped)
+            return unstamped | (self.acked_ns >= self.t_ns)
 
         def applied(self) -> tuple[np.ndarray, np.ndarray]:
             """``(v, omega)`` each robot drives now: the held command, zero when stale."""
@@ -285,6 +295,8 @@ def make_node():
             recorder (if followed) holds the initial state."""
             subs = min(pub.get_subscription_count() for pub in self.odom_pubs)
             answered = bool(self.ever.all()) and subs >= self.odom_subscribers
+            if self.require_stamped:  # not on a plain cmd_vel that matched first: lock-step
+                answered = answered and bool(self.stamped.all())
             return answered and (not self.follow_recorder or self.recorded_ns >= 0)
 
         def run(self) -> None:

@@ -213,6 +213,7 @@ def node_parameters(cfg: Any, opts: LaunchOptions) -> dict[str, dict[str, Any]]:
             "lockstep": True,
             "lockstep_every": int(round(control_dt / sim["dt"])),
             "lockstep_timeout": opts.lockstep_timeout,
+            "stamped": True,  # every controller of a launch sends cmd_vel_stamped
             "odom_subscribers": 2 if opts.tracker else 1,
             "t_final": float(sim["t_final"]),
             "recorder_topic": RECORDED_TOPIC,
