@@ -4,35 +4,42 @@
     python bench/cameras.py --batch 2000   # quicker
 
 Workload (the issue's): B trials of N = 5 robots on the complete graph, law (17) (kappa 0.08,
-omega0 = v = 0.2), sampled control at dt = 0.1 s, 2000 steps, |omega| <= 1.5. Cases, each timed
-as the median of ``--repeat`` runs after a warm-up run (compilation excluded):
+omega0 = v = 0.2), sampled control at dt = 0.1 s, 2000 steps, |omega| <= 1.5. Cases:
 
 - ``ideal``: the ideal sensor on backend ``numba`` (today's fast path);
 - ``camera180``: a 180 deg omni camera facing into the circle, occlusion, pixel quantisation, no
   random draws (the issue's target: >= 25% of ``ideal``);
 - ``camera180_noisy``: the same with centroid noise, detection probability and 1 deg noise
   (random numbers drawn by NumPy from the sensor's streams);
-- ``pursuit90``: the bearing pursuit law with the 90 deg pinhole of ``fov90.toml``.
+- ``pursuit90``: the bearing pursuit law with the 90 deg pinhole of ``fov90.toml`` (noisy).
 
-Prints one line per case with trials/s (wall) and the ratio to ``ideal``, the same per CPU second
-of this process (less sensitive to a shared machine's load), and the load average.
+Each case runs ``--warmup`` untimed runs (compilation, cache loads), then ``--repeat`` timed
+rounds in which every case runs once in turn (so that a change of the machine's load hits all
+cases alike). One line per case: trials/s min / median / max over the rounds (wall clock), the
+ratio of medians to ``ideal``, the same per CPU second of this process (less sensitive to a shared
+machine's load) and the load averages before and after (``bench/timing.py``).
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
-from circform.graphs import complete
-from circform.laws import BearingOnlyLaw
-from circform.laws.bearing_pursuit import BearingPursuitLaw
-from circform.sensing.camera import CameraSensor
-from circform.sensing.camera_model import CameraModel
-from circform.sim import random_initial_states, simulate
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from timing import Timing, load, load_average, spread  # noqa: E402
+
+from circform.graphs import complete  # noqa: E402
+from circform.laws import BearingOnlyLaw  # noqa: E402
+from circform.laws.bearing_pursuit import BearingPursuitLaw  # noqa: E402
+from circform.sensing.camera import CameraSensor  # noqa: E402
+from circform.sensing.camera_model import CameraModel  # noqa: E402
+from circform.sim import random_initial_states, simulate  # noqa: E402
 
 N = 5
 STEPS = 2000
@@ -80,25 +87,43 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batch", type=int, default=10_000)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--warmup", type=int, default=1)
     ap.add_argument("--cases", default=",".join(cases()))
     args = ap.parse_args()
     x0 = random_initial_states(np.random.default_rng(0), args.batch, N, arena=3.0)
     table = cases()
-    rates, cpu_rates = {}, {}
-    for name in args.cases.split(","):
+    names = args.cases.split(",")
+    if "ideal" not in names:
+        names.insert(0, "ideal")
+    print(f"B={args.batch} N={N} steps={STEPS}; {load()}", flush=True)
+    for name in names:
         law, camera, backend = table[name]
-        time_case(x0[:64], law, camera, backend)  # compile / load the kernels
-        runs = [time_case(x0, law, camera, backend) for _ in range(args.repeat)]
-        rates[name] = args.batch / statistics.median(w for w, _ in runs)
-        cpu_rates[name] = args.batch / statistics.median(c for _, c in runs)
-        ratio = rates[name] / rates["ideal"] if "ideal" in rates else float("nan")
-        cpu_ratio = cpu_rates[name] / cpu_rates["ideal"] if "ideal" in rates else float("nan")
+        for _ in range(args.warmup):
+            time_case(x0[:64], law, camera, backend)  # compile / load the kernels
+    walls: dict[str, list[float]] = {name: [] for name in names}
+    cpus: dict[str, list[float]] = {name: [] for name in names}
+    loads = {name: [] for name in names}
+    for _ in range(args.repeat):
+        for name in names:
+            loads[name].append(load_average()[0])
+            wall, cpu = time_case(x0, *table[name])
+            walls[name].append(wall)
+            cpus[name].append(cpu)
+            loads[name].append(load_average()[0])
+    ideal_rate = args.batch / statistics.median(walls["ideal"])
+    ideal_cpu = args.batch / statistics.median(cpus["ideal"])
+    for name in names:
+        timing = Timing(tuple(walls[name]), args.warmup, loads[name][0], loads[name][-1])
+        rate = args.batch / timing.median
+        cpu_rate = args.batch / statistics.median(cpus[name])
+        rates = [args.batch / w for w in walls[name]]
         print(
-            f"{name:16s} B={args.batch} N={N} steps={STEPS}: {rates[name]:9.0f} trials/s "
-            f"({ratio:.0%} of ideal; per CPU second {cpu_rates[name]:.0f}, {cpu_ratio:.0%}) "
-            f"wall={[round(w, 2) for w, _ in runs]} load={os.getloadavg()[0]:.1f}",
+            f"{name:16s} trials/s min/median/max {spread(rates, '.0f')} "
+            f"({rate / ideal_rate:.0%} of ideal); per CPU second {cpu_rate:.0f} "
+            f"({cpu_rate / ideal_cpu:.0%}); wall {timing.describe()}",
             flush=True,
         )
+    print(f"done; {load()}", flush=True)
 
 
 if __name__ == "__main__":

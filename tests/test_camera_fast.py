@@ -1,17 +1,25 @@
-"""The compiled camera loop equals the reference loop to round-off, noise included."""
+"""The compiled camera loop equals the reference loop to round-off, noise included.
+
+Every compiled variant (pinhole and omni lenses, full circle, occlusion, detection probability,
+centroid, width and bearing noise, monocular ranges, quantum a power of two or not, identified
+slots, laws 17, 21 and pursuit) against the reference over several seeds; batched == looped;
+same seed, same bits; what is not compiled falls back under ``"auto"`` with a reason."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from numba import njit
 
 from circform.errors import ConfigError
+from circform.fast.camera_loop import unsupported
+from circform.fast.trig import EXACT_MATH, asin_fast, atan2_fast, atan_fast
 from circform.graphs import complete, ring
 from circform.laws import BearingAvoidanceLaw, BearingOnlyLaw, balanced_d0
 from circform.laws.bearing_pursuit import BearingPursuitLaw
 from circform.sensing.camera import CameraSensor
 from circform.sensing.camera_model import CameraModel
-from circform.sim import random_initial_states, simulate
+from circform.sim import make_problem, random_initial_states, simulate
 
 N = 5
 X0 = random_initial_states(np.random.default_rng(8), 12, N, arena=3.0, min_separation=0.4)
@@ -31,7 +39,7 @@ CAMERAS = {
 }
 
 
-def run(law, cam, backend, *, identity="anonymous", t_final=30.0, control_dt=0.1, x0=X0):
+def run(law, cam, backend, *, identity="anonymous", t_final=30.0, control_dt=0.1, x0=X0, seed=3):
     return simulate(
         x0,
         graph=complete(N),
@@ -44,7 +52,7 @@ def run(law, cam, backend, *, identity="anonymous", t_final=30.0, control_dt=0.1
         omega_max=1.5,
         sensor=CameraSensor(cam, identity=identity),
         record_every=5,
-        rng=np.random.default_rng(3),
+        rng=np.random.default_rng(seed),
         backend=backend,
     )
 
@@ -97,3 +105,82 @@ def test_camera_backend_refuses_what_it_does_not_compile():
     auto = simulate(x0, graph=complete(N), law=LAWS["17"], sensor=CameraSensor(false_cam),
                     **{**kw, "backend": "auto"})  # fmt: skip
     assert auto.x.shape[0] == 2
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize(
+    "law_key, cam",
+    [
+        ("17", CameraModel(fov_deg=180.0, lens="omni", yaw_deg=90.0, noise_deg=1.0)),
+        ("21", CameraModel(fov_deg=100.0, yaw_deg=60.0, quantum_px=0.7, offset_m=(0.05, 0.02))),
+        ("pursuit", CameraModel(fov_deg=90.0, yaw_deg=36.0, noise_deg=1.0, quantum_px=0.25)),
+    ],
+    ids=["omni180-noisy", "pinhole-q0.7-offset", "pinhole-q0.25"],
+)
+def test_compiled_equals_reference_over_seeds(seed, law_key, cam):
+    x0 = random_initial_states(np.random.default_rng(100 + seed), 6, N, arena=3.0)
+    ref = run(LAWS[law_key], cam, "numpy", x0=x0, seed=seed, t_final=20.0)
+    fast = run(LAWS[law_key], cam, "camera", x0=x0, seed=seed, t_final=20.0)
+    np.testing.assert_allclose(fast.x, ref.x, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(fast.omega, ref.omega, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(fast.n_visible, ref.n_visible)
+
+
+def test_batched_equals_looped_and_same_seed_same_bits():
+    clean = CAMERAS["clean120"]
+    x0 = X0[:5]
+    batched = run(LAWS["17"], clean, "camera", x0=x0)
+    for b in range(x0.shape[0]):  # a trial's bits do not depend on its lane or chunk
+        alone = run(LAWS["17"], clean, "camera", x0=x0[b : b + 1])
+        np.testing.assert_array_equal(alone.x[0], batched.x[b])
+        np.testing.assert_array_equal(alone.omega[0], batched.omega[b])
+    noisy = CAMERAS["pinhole90"]
+    first = run(LAWS["pursuit"], noisy, "camera", x0=x0, seed=11)
+    again = run(LAWS["pursuit"], noisy, "camera", x0=x0, seed=11)
+    other = run(LAWS["pursuit"], noisy, "camera", x0=x0, seed=12)
+    np.testing.assert_array_equal(first.x, again.x)
+    np.testing.assert_array_equal(first.omega, again.omega)
+    assert not np.array_equal(first.x, other.x)
+
+
+@njit(fastmath=EXACT_MATH, error_model="numpy")
+def _inverse_trig(y, x, out):
+    for k in range(y.shape[0]):
+        out[0, k] = atan2_fast(y[k], x[k])
+        out[1, k] = atan_fast(y[k])
+        out[2, k] = asin_fast(min(1.0, max(-1.0, x[k])))
+
+
+def test_vectorised_inverse_trig_within_two_ulp_of_numpy():
+    rng = np.random.default_rng(4)
+    y = rng.normal(size=20_000) * 10.0 ** rng.uniform(-6, 6, 20_000)
+    x = np.concatenate([rng.normal(size=19_990), [0.0, -0.0, 1.0, -1.0, 0, 1, -1, 3, 0, 2]])
+    y[-10:] = [0.0, 0.0, 0.0, 0.0, 1.0, 1.0, -1.0, 3.0, -2.0, 2.0]
+    out = np.empty((3, y.size))
+    _inverse_trig(y, x, out)
+    xs = np.clip(x, -1.0, 1.0)
+    for got, want in ((out[0], np.arctan2(y, x)), (out[1], np.arctan(y)), (out[2], np.arcsin(xs))):
+        ulp = np.spacing(np.maximum(np.abs(want), 1e-300))
+        assert np.max(np.abs(got - want) / ulp) <= 2.0
+    assert out[0, -10] == 0.0 and out[0, -8] == 0.0 and out[0, -7] == np.pi
+    bad = np.array([np.inf, np.nan, np.inf])
+    _inverse_trig(bad, np.array([np.inf, 1.0, 1.0]), out[:, :3])
+    assert np.all(np.abs(out[0, :3]) <= np.pi)  # a masked lane stays finite, never out of table
+
+
+def test_unsupported_names_the_reason_and_auto_falls_back():
+    kw = dict(v=0.2, dt=0.1, t_final=1.0, integrator="sampled")
+    cases = {
+        "identity 'marker'": dict(graph=complete(N), sensor=CameraSensor(identity="marker")),
+        "identity 'associate'": dict(graph=complete(N), sensor=CameraSensor(identity="associate")),
+        "false detections": dict(graph=complete(N), sensor=CameraSensor(CameraModel(false_rate=1))),
+        "graph 'ring'": dict(graph=ring(N), sensor=CameraSensor(identity="identified")),
+    }
+    for reason, extra in cases.items():
+        problem = make_problem(X0[:2], law=LAWS["17"], **kw, **extra)
+        assert reason in unsupported(problem)
+        auto = simulate(X0[:2], law=LAWS["17"], backend="auto", **kw, **extra)
+        ref = simulate(X0[:2], law=LAWS["17"], backend="numpy", **kw, **extra)
+        np.testing.assert_array_equal(auto.x, ref.x)  # the reference ran
+    ok = make_problem(X0[:2], law=LAWS["17"], graph=complete(N), sensor=CameraSensor(), **kw)
+    assert unsupported(ok) is None

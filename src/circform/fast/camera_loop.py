@@ -6,17 +6,17 @@ complete graph; no false detections), whose law is :class:`~circform.laws.Bearin
 :class:`~circform.laws.BearingAvoidanceLaw` or
 :class:`~circform.laws.bearing_pursuit.BearingPursuitLaw`, with the ``|omega| <= omega_max``
 limit, the kinematic plant and the sampled integrator. Anything else returns None (the reference
-path runs it).
+path runs it; :func:`unsupported` says why).
 
 Random numbers: the camera's draws (detection, centroid, width and bearing noise) are made by
 NumPy from the sensor's own child streams, in blocks of evaluations, exactly the numbers the
 reference draws one evaluation at a time (a block of ``m`` draws of shape ``s`` from a Generator
-equals ``m`` successive draws of ``s``; tested), and handed to the kernel. So the compiled run
+equals ``m`` successive draws of ``s``, and ``normal(0, s)`` is ``s`` times ``standard_normal``;
+tested), into buffers reused from block to block, and handed to the kernel. So the compiled run
 equals the reference run to round-off, noise included.
 
-Per evaluation the kernel does, for every observer and target, what
-:func:`~circform.sensing.camera_view.camera_view` and ``CameraSensor.detect`` do (in the same
-order of operations), then the law on the detected bearings; trials run in parallel.
+The kernel (:mod:`~circform.fast.camera_lanes`) runs ``LANES`` trials side by side in SIMD lanes,
+chunks of them in parallel.
 """
 
 from __future__ import annotations
@@ -25,278 +25,70 @@ import math
 import time
 
 import numpy as np
-from numba import njit, prange
 
-from circform.dynamics import ARC_SMALL_TURN, OmegaLimit
+from circform.dynamics import OmegaLimit
 from circform.fast.cache import ensure_fresh_cache
+from circform.fast.camera_lanes import LAW17, LAW21, PURSUIT, camera_chunks
+from circform.fast.kernels_lanes import LANES
 from circform.laws import BearingAvoidanceLaw, BearingOnlyLaw
 from circform.laws.bearing_pursuit import BearingPursuitLaw
-from circform.sensing.base import COINCIDENT_DISTANCE
 from circform.sensing.camera import CameraSensor
 from circform.sensing.visibility import BOUNDARY_TOL
 from circform.trajectory import Trajectory
 
-LAW17, LAW21, PURSUIT = 0, 1, 2
 BLOCK_EVALUATIONS = 16
-"""Evaluations per block of pre-drawn noise (memory: 4 streams x 16 x B N^2 doubles)."""
-
-_TWO_PI = 2.0 * math.pi
-
-
-@njit(cache=True, inline="always")
-def _wrap(a):
-    w = np.mod(a + np.pi, 2.0 * np.pi) - np.pi
-    return np.pi if w == -np.pi else w
+"""Evaluations per block of pre-drawn noise (memory: up to 4 streams x 16 x B N^2 doubles)."""
+LAWS = (BearingOnlyLaw, BearingAvoidanceLaw, BearingPursuitLaw)
 
 
-@njit(cache=True, inline="always")
-def _wrap_near(a):
-    """Wrap an angle within one turn of (-pi, pi] (cheaper than :func:`_wrap`; equal to it up
-    to round-off)."""
-    if a > np.pi:
-        return a - 2.0 * np.pi
-    if a <= -np.pi:
-        return a + 2.0 * np.pi
-    return a
-
-
-@njit(cache=True, parallel=True)
-def camera_block(
-    x, hold, k0, k1, control_every, e0, cam, flags, law_kind, lawp, v, dt,
-    det_u, cen_z, wid_z, noi_z, rec_slot, rec_x, rec_om, rec_vis,
-):  # fmt: skip
-    """Advance every trial from step ``k0`` to ``k1`` (exclusive), recording where asked.
-
-    ``cam``: ``[fov, yaw, fwd, left, body_radius, marker_d, f, c, W, quantum, detect_half,
-    detect_slope, full_circle, pinhole, omax, fov_tol]``; ``flags``: ``[occlusion, detect,
-    centroid, width, noise, limit, anonymous]``; ``lawp``: ``[omega0, kappa, kappa_s, d0,
-    target, cut, search, sgn]``.
-    Noise arrays are ``(E, B, N, N)``, evaluation ``e`` at index ``e - e0``.
-    """
-    batch, n = x.shape[0], x.shape[1]
-    fov, yaw, fwd, left, radius, marker = cam[0], cam[1], cam[2], cam[3], cam[4], cam[5]
-    f, c, width_px, q = cam[6], cam[7], cam[8], cam[9]
-    half_px, slope, full, pinhole, omax = cam[10], cam[11], cam[12] > 0, cam[13] > 0, cam[14]
-    tol = cam[15]
-    cyaw = math.cos(yaw)
-    syaw = math.sin(yaw)
-    cos_lim = math.cos(min(math.pi, 0.5 * fov + tol))
-    cos_lim2 = cos_lim * cos_lim
-    coincident2 = COINCIDENT_DISTANCE * COINCIDENT_DISTANCE
-    ranges = law_kind == LAW21
-    occlusion, detect, centroid, widthn, noise, limit, anonymous = (
-        flags[0], flags[1], flags[2], flags[3], flags[4], flags[5], flags[6],
-    )  # fmt: skip
-    omega0, kappa, kappa_s, d0 = lawp[0], lawp[1], lawp[2], lawp[3]
-    target, cut, search, sgn = lawp[4], lawp[5], lawp[6], lawp[7]
-    for b in prange(batch):
-        cx = np.empty(n)
-        cy = np.empty(n)
-        dxs = np.empty(n)
-        dys = np.empty(n)
-        rhos = np.empty(n)
-        r2s = np.empty(n)
-        cts = np.empty(n)
-        sts = np.empty(n)
-        dots = np.empty(n)
-        crs = np.empty(n)
-        axc = np.empty(n)
-        axs = np.empty(n)
-        vis = np.empty(n, dtype=np.bool_)
-        om_new = np.empty(n)
-        nvis = np.zeros(n, dtype=np.int32)
-        det_a = np.empty(n)
-        det_b = np.empty(n)
-        det_w = np.empty(n)
-        for i in range(n):  # the headings' cosines, then carried by angle addition
-            cts[i] = math.cos(x[b, i, 2])
-            sts[i] = math.sin(x[b, i, 2])
-        for k in range(k0, k1):
-            if k % control_every == 0:
-                e = k // control_every - e0
-                for i in range(n):
-                    ct = cts[i]
-                    st = sts[i]
-                    cx[i] = x[b, i, 0] + fwd * ct - left * st
-                    cy[i] = x[b, i, 1] + fwd * st + left * ct
-                    axc[i] = ct * cyaw - st * syaw
-                    axs[i] = st * cyaw + ct * syaw
-                for i in range(n):
-                    ca = axc[i]
-                    sa = axs[i]
-                    for j in range(n):
-                        dx = x[b, j, 0] - cx[i]
-                        dy = x[b, j, 1] - cy[i]
-                        dxs[j] = dx
-                        dys[j] = dy
-                        r2 = dx * dx + dy * dy
-                        other = j != i and r2 >= coincident2
-                        r2s[j] = r2 if other else np.inf
-                        dot = dx * ca + dy * sa
-                        dots[j] = dot
-                        crs[j] = dy * ca - dx * sa
-                        # dot >= cos_lim * r without the square root
-                        if not other:
-                            inside = False
-                        elif full:
-                            inside = True
-                        elif cos_lim >= 0:
-                            inside = dot >= 0 and dot * dot >= cos_lim2 * r2
-                        else:
-                            inside = dot >= 0 or dot * dot <= cos_lim2 * r2
-                        vis[j] = inside
-                        rhos[j] = math.sqrt(r2) if inside else np.inf
-                    if occlusion and n > 2:
-                        for j in range(n):
-                            if not vis[j]:
-                                continue
-                            r = rhos[j]
-                            inv = 1.0 / r
-                            for m in range(n):
-                                if m == j or m == i or r2s[m] == np.inf:
-                                    continue
-                                t = (dxs[j] * dxs[m] + dys[j] * dys[m]) * inv
-                                p = (dxs[j] * dys[m] - dys[j] * dxs[m]) * inv
-                                if t > 0 and t < r and abs(p) < radius:
-                                    vis[j] = False
-                                    break
-                    count = 0
-                    for j in range(n):
-                        if not vis[j]:
-                            continue
-                        r = rhos[j]
-                        if pinhole:
-                            tan_a = crs[j] / dots[j]
-                            ppr = f * (r * r) / (dots[j] * dots[j])
-                            u = c + f * tan_a
-                        else:
-                            ppr = f
-                            u = c + math.atan2(crs[j], dots[j]) * f
-                        wpx = 0.0
-                        if detect or ranges:
-                            wpx = 2.0 * math.asin(min(1.0, 0.5 * marker / r)) * ppr
-                        if detect:
-                            z = (wpx - half_px) / slope
-                            z = min(max(z, -700.0), 700.0)
-                            if not det_u[e, b, i, j] < 1.0 / (1.0 + math.exp(-z)):
-                                continue
-                        if centroid:
-                            u = u + cen_z[e, b, i, j]
-                        if widthn:
-                            wpx = wpx + wid_z[e, b, i, j]
-                        if q > 0:
-                            u = (math.floor(u / q) + 0.5) * q
-                        if full:
-                            u = np.mod(u, width_px)
-                        elif not (u >= 0 and u <= width_px):
-                            continue
-                        am = _wrap_near(math.atan((u - c) / f) if pinhole else (u - c) / f)
-                        bm = am + yaw
-                        if noise:
-                            bm = bm + noi_z[e, b, i, j]
-                        # insert in slot order: by measured angle (anonymous), else by index
-                        pos = count
-                        if anonymous:
-                            while pos > 0 and det_a[pos - 1] > am:
-                                det_a[pos] = det_a[pos - 1]
-                                det_b[pos] = det_b[pos - 1]
-                                det_w[pos] = det_w[pos - 1]
-                                pos -= 1
-                        det_a[pos] = am
-                        det_b[pos] = _wrap_near(bm)
-                        det_w[pos] = wpx
-                        count += 1
-                    sum_c = 0.0
-                    sum_s = 0.0
-                    best_key = np.inf
-                    best_b = 0.0
-                    for m in range(count):
-                        bm = det_b[m]
-                        if law_kind == PURSUIT:
-                            key = np.mod(sgn * bm - cut, _TWO_PI)
-                            if key < best_key:
-                                best_key = key
-                                best_b = bm
-                        else:
-                            sum_c += math.cos(bm)
-                            if law_kind == LAW21:
-                                am = det_a[m]
-                                wm = max(det_w[m], 1e-3)
-                                ppm = f / math.cos(am) ** 2 if pinhole else f
-                                hh = min(max(0.5 * wm / ppm, 1e-9), 0.5 * math.pi)
-                                rho = 0.5 * marker / math.sin(hh)
-                                sum_s += (1.0 / rho - d0 / rho**2) * math.sin(bm)
-                    if law_kind == PURSUIT:
-                        w = omega0 + kappa * _wrap(best_b - target) if count > 0 else search
-                    else:
-                        w = omega0 + (-sgn * kappa * sum_c)
-                        if law_kind == LAW21:
-                            w = w + kappa_s * sum_s
-                    if limit:
-                        w = min(max(w, -omax), omax)
-                    om_new[i] = w
-                    nvis[i] = count
-                for i in range(n):
-                    hold[b, i] = om_new[i]
-            slot = rec_slot[k]
-            if slot >= 0:
-                for i in range(n):
-                    rec_x[b, slot, i, 0] = x[b, i, 0]
-                    rec_x[b, slot, i, 1] = x[b, i, 1]
-                    rec_x[b, slot, i, 2] = x[b, i, 2]
-                    rec_om[b, slot, i] = hold[b, i]
-                    rec_vis[b, slot, i] = nvis[i]
-            if k == k1 - 1 and k1 == rec_slot.shape[0]:
-                break
-            for i in range(n):
-                th = x[b, i, 2]
-                a = hold[b, i] * dt
-                h = 0.5 * a
-                if abs(a) < ARC_SMALL_TURN:
-                    fac = 1.0 - h * h / 6.0
-                    sh = h * fac
-                    ch = 1.0 - 0.5 * h * h
-                else:
-                    sh = math.sin(h)
-                    ch = math.cos(h)
-                    fac = sh / h
-                chord = v * dt * fac
-                # cos, sin of th + h and of th + a by angle addition from those of th
-                cm = cts[i] * ch - sts[i] * sh
-                sm = sts[i] * ch + cts[i] * sh
-                x[b, i, 0] = x[b, i, 0] + chord * cm
-                x[b, i, 1] = x[b, i, 1] + chord * sm
-                x[b, i, 2] = _wrap(th + a)
-                cts[i] = cm * ch - sm * sh
-                sts[i] = sm * ch + cm * sh
+def unsupported(problem) -> str | None:
+    """Why :func:`run_camera` cannot run ``problem`` (None: it can; then the reference runs)."""
+    s, law = problem.sensor, problem.law
+    if type(s) is not CameraSensor:
+        return f"sensor {type(s).__name__} (only CameraSensor)"
+    if not getattr(problem.plant, "stateless_kinematic", False):
+        return f"plant {type(problem.plant).__name__} (only the kinematic unicycle)"
+    if s.identity not in ("anonymous", "identified"):
+        return f"identity '{s.identity}' (marker reads and association are not compiled)"
+    if problem.graph.kind != "complete":
+        return f"graph '{problem.graph.kind}' (only the complete graph)"
+    if s.camera.false_rate != 0:
+        return "false detections (false_rate > 0) are not compiled"
+    if type(law) not in LAWS:
+        return f"law {type(law).__name__} (only eq. 17, eq. 21 and the bearing pursuit law)"
+    if type(problem.actuator) is not OmegaLimit:
+        return f"actuator {type(problem.actuator).__name__} (only the omega limit)"
+    if problem.integrator != "sampled":
+        return f"integrator '{problem.integrator}' (only 'sampled')"
+    if problem.x0.dtype != np.float64:
+        return f"dtype {problem.x0.dtype}"
+    return None
 
 
 def supported(problem) -> bool:
     """Whether :func:`run_camera` runs this problem (else the reference path does)."""
-    s, law = problem.sensor, problem.law
-    return (
-        getattr(problem.plant, "stateless_kinematic", False)
-        and type(s) is CameraSensor
-        and s.identity in ("anonymous", "identified")
-        and problem.graph.kind == "complete"
-        and s.camera.false_rate == 0
-        and type(law) in (BearingOnlyLaw, BearingAvoidanceLaw, BearingPursuitLaw)
-        and type(problem.actuator) is OmegaLimit
-        and problem.integrator == "sampled"
-    )
+    return unsupported(problem) is None
+
+
+def _chunks(x0: np.ndarray, lanes: int) -> np.ndarray:
+    """``(B, N, 3)`` -> ``(C, 3, N, L)``, the last chunk padded with copies of the last trial."""
+    batch = x0.shape[0]
+    count = -(-batch // lanes)
+    padded = np.concatenate([x0, np.repeat(x0[-1:], count * lanes - batch, axis=0)])
+    return np.ascontiguousarray(padded.reshape(count, lanes, *x0.shape[1:]).transpose(0, 3, 2, 1))
 
 
 def run_camera(problem) -> Trajectory | None:
-    """Run a camera problem compiled; None when :func:`supported` says no."""
+    """Run a camera problem compiled; None when :func:`unsupported` gives a reason."""
     if not supported(problem):
         return None
     ensure_fresh_cache()
     started = time.perf_counter()
     p = problem
     sensor, law, cam = p.sensor, p.law, p.sensor.camera
-    x = p.x0.copy()
-    batch, n = x.shape[0], x.shape[1]
-    sensor.reset(x, p.graph, p.rng, with_range=law.needs_range)
+    x0 = np.ascontiguousarray(p.x0, dtype=np.float64)
+    batch, n = x0.shape[0], x0.shape[1]
+    sensor.reset(x0, p.graph, p.rng, with_range=law.needs_range)
     det_rng, cen_rng, noise_rng, width_rng, _, _ = sensor.noise_streams()
     record = p.record_steps()
     rec_slot = np.full(p.n_steps + 1, -1, dtype=np.int64)
@@ -304,7 +96,9 @@ def run_camera(problem) -> Trajectory | None:
     rec_x = np.empty((batch, len(record), n, 3))
     rec_om = np.empty((batch, len(record), n))
     rec_vis = np.zeros((batch, len(record), n), dtype=np.int32)
-    hold = np.zeros((batch, n))
+    states = _chunks(x0, LANES)
+    hold = np.zeros((states.shape[0], n, LANES))
+    nvis = np.zeros_like(hold)
     with_width = law.needs_range and cam.width_noise_px > 0
     flags = np.array(
         [
@@ -314,35 +108,42 @@ def run_camera(problem) -> Trajectory | None:
             with_width,
             cam.noise_deg > 0,
             math.isfinite(p.actuator.omega_max),
-            sensor.identity == "anonymous",
         ],
         dtype=np.bool_,
     )
     params = [
-        cam.fov, cam.yaw, cam.offset_m[0], cam.offset_m[1], cam.body_radius_m,
-        cam.marker_diameter_m, cam.focal_px, 0.5 * cam.resolution_px, float(cam.resolution_px),
-        cam.quantum_px, cam.detect_half_px, cam.detect_slope_px, float(cam.full_circle),
-        float(cam.lens == "pinhole"), p.actuator.omega_max, BOUNDARY_TOL,
+        0.5 * cam.fov + BOUNDARY_TOL, cam.yaw, cam.offset_m[0], cam.offset_m[1],
+        cam.body_radius_m, cam.marker_diameter_m, cam.focal_px, 0.5 * cam.resolution_px,
+        float(cam.resolution_px), cam.quantum_px, cam.detect_half_px, cam.detect_slope_px,
+        float(cam.full_circle), float(cam.lens == "pinhole"), p.actuator.omega_max,
+        cam.centroid_noise_px, cam.width_noise_px, math.radians(cam.noise_deg),
+        _exact_inverse(cam.quantum_px),
     ]  # fmt: skip
     camp = np.array(params, dtype=np.float64)
     lawp, kind = _law_params(law)
     ce = p.control_every
     n_eval = p.n_steps // ce + 1
-    empty = np.empty((0, 0, 0, 0))
-    shape = (batch, n, n)
+    streams = (det_rng, cen_rng, width_rng, noise_rng)
+    used = (flags[1], flags[2], flags[3], flags[4])
+    # without random draws the whole run is one parallel launch (each launch is a barrier)
+    block = BLOCK_EVALUATIONS if any(used) else n_eval
+    shape = (min(block, n_eval), batch, n, n)
+    buffers = [np.empty(shape if on else (1, 1, 1, 1)) for on in used]
     e0 = 0
     while e0 < n_eval:
-        m = min(BLOCK_EVALUATIONS, n_eval - e0)
-        size = (m, *shape)
-        det_u = det_rng.random(size) if flags[1] else empty
-        cen_z = cen_rng.normal(0.0, cam.centroid_noise_px, size) if flags[2] else empty
-        wid_z = width_rng.normal(0.0, cam.width_noise_px, size) if flags[3] else empty
-        noi_z = noise_rng.normal(0.0, math.radians(cam.noise_deg), size) if flags[4] else empty
+        m = min(block, n_eval - e0)
+        for k, (rng, on) in enumerate(zip(streams, used, strict=True)):
+            if on:
+                out = buffers[k][:m]
+                if k == 0:
+                    rng.random(out=out)
+                else:
+                    rng.standard_normal(out=out)
         k0 = e0 * ce
         k1 = min(p.n_steps + 1, (e0 + m) * ce)
-        camera_block(
-            x, hold, k0, k1, ce, e0, camp, flags, kind, lawp, float(p.v), float(p.dt),
-            det_u, cen_z, wid_z, noi_z, rec_slot, rec_x, rec_om, rec_vis,
+        camera_chunks(
+            states, hold, nvis, batch, k0, k1, ce, e0, camp, flags, kind, lawp, float(p.v),
+            float(p.dt), *buffers, rec_slot, rec_x, rec_om, rec_vis,
         )  # fmt: skip
         e0 += m
     return Trajectory(
@@ -355,6 +156,11 @@ def run_camera(problem) -> Trajectory | None:
         status="ok",
         wall_time_s=time.perf_counter() - started,
     )
+
+
+def _exact_inverse(q: float) -> float:
+    """``1/q`` when it is exact (``q`` a power of two, so ``u * (1/q) == u / q``), else 0."""
+    return 1.0 / q if q > 0 and math.frexp(q)[0] == 0.5 else 0.0
 
 
 def _law_params(law) -> tuple[np.ndarray, int]:

@@ -114,3 +114,51 @@ def wrap_array(a: np.ndarray) -> None:
     """``a[:] = wrap(a)`` in place (see :func:`wrap_angle`)."""
     for i in range(a.shape[0]):
         a[i] = wrap_angle(a[i])
+
+
+_ATAN_EIGHTHS = np.arctan(np.arange(9) / 8.0)
+"""``atan(k/8)``, ``k = 0..8``: the table of :func:`atan2_fast`'s reduction."""
+_HALF_PI = 0.5 * math.pi
+
+
+@njit(cache=True, fastmath=EXACT_MATH, inline="always")
+def atan2_fast(y: float, x: float) -> float:
+    """``atan2(y, x)`` to about one ulp, branch-free (so that a loop around it vectorises).
+
+    ``t = min(|x|, |y|) / max(|x|, |y|)`` in ``[0, 1]``; ``atan(t) = atan(c) + atan(s)`` with
+    ``c = round(8 t)/8`` (a table of nine values) and ``s = (t - c)/(1 + t c)``, ``|s| <= 1/16``,
+    whose odd Taylor series to ``s^13`` truncates below ``1e-18`` relative; then the octant.
+    Zero or non-finite input gives a finite angle (a masked lane never indexes out of the table).
+    """
+    ax = abs(x)
+    ay = abs(y)
+    big = max(ax, ay)
+    small = min(ax, ay)
+    t = small / big if big > 0.0 else 0.0
+    t = t if t <= 1.0 else 0.0  # NaN (inf/inf) too
+    k = math.floor(t * 8.0 + 0.5)
+    c = k * 0.125
+    s = (t - c) / (1.0 + t * c)
+    z = s * s
+    p = 1.0 / 13.0 - z * (1.0 / 15.0)
+    p = 1.0 / 11.0 - z * p
+    p = 1.0 / 9.0 - z * p
+    p = 1.0 / 7.0 - z * p
+    p = 1.0 / 5.0 - z * p
+    p = 1.0 / 3.0 - z * p
+    r = _ATAN_EIGHTHS[int(k)] + (s - s * z * p)
+    r = _HALF_PI - r if ay > ax else r
+    r = math.pi - r if math.copysign(1.0, x) < 0.0 else r  # signed zeros as atan2 has them
+    return -r if math.copysign(1.0, y) < 0.0 else r
+
+
+@njit(cache=True, fastmath=EXACT_MATH, inline="always")
+def atan_fast(t: float) -> float:
+    """``atan(t)`` (see :func:`atan2_fast`)."""
+    return atan2_fast(t, 1.0)
+
+
+@njit(cache=True, fastmath=EXACT_MATH, inline="always")
+def asin_fast(x: float) -> float:
+    """``asin(x)`` for ``x`` in ``[-1, 1]``, as ``atan2(x, sqrt((1 - x)(1 + x)))``."""
+    return atan2_fast(x, math.sqrt((1.0 - x) * (1.0 + x)))

@@ -1,0 +1,278 @@
+"""The camera sensor fused with laws (17), (21) and the pursuit law, trials in SIMD lanes.
+
+Chunks of ``L`` trials are laid out ``(N, L)`` (robot ``i`` of every trial of the chunk side by
+side, as :mod:`~circform.fast.kernels_lanes` does for the ideal sensor); every pass over lanes is
+branch-free, so LLVM vectorises it. What :func:`~circform.sensing.camera_view.camera_view` and
+``CameraSensor.detect`` do per observer-target pair, done without libm calls (which stop
+vectorisation):
+
+- the angle off the optical axis is ``atan2(cross, dot)`` of the target's direction with the
+  axis (:func:`~circform.fast.trig.atan2_fast`, about one ulp), the field of view ``|a| <= fov/2``;
+- occlusion: for every third robot ``m`` the reference's test ``0 < t < rho`` and
+  ``|perp| < r`` (the same divisions), or-ed over ``m`` without early exit;
+- the pixel ``u = c + f a`` (omni) or ``c + f cross/dot`` (pinhole: ``tan a`` without a tangent),
+  the pixel rounding ``(floor(u/q) + 1/2) q``, the measured angle back (pinhole: ``atan``);
+- the law's ``cos`` and ``sin`` of the measured bearing by :func:`~circform.fast.trig.sincos`.
+
+Only the detection probability's ``exp`` runs in a scalar pass of its own (when the camera has a
+detection threshold). Noise arrays are NumPy's draws ``(E, B, N, N)``, read at the trial's own
+index (padding lanes read the last trial's and are never recorded), so a trial's numbers do not
+depend on its lane. Laws sum their detections in index order (the reference sums them right to
+left in the image: the same set, so equal to round-off); the pursuit law's choice does not depend
+on the order (equal keys are equal bearings).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from circform.dynamics import ARC_SMALL_TURN
+from circform.fast.trig import EXACT_MATH, asin_fast, atan2_fast, atan_fast, sincos, wrap_angle
+from circform.sensing.base import COINCIDENT_DISTANCE
+
+LAW17, LAW21, PURSUIT = 0, 1, 2
+_OPTS = {"cache": True, "fastmath": EXACT_MATH, "error_model": "numpy"}
+_TWO_PI = 2.0 * math.pi
+_COINCIDENT2 = COINCIDENT_DISTANCE * COINCIDENT_DISTANCE
+
+
+@njit(**_OPTS)
+def _evaluate(
+    px, py, th, lane_b, e, cam, flags, law_kind, lawp,
+    det_u, cen_z, wid_z, noi_z, scratch, om, nvis,
+):  # fmt: skip
+    """One image per robot and the law: ``om (N, L)`` and ``nvis (N, L)`` from ``(N, L)`` state."""
+    n, lanes = px.shape
+    fov_tol, yaw, fwd, left, radius, marker = cam[0], cam[1], cam[2], cam[3], cam[4], cam[5]
+    f, c, width_px, q = cam[6], cam[7], cam[8], cam[9]
+    half_px, slope, full, pinhole, omax = cam[10], cam[11], cam[12] > 0, cam[13] > 0, cam[14]
+    sig_c, sig_w, sig_b, q_inv = cam[15], cam[16], cam[17], cam[18]
+    cyaw, syaw = math.cos(yaw), math.sin(yaw)
+    occlusion, detect, centroid, widthn, noise, limit = (
+        flags[0], flags[1], flags[2], flags[3], flags[4], flags[5],
+    )  # fmt: skip
+    ranges = law_kind == LAW21
+    omega0, kappa, kappa_s, d0 = lawp[0], lawp[1], lawp[2], lawp[3]
+    target, cut, search, sgn = lawp[4], lawp[5], lawp[6], lawp[7]
+    cx, cy, ax, ay, dxs, dys, rho, ang, tan_a, other, vis, rows, wid, tqs, bms, ends = scratch
+    sum_c, sum_s, best_key, best_b, cnt, uu = rows[0], rows[1], rows[2], rows[3], rows[4], rows[5]
+    for i in range(n):
+        for lane in range(lanes):
+            s, co = sincos(th[i, lane])
+            cx[i, lane] = px[i, lane] + fwd * co - left * s
+            cy[i, lane] = py[i, lane] + fwd * s + left * co
+            ax[i, lane] = co * cyaw - s * syaw
+            ay[i, lane] = s * cyaw + co * syaw
+    for i in range(n):
+        for j in range(n):
+            if j == i:
+                continue
+            for lane in range(lanes):
+                dx = px[j, lane] - cx[i, lane]
+                dy = py[j, lane] - cy[i, lane]
+                dxs[j, lane] = dx
+                dys[j, lane] = dy
+                r2 = dx * dx + dy * dy
+                ok = r2 >= _COINCIDENT2
+                other[j, lane] = ok
+                rho[j, lane] = math.sqrt(r2)
+                dot = dx * ax[i, lane] + dy * ay[i, lane]
+                crs = dy * ax[i, lane] - dx * ay[i, lane]
+                a = atan2_fast(crs, dot)
+                ang[j, lane] = a
+                tan_a[j, lane] = crs
+                ends[j, lane] = dot
+                vis[j, lane] = ok & (full | (abs(a) <= fov_tol))
+            if pinhole:  # tan a = cross / dot
+                for lane in range(lanes):
+                    tan_a[j, lane] = tan_a[j, lane] / ends[j, lane]
+        if occlusion and n > 2:
+            for j in range(n):
+                if j == i:
+                    continue
+                for m in range(n):
+                    if m == i or m == j:
+                        continue
+                    for lane in range(lanes):
+                        # 0 < t < rho and |perp| < radius, multiplied through by rho > 0
+                        r = rho[j, lane]
+                        t = dxs[j, lane] * dxs[m, lane] + dys[j, lane] * dys[m, lane]
+                        p = dxs[j, lane] * dys[m, lane] - dys[j, lane] * dxs[m, lane]
+                        blocks = (t > 0.0) & (t < r * r) & (abs(p) < radius * r) & other[m, lane]
+                        vis[j, lane] = vis[j, lane] & (not blocks)
+        for j in range(n):
+            if j == i:
+                continue
+            for lane in range(lanes):
+                ta = tan_a[j, lane]
+                a = ang[j, lane]
+                uu[lane] = c + f * ta if pinhole else c + a * f
+            if detect or ranges:
+                for lane in range(lanes):
+                    ta = tan_a[j, lane]
+                    ppr = f * (1.0 + ta * ta) if pinhole else f
+                    wid[j, lane] = 2.0 * asin_fast(min(1.0, 0.5 * marker / rho[j, lane])) * ppr
+            if detect:  # the logistic's exp is a libm call: a scalar pass of its own
+                for lane in range(lanes):
+                    if vis[j, lane]:
+                        zz = min(max((wid[j, lane] - half_px) / slope, -700.0), 700.0)
+                        u_draw = det_u[e, lane_b[lane], i, j]
+                        vis[j, lane] = u_draw < 1.0 / (1.0 + math.exp(-zz))
+            if centroid:
+                for lane in range(lanes):
+                    uu[lane] = uu[lane] + sig_c * cen_z[e, lane_b[lane], i, j]
+            if widthn:
+                for lane in range(lanes):
+                    wid[j, lane] = wid[j, lane] + sig_w * wid_z[e, lane_b[lane], i, j]
+            if q_inv > 0:  # a power-of-two quantum: u / q is u * (1/q), exactly
+                for lane in range(lanes):
+                    uu[lane] = (math.floor(uu[lane] * q_inv) + 0.5) * q
+            elif q > 0:
+                for lane in range(lanes):
+                    uu[lane] = (math.floor(uu[lane] / q) + 0.5) * q
+            if full:  # the image wraps: np.mod(u, W)
+                for lane in range(lanes):
+                    u = uu[lane]
+                    uu[lane] = u - math.floor(u / width_px) * width_px
+            else:
+                for lane in range(lanes):
+                    u = uu[lane]
+                    vis[j, lane] = vis[j, lane] & (u >= 0.0) & (u <= width_px)
+            for lane in range(lanes):
+                tqs[j, lane] = (uu[lane] - c) / f
+            if pinhole:
+                for lane in range(lanes):
+                    bms[j, lane] = wrap_angle(atan_fast(tqs[j, lane])) + yaw
+            else:
+                for lane in range(lanes):
+                    bms[j, lane] = wrap_angle(tqs[j, lane]) + yaw
+            if noise:
+                for lane in range(lanes):
+                    bms[j, lane] = bms[j, lane] + sig_b * noi_z[e, lane_b[lane], i, j]
+            for lane in range(lanes):
+                bms[j, lane] = wrap_angle(bms[j, lane])
+        for lane in range(lanes):
+            sum_c[lane] = 0.0
+            sum_s[lane] = 0.0
+            best_key[lane] = np.inf
+            best_b[lane] = 0.0
+            cnt[lane] = 0.0
+        for j in range(n):
+            if j == i:
+                continue
+            for lane in range(lanes):
+                cnt[lane] += 1.0 if vis[j, lane] else 0.0
+            if law_kind == PURSUIT:
+                for lane in range(lanes):
+                    bm = bms[j, lane]
+                    key = sgn * bm - cut
+                    key = key - math.floor(key / _TWO_PI) * _TWO_PI
+                    old = best_key[lane]
+                    better = vis[j, lane] & (key < old)
+                    best_key[lane] = key if better else old
+                    best_b[lane] = bm if better else best_b[lane]
+            else:
+                for lane in range(lanes):
+                    _, cb = sincos(bms[j, lane])
+                    sum_c[lane] += cb if vis[j, lane] else 0.0
+            if ranges:
+                for lane in range(lanes):
+                    sb, _ = sincos(bms[j, lane])
+                    tq = tqs[j, lane]
+                    ppm = f * (1.0 + tq * tq) if pinhole else f
+                    hh = min(max(0.5 * max(wid[j, lane], 1e-3) / ppm, 1e-9), 0.5 * math.pi)
+                    sh, _ = sincos(hh)
+                    rr = 0.5 * marker / sh
+                    mu = 1.0 / rr - d0 / (rr * rr)
+                    sum_s[lane] += mu * sb if vis[j, lane] else 0.0
+        if law_kind == PURSUIT:
+            for lane in range(lanes):
+                steer = omega0 + kappa * wrap_angle(best_b[lane] - target)
+                om[i, lane] = steer if cnt[lane] > 0.0 else search
+        else:
+            for lane in range(lanes):
+                w = omega0 + (-sgn * kappa * sum_c[lane])
+                om[i, lane] = w + kappa_s * sum_s[lane] if ranges else w
+        for lane in range(lanes):
+            w = om[i, lane]
+            om[i, lane] = min(max(w, -omax), omax) if limit else w
+            nvis[i, lane] = cnt[lane]
+
+
+@njit(**_OPTS)
+def _chunk(
+    st, hold, nvis, b0, batch, k0, k1, control_every, e0, cam, flags, law_kind, lawp, v, dt,
+    det_u, cen_z, wid_z, noi_z, rec_slot, rec_x, rec_om, rec_vis,
+):  # fmt: skip
+    """Steps ``k0 .. k1 - 1`` of one chunk ``st (3, N, L)`` (trials ``b0 ..``), in place."""
+    px, py, th = st[0], st[1], st[2]
+    n, lanes = px.shape
+    lane_b = np.empty(lanes, dtype=np.int64)
+    for lane in range(lanes):
+        lane_b[lane] = min(b0 + lane, batch - 1)
+    scratch = (
+        np.empty((n, lanes)), np.empty((n, lanes)), np.empty((n, lanes)), np.empty((n, lanes)),
+        np.empty((n, lanes)), np.empty((n, lanes)), np.empty((n, lanes)), np.empty((n, lanes)),
+        np.empty((n, lanes)), np.empty((n, lanes), dtype=np.bool_),
+        np.empty((n, lanes), dtype=np.bool_), np.empty((6, lanes)), np.empty((n, lanes)),
+        np.empty((n, lanes)), np.empty((n, lanes)), np.empty((n, lanes)),
+    )  # fmt: skip
+    real = min(lanes, batch - b0)
+    last = rec_slot.shape[0] - 1
+    for k in range(k0, k1):
+        if k % control_every == 0:
+            e = k // control_every - e0
+            _evaluate(
+                px, py, th, lane_b, e, cam, flags, law_kind, lawp,
+                det_u, cen_z, wid_z, noi_z, scratch, hold, nvis,
+            )  # fmt: skip
+        slot = rec_slot[k]
+        if slot >= 0:
+            for i in range(n):
+                for lane in range(real):
+                    b = b0 + lane
+                    rec_x[b, slot, i, 0] = px[i, lane]
+                    rec_x[b, slot, i, 1] = py[i, lane]
+                    rec_x[b, slot, i, 2] = th[i, lane]
+                    rec_om[b, slot, i] = hold[i, lane]
+                    rec_vis[b, slot, i] = int(nvis[i, lane])
+        if k == last:
+            break
+        for i in range(n):  # the exact arc of circform.dynamics.arc_step
+            for lane in range(lanes):
+                a = hold[i, lane] * dt
+                half = 0.5 * a
+                sh, _ = sincos(half)
+                sm, cm = sincos(th[i, lane] + half)
+                factor = 1.0 - half * half / 6.0 if abs(a) < ARC_SMALL_TURN else sh / half
+                chord = v * dt * factor
+                px[i, lane] = px[i, lane] + chord * cm
+                py[i, lane] = py[i, lane] + chord * sm
+                th[i, lane] = wrap_angle(th[i, lane] + a)
+
+
+@njit(parallel=True, **_OPTS)
+def camera_chunks(
+    states, hold, nvis, batch, k0, k1, control_every, e0, cam, flags, law_kind, lawp, v, dt,
+    det_u, cen_z, wid_z, noi_z, rec_slot, rec_x, rec_om, rec_vis,
+):  # fmt: skip
+    """Advance every chunk ``states (C, 3, N, L)`` from step ``k0`` to ``k1`` (exclusive),
+    chunks in parallel, recording where ``rec_slot[k] >= 0`` into ``(B, T, N, ...)`` records.
+
+    ``cam``: ``[fov/2 + tol, yaw, fwd, left, body_radius, marker_d, f, c, W, quantum,
+    detect_half, detect_slope, full_circle, pinhole, omax, sigma_centroid, sigma_width,
+    sigma_bearing, 1/quantum if a power of two else 0]``;
+    ``flags``: ``[occlusion, detect, centroid, width, noise, limit]``;
+    ``lawp``: ``[omega0, kappa, kappa_s, d0, target, cut, search, sgn]``. Noise arrays are
+    standard normal (uniform for detection) ``(E, B, N, N)``, evaluation ``e`` at ``e - e0``.
+    """
+    lanes = states.shape[3]
+    for ch in prange(states.shape[0]):
+        _chunk(
+            states[ch], hold[ch], nvis[ch], ch * lanes, batch, k0, k1, control_every, e0, cam,
+            flags, law_kind, lawp, v, dt, det_u, cen_z, wid_z, noi_z, rec_slot, rec_x, rec_om,
+            rec_vis,
+        )  # fmt: skip
