@@ -13,7 +13,7 @@ from numba import njit
 
 from circform.errors import ConfigError
 from circform.fast.camera_loop import unsupported
-from circform.fast.trig import EXACT_MATH, asin_fast, atan2_fast, atan_fast
+from circform.fast.trig import EXACT_MATH, asin_fast, atan2_fast, atan_fast, exp_array
 from circform.graphs import complete, ring
 from circform.laws import BearingAvoidanceLaw, BearingOnlyLaw, balanced_d0
 from circform.laws.bearing_pursuit import BearingPursuitLaw
@@ -184,3 +184,31 @@ def test_unsupported_names_the_reason_and_auto_falls_back():
         np.testing.assert_array_equal(auto.x, ref.x)  # the reference ran
     ok = make_problem(X0[:2], law=LAWS["17"], graph=complete(N), sensor=CameraSensor(), **kw)
     assert unsupported(ok) is None
+
+
+def test_serial_chunks_of_a_forked_worker_give_the_same_bits(monkeypatch):
+    import circform.fast.camera_loop as camera_loop
+
+    cam = CAMERAS["omni360"]  # detection probability, offset, full circle
+    threaded = run(LAWS["17"], cam, "camera", x0=X0[:3], t_final=10.0)
+    monkeypatch.setattr(camera_loop, "threads_allowed", lambda: False)
+    serial = run(LAWS["17"], cam, "camera", x0=X0[:3], t_final=10.0)
+    np.testing.assert_array_equal(serial.x, threaded.x)
+    np.testing.assert_array_equal(serial.n_visible, threaded.n_visible)
+
+
+@njit(fastmath=EXACT_MATH, error_model="numpy")
+def _exp(x, bits, out):
+    exp_array(x, bits, out)
+
+
+def test_vectorised_exp_within_one_ulp_of_numpy_and_clipped():
+    x = np.random.default_rng(6).uniform(-700.0, 700.0, 20_000)
+    x[:6] = [0.0, 1.0, -1.0, 708.0, -708.0, 1e-300]
+    out = np.empty_like(x)
+    _exp(x, np.empty(x.size, dtype=np.int64), out)
+    want = np.exp(x)
+    assert np.max(np.abs(out - want) / np.spacing(want)) <= 1.0
+    big = np.array([800.0, -800.0, np.inf, -np.inf])
+    _exp(big, np.empty(4, dtype=np.int64), out[:4])
+    np.testing.assert_allclose(out[:4], np.exp([708.0, -708.0, 708.0, -708.0]), rtol=1e-15)

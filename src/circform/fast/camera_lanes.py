@@ -9,17 +9,18 @@ vectorisation):
 - the angle off the optical axis is ``atan2(cross, dot)`` of the target's direction with the
   axis (:func:`~circform.fast.trig.atan2_fast`, about one ulp), the field of view ``|a| <= fov/2``;
 - occlusion: for every third robot ``m`` the reference's test ``0 < t < rho`` and
-  ``|perp| < r`` (the same divisions), or-ed over ``m`` without early exit;
+  ``|perp| < r`` multiplied through by ``rho`` (no square root, no division), or-ed over ``m``
+  without early exit;
 - the pixel ``u = c + f a`` (omni) or ``c + f cross/dot`` (pinhole: ``tan a`` without a tangent),
   the pixel rounding ``(floor(u/q) + 1/2) q``, the measured angle back (pinhole: ``atan``);
-- the law's ``cos`` and ``sin`` of the measured bearing by :func:`~circform.fast.trig.sincos`.
+- the law's ``cos`` and ``sin`` of the measured bearing by :func:`~circform.fast.trig.sincos`,
+  the detection probability's ``exp`` by :func:`~circform.fast.trig.exp_array`.
 
-Only the detection probability's ``exp`` runs in a scalar pass of its own (when the camera has a
-detection threshold). Noise arrays are NumPy's draws ``(E, B, N, N)``, read at the trial's own
-index (padding lanes read the last trial's and are never recorded), so a trial's numbers do not
-depend on its lane. Laws sum their detections in index order (the reference sums them right to
-left in the image: the same set, so equal to round-off); the pursuit law's choice does not depend
-on the order (equal keys are equal bearings).
+Noise arrays are NumPy's draws ``(E, B, N, N)``, read at the trial's own index (padding lanes
+read the last trial's and are never recorded), so a trial's numbers do not depend on its lane.
+Laws sum their detections in index order (the reference sums them right to left in the image: the
+same set, so equal to round-off); the pursuit law's choice does not depend on the order (equal
+keys are equal bearings).
 """
 
 from __future__ import annotations
@@ -30,7 +31,15 @@ import numpy as np
 from numba import njit, prange
 
 from circform.dynamics import ARC_SMALL_TURN
-from circform.fast.trig import EXACT_MATH, asin_fast, atan2_fast, atan_fast, sincos, wrap_angle
+from circform.fast.trig import (
+    EXACT_MATH,
+    asin_fast,
+    atan2_fast,
+    atan_fast,
+    exp_array,
+    sincos,
+    wrap_angle,
+)
 from circform.sensing.base import COINCIDENT_DISTANCE
 
 LAW17, LAW21, PURSUIT = 0, 1, 2
@@ -51,14 +60,24 @@ def _evaluate(
     half_px, slope, full, pinhole, omax = cam[10], cam[11], cam[12] > 0, cam[13] > 0, cam[14]
     sig_c, sig_w, sig_b, q_inv = cam[15], cam[16], cam[17], cam[18]
     cyaw, syaw = math.cos(yaw), math.sin(yaw)
+    radius2 = radius * radius
     occlusion, detect, centroid, widthn, noise, limit = (
         flags[0], flags[1], flags[2], flags[3], flags[4], flags[5],
     )  # fmt: skip
     ranges = law_kind == LAW21
     omega0, kappa, kappa_s, d0 = lawp[0], lawp[1], lawp[2], lawp[3]
     target, cut, search, sgn = lawp[4], lawp[5], lawp[6], lawp[7]
-    cx, cy, ax, ay, dxs, dys, rho, ang, tan_a, other, vis, rows, wid, tqs, bms, ends = scratch
-    sum_c, sum_s, best_key, best_b, cnt, uu = rows[0], rows[1], rows[2], rows[3], rows[4], rows[5]
+    cx, cy, ax, ay, dxs, dys, rho2, ang, tan_a, other, vis, rows, wid, tqs, bms, ends = scratch[:16]
+    bits = scratch[16]
+    sum_c, sum_s, best_key, best_b, cnt, uu, ex = (
+        rows[0],
+        rows[1],
+        rows[2],
+        rows[3],
+        rows[4],
+        rows[5],
+        rows[6],
+    )
     for i in range(n):
         for lane in range(lanes):
             s, co = sincos(th[i, lane])
@@ -78,7 +97,7 @@ def _evaluate(
                 r2 = dx * dx + dy * dy
                 ok = r2 >= _COINCIDENT2
                 other[j, lane] = ok
-                rho[j, lane] = math.sqrt(r2)
+                rho2[j, lane] = r2
                 dot = dx * ax[i, lane] + dy * ay[i, lane]
                 crs = dy * ax[i, lane] - dx * ay[i, lane]
                 a = atan2_fast(crs, dot)
@@ -98,29 +117,32 @@ def _evaluate(
                         continue
                     for lane in range(lanes):
                         # 0 < t < rho and |perp| < radius, multiplied through by rho > 0
-                        r = rho[j, lane]
+                        r2 = rho2[j, lane]
                         t = dxs[j, lane] * dxs[m, lane] + dys[j, lane] * dys[m, lane]
                         p = dxs[j, lane] * dys[m, lane] - dys[j, lane] * dxs[m, lane]
-                        blocks = (t > 0.0) & (t < r * r) & (abs(p) < radius * r) & other[m, lane]
+                        blocks = (t > 0.0) & (t < r2) & (p * p < radius2 * r2) & other[m, lane]
                         vis[j, lane] = vis[j, lane] & (not blocks)
         for j in range(n):
             if j == i:
                 continue
-            for lane in range(lanes):
-                ta = tan_a[j, lane]
-                a = ang[j, lane]
-                uu[lane] = c + f * ta if pinhole else c + a * f
             if detect or ranges:
                 for lane in range(lanes):
                     ta = tan_a[j, lane]
                     ppr = f * (1.0 + ta * ta) if pinhole else f
-                    wid[j, lane] = 2.0 * asin_fast(min(1.0, 0.5 * marker / rho[j, lane])) * ppr
-            if detect:  # the logistic's exp is a libm call: a scalar pass of its own
+                    r = math.sqrt(rho2[j, lane])
+                    wid[j, lane] = 2.0 * asin_fast(min(1.0, 0.5 * marker / r)) * ppr
+            if detect:  # P(w) = 1 / (1 + exp(-z)), z = (w - w_half) / slope clipped to 700
                 for lane in range(lanes):
-                    if vis[j, lane]:
-                        zz = min(max((wid[j, lane] - half_px) / slope, -700.0), 700.0)
-                        u_draw = det_u[e, lane_b[lane], i, j]
-                        vis[j, lane] = u_draw < 1.0 / (1.0 + math.exp(-zz))
+                    zz = min(max((wid[j, lane] - half_px) / slope, -700.0), 700.0)
+                    uu[lane] = -zz
+                exp_array(uu, bits, ex)
+                for lane in range(lanes):
+                    u_draw = det_u[e, lane_b[lane], i, j]
+                    vis[j, lane] = vis[j, lane] & (u_draw < 1.0 / (1.0 + ex[lane]))
+            for lane in range(lanes):
+                ta = tan_a[j, lane]
+                a = ang[j, lane]
+                uu[lane] = c + f * ta if pinhole else c + a * f
             if centroid:
                 for lane in range(lanes):
                     uu[lane] = uu[lane] + sig_c * cen_z[e, lane_b[lane], i, j]
@@ -203,7 +225,7 @@ def _evaluate(
 
 
 @njit(**_OPTS)
-def _chunk(
+def chunk_steps(
     st, hold, nvis, b0, batch, k0, k1, control_every, e0, cam, flags, law_kind, lawp, v, dt,
     det_u, cen_z, wid_z, noi_z, rec_slot, rec_x, rec_om, rec_vis,
 ):  # fmt: skip
@@ -217,8 +239,9 @@ def _chunk(
         np.empty((n, lanes)), np.empty((n, lanes)), np.empty((n, lanes)), np.empty((n, lanes)),
         np.empty((n, lanes)), np.empty((n, lanes)), np.empty((n, lanes)), np.empty((n, lanes)),
         np.empty((n, lanes)), np.empty((n, lanes), dtype=np.bool_),
-        np.empty((n, lanes), dtype=np.bool_), np.empty((6, lanes)), np.empty((n, lanes)),
+        np.empty((n, lanes), dtype=np.bool_), np.empty((7, lanes)), np.empty((n, lanes)),
         np.empty((n, lanes)), np.empty((n, lanes)), np.empty((n, lanes)),
+        np.empty(lanes, dtype=np.int64),
     )  # fmt: skip
     real = min(lanes, batch - b0)
     last = rec_slot.shape[0] - 1
@@ -271,7 +294,7 @@ def camera_chunks(
     """
     lanes = states.shape[3]
     for ch in prange(states.shape[0]):
-        _chunk(
+        chunk_steps(
             states[ch], hold[ch], nvis[ch], ch * lanes, batch, k0, k1, control_every, e0, cam,
             flags, law_kind, lawp, v, dt, det_u, cen_z, wid_z, noi_z, rec_slot, rec_x, rec_om,
             rec_vis,

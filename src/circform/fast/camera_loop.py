@@ -27,8 +27,9 @@ import time
 import numpy as np
 
 from circform.dynamics import OmegaLimit
+from circform.fast.backend import threads_allowed
 from circform.fast.cache import ensure_fresh_cache
-from circform.fast.camera_lanes import LAW17, LAW21, PURSUIT, camera_chunks
+from circform.fast.camera_lanes import LAW17, LAW21, PURSUIT, camera_chunks, chunk_steps
 from circform.fast.kernels_lanes import LANES
 from circform.laws import BearingAvoidanceLaw, BearingOnlyLaw
 from circform.laws.bearing_pursuit import BearingPursuitLaw
@@ -127,6 +128,7 @@ def run_camera(problem) -> Trajectory | None:
     used = (flags[1], flags[2], flags[3], flags[4])
     # without random draws the whole run is one parallel launch (each launch is a barrier)
     block = BLOCK_EVALUATIONS if any(used) else n_eval
+    parallel = threads_allowed()
     shape = (min(block, n_eval), batch, n, n)
     buffers = [np.empty(shape if on else (1, 1, 1, 1)) for on in used]
     e0 = 0
@@ -141,10 +143,17 @@ def run_camera(problem) -> Trajectory | None:
                     rng.standard_normal(out=out)
         k0 = e0 * ce
         k1 = min(p.n_steps + 1, (e0 + m) * ce)
-        camera_chunks(
-            states, hold, nvis, batch, k0, k1, ce, e0, camp, flags, kind, lawp, float(p.v),
-            float(p.dt), *buffers, rec_slot, rec_x, rec_om, rec_vis,
+        common = (
+            camp, flags, kind, lawp, float(p.v), float(p.dt), *buffers, rec_slot, rec_x, rec_om,
+            rec_vis,
         )  # fmt: skip
+        if parallel:
+            camera_chunks(states, hold, nvis, batch, k0, k1, ce, e0, *common)
+        else:  # a forked worker: Numba's threads do not survive fork; the same kernel, serially
+            for ch in range(states.shape[0]):
+                chunk_steps(
+                    states[ch], hold[ch], nvis[ch], ch * LANES, batch, k0, k1, ce, e0, *common
+                )
         e0 += m
     return Trajectory(
         t=record * p.dt,

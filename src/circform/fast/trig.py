@@ -162,3 +162,43 @@ def atan_fast(t: float) -> float:
 def asin_fast(x: float) -> float:
     """``asin(x)`` for ``x`` in ``[-1, 1]``, as ``atan2(x, sqrt((1 - x)(1 + x)))``."""
     return atan2_fast(x, math.sqrt((1.0 - x) * (1.0 + x)))
+
+
+_LOG2E = 1.4426950408889634
+_LN2_HI = 6.93147180369123816490e-01
+_LN2_LO = 1.90821492927058770002e-10
+EXP_LIMIT = 708.0
+""":func:`exp_array` clips its argument to ``[-EXP_LIMIT, EXP_LIMIT]`` (normal results)."""
+
+
+@njit(cache=True, fastmath=EXACT_MATH)
+def exp_array(x: np.ndarray, bits: np.ndarray, out: np.ndarray) -> None:
+    """``out[:] = exp(clip(x, -708, 708))`` to about one ulp, vectorised (``bits``: int64 scratch
+    of the same length).
+
+    ``x = k ln 2 + r`` (Cody-Waite, two-part ``ln 2``), ``|r| <= ln(2)/2``; ``exp(r)`` by its
+    Taylor series to ``r^13`` (truncation below ``5e-18`` relative); ``2^k`` built in the
+    exponent bits of a double (``k`` is within the normal range after the clip).
+    """
+    scale = bits.view(np.float64)
+    for i in range(x.shape[0]):
+        xx = min(max(x[i], -EXP_LIMIT), EXP_LIMIT)
+        k = math.floor(xx * _LOG2E + 0.5)
+        r = (xx - k * _LN2_HI) - k * _LN2_LO
+        p = 1.0 / 6227020800.0
+        p = 1.0 / 479001600.0 + r * p
+        p = 1.0 / 39916800.0 + r * p
+        p = 1.0 / 3628800.0 + r * p
+        p = 1.0 / 362880.0 + r * p
+        p = 1.0 / 40320.0 + r * p
+        p = 1.0 / 5040.0 + r * p
+        p = 1.0 / 720.0 + r * p
+        p = 1.0 / 120.0 + r * p
+        p = 1.0 / 24.0 + r * p
+        p = 1.0 / 6.0 + r * p
+        p = 0.5 + r * p
+        p = 1.0 + r * p
+        out[i] = 1.0 + r * p
+        bits[i] = (np.int64(k) + 1023) << 52
+    for i in range(x.shape[0]):
+        out[i] = out[i] * scale[i]
