@@ -289,3 +289,41 @@ def test_live_frames_arrive_while_the_run_goes(fixture):
     assert got == expected
     if fixture == "limited":
         assert traj.seen is not None and not traj.visibility(0)[0].all()  # some unseen
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_cli_live_stopped_mid_run_keeps_the_run_so_far(tmp_path, signum):
+    """Ctrl-C (SIGTERM) while the live run goes, sent once the client has the frame of t = 1 s:
+    exit 130, the server closed, no process left, and --out holds the run up to the last
+    sample streamed, whose frames the client saw."""
+    out = tmp_path / "run"
+    cmd = [
+        sys.executable, "-m", "circform.cli.main", "run", str(PAPER / "fig6.toml"),
+        "--out", str(out), "--no-plots", "--quiet", "--set", "sim.t_final=200.0",
+        "--live", "--port", "0", "--wait", "60", "--speed", "2", "--max-rate", "1e9",
+    ]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        url = read_url(proc)
+        port = int(url.rsplit(":", 1)[1])
+        run = collect(url, ["/tf", "/scene"], end=("/scene", 1_000_000_000))
+        received = asyncio.run(asyncio.wait_for(run, CLIENT_TIMEOUT_S))
+        children = psutil.Process(proc.pid).children(recursive=True)
+        proc.send_signal(signum)  # the event: frame t = 1 s arrived (the run is at 1..200 s)
+        stdout, stderr = proc.communicate(timeout=CLIENT_TIMEOUT_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, stderr
+    assert "interrupted" in stderr
+    assert port_closed(port)
+    assert not [c for c in children if c.is_running() and c.status() != psutil.STATUS_ZOMBIE]
+    traj = Trajectory.load(out / "trajectory.npz")
+    assert traj.status.startswith("interrupted at t = ")
+    assert 1.0 <= traj.t[-1] < 200.0 and np.allclose(np.diff(traj.t), 0.1)
+    assert f"live: {traj.status}; the run so far is in {out}" in stdout
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["converged"] is False and summary["steps"] == len(traj.t) - 1
+    check_poses(received, traj)  # the frames streamed are the saved run's samples
+    assert received["/scene"][-1][0] == 1_000_000_000

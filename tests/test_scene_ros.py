@@ -157,3 +157,29 @@ def test_recorder_writes_the_scene_of_every_complete_step():
     assert frames(real) == [20, 35]
     assert write_recorded_scene(None, sim) == 0
     assert attach_scene(None, None) is None
+
+
+def test_recorder_scene_is_written_incrementally_at_each_flush():
+    """A flush writes the steps completed since the last one, once each and in order (the
+    chunk it closes then carries the scene: a killed recording keeps it)."""
+    from circform.ros.recorder import RunRecord, attach_scene, write_recorded_scene
+
+    graph = make_graph("complete", 2)
+    buf = io.BytesIO()
+    writer = Writer(buf)
+    writer.start(profile="ros2", library="test")
+    scene = attach_scene(writer, SceneBuilder(graph, v=0.2, omega0=0.2, d0=1.0))
+    record = RunRecord(2, by_stamp=True)
+    x = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 1.0]])
+    written = []
+    for stamps in ([0, 100], [], [200, 300]):
+        for stamp in stamps:
+            for robot in (0, 1):
+                record.add_odom(robot, stamp, x[robot] + stamp * 1e-9, 0.2, 0.0)
+        record.add_odom(0, 10_000, x[0], 0.2, 0.0)  # a step in progress: not yet drawn
+        written.append(write_recorded_scene(scene, record))
+    assert written == [2, 2, 4]
+    writer.finish()
+    reader = make_reader(io.BytesIO(buf.getvalue()))
+    stamps = [m.log_time for _, c, m in reader.iter_messages() if c.topic == "/scene"]
+    assert stamps == [0, 100, 200, 300]

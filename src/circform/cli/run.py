@@ -6,6 +6,7 @@ import argparse
 import sys
 import tomllib
 from pathlib import Path
+from typing import Any
 
 from circform.budget import check_config
 from circform.cli.animate import add_animation_options, animation_kwargs
@@ -107,11 +108,17 @@ def handle(args: argparse.Namespace) -> int:
         if args.out is not None:
             # the folder is checked before anything is computed, filled all at once after
             with output_dir(args.out, names=run_output_names(plots=plots)) as out:
-                traj = run_config(cfg, progress=progress, observer=live)
+                traj, stopped = _simulate(cfg, progress, live)
                 summary = write_run_outputs(traj, out, plots=plots)
         else:
-            traj = run_config(cfg, progress=progress, observer=live)
+            traj, stopped = _simulate(cfg, progress, live)
             summary = traj.summary()
+        if stopped:  # Ctrl-C or SIGTERM during a live run: keep the run so far, then stop
+            if args.mcap is not None:
+                write_scene_outputs(args, traj)
+            where = f"; the run so far is in {args.out}" if args.out is not None else ""
+            print(f"live: {traj.status}{where}")
+            raise KeyboardInterrupt
         if live is not None:
             live.finish()  # the last frame goes now, not after the files below
         if args.animate is not None:
@@ -129,6 +136,18 @@ def handle(args: argparse.Namespace) -> int:
             print(f"render: {scene.path} ({scene.frames} frames, MuJoCo overhead camera)")
         write_scene_outputs(args, traj, live)
     return 0 if traj.status == "ok" else 1
+
+
+def _simulate(cfg: RunConfig, progress: bool, live: Any) -> tuple[Any, bool]:
+    """``(trajectory, interrupted)``: the run, or with ``--live`` after Ctrl-C (SIGTERM) the
+    run up to the last sample streamed (status ``interrupted at t = ...``)."""
+    try:
+        return run_config(cfg, progress=progress, observer=live), False
+    except KeyboardInterrupt:
+        so_far = None if live is None else live.run_so_far()
+        if so_far is None:
+            raise
+        return so_far, True
 
 
 def print_summary_line(args: argparse.Namespace, summary: dict) -> None:

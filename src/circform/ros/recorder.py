@@ -112,9 +112,11 @@ class RunRecord:
         if log_time_ns > 0:
             self.counts[kind] = self.counts.get(kind, 0) + 1
 
-    def complete_stamps(self) -> list[int]:
-        """Stamps (ns) of the steps with every robot's pose, in order."""
-        return sorted(s for s, x in self.states.items() if np.all(np.isfinite(x)))
+    def complete_stamps(self, after: int | None = None) -> list[int]:
+        """Stamps (ns) of the steps with every robot's pose, in order (only those later than
+        ``after``, when given)."""
+        later = self.states if after is None else (s for s in self.states if s > after)
+        return sorted(s for s in later if np.all(np.isfinite(self.states[s])))
 
     def speeds(self) -> np.ndarray:
         """``(T, N)`` forward speed applied from each complete step on (as :meth:`samples`)."""
@@ -152,10 +154,12 @@ def make_recorder(
     Without ``use_sim_time`` (real robots) the steps are snapshots of the latest odometry of every
     robot, taken by the caller with ``record.snapshot(t_ns)``.
 
-    ``scene``: a :class:`~circform.scene.SceneBuilder`; on ``close()`` the recorder then also
-    writes the scene (``/scene``, ``/tf``, ``/metrics/*``, see :mod:`circform.scene.ros`) of every
-    complete step, stamped with the step's time: after the run, so that drawing costs the
-    recorder nothing while it keeps up with the fleet.
+    ``scene``: a :class:`~circform.scene.SceneBuilder`; the recorder then also writes the scene
+    (``/scene``, ``/tf``, ``/metrics/*``, see :mod:`circform.scene.ros`) of every complete step,
+    stamped with the step's time, at every ``flush()`` (the steps completed since the last one,
+    into the chunk the flush closes: a recording killed by SIGKILL keeps its scene up to its last
+    complete chunk) and at ``close()``. Drawing once a flush, not once a message, keeps the
+    recorder's callbacks what they were while it keeps up with the fleet.
 
     Returns ``(node, record)``; call ``node.close()`` to finish the MCAP file.
     """
@@ -247,8 +251,10 @@ def make_recorder(
             self.record.fleet_stats = list(msg.data)
 
         def flush(self) -> None:
-            """Close the chunk in progress and hand it to the OS (survives a SIGKILL)."""
+            """Write the scene of the steps completed since the last flush, close the chunk in
+            progress and hand it to the OS (survives a SIGKILL)."""
             if not self.file.closed:
+                write_recorded_scene(self.scene, self.record)
                 self.writer.flush()
 
         def close(self) -> None:
@@ -272,11 +278,11 @@ def attach_scene(writer: Any, scene: Any) -> Any:
 
 
 def write_recorded_scene(scene: Any, record: RunRecord) -> int:
-    """The scene of every complete step of ``record`` in time order (simulated steps, or the
-    snapshots of real robots); returns how many frames were written (0 without a scene)."""
+    """The scene of every complete step of ``record`` not written yet, in time order (simulated
+    steps, or the snapshots of real robots); returns how many frames the scene holds (0 without
+    a scene). Called at every flush and at close."""
     if scene is None:
         return 0
-    t, x, _, _ = record.samples()
-    for stamp, state in zip(np.rint(t * 1e9).astype(np.int64), x, strict=True):
-        scene.write(int(stamp), state)
+    for stamp in record.complete_stamps(after=scene.last_ns):
+        scene.write(stamp, record.states[stamp])
     return scene.frames

@@ -258,6 +258,8 @@ class LiveObserver:
         """Begin a run described by ``config`` (a Trajectory's ``config``)."""
         self.builder = SceneBuilder.from_description(config, style=self.style)
         self.slots = self.builder.graph.neighbor_table().shape[1]
+        self.config = config
+        self.samples: list[Any] = []
 
     def __call__(self, sample: Any) -> None:
         if self.builder is None:
@@ -266,6 +268,7 @@ class LiveObserver:
             batch = sample.x.shape[0]
             raise ConfigError("trial", self.trial, f"allowed: 0..{batch - 1} (B = {batch})")
         self.last = sample
+        self.samples.append(sample)  # views of the simulator's records: no copy
         self.sent_last = self.pacer.due(sample.t)
         if self.sent_last:
             self.pacer.send(self._frame(sample))
@@ -276,6 +279,15 @@ class LiveObserver:
     def _frame(self, sample: Any) -> SceneFrame:
         seen = sample.visible(self.trial, self.slots)
         return self.builder.step(sample.t, sample.x[self.trial], seen=seen)
+
+    def run_so_far(self) -> Any:
+        """The run up to the last sample shown, as a Trajectory (after Ctrl-C), or None."""
+        if not self.samples:
+            return None
+        from circform.sim.observe import partial_trajectory
+
+        t = self.samples[-1].t
+        return partial_trajectory(self.samples, self.config, f"interrupted at t = {t:g} s")
 
     def finish(self) -> LiveStats:
         """After the run: send the last sample's frame if the rate limit skipped it (once; a

@@ -108,3 +108,28 @@ class Skipping:
     def __call__(self, s: Sample) -> None:
         if s.index >= self.start:
             self.observer(s)
+
+
+def partial_trajectory(samples: list[Sample], config: dict, status: str) -> Any:
+    """The run so far from the samples an observer kept (a live view stopped by Ctrl-C): a
+    :class:`~circform.trajectory.Trajectory` of those samples with ``status``. What a sample
+    does not carry is not recorded: ``speed`` (None) and the coincidence count (zeros; the
+    status says so)."""
+    from circform.plants import no_contacts
+    from circform.trajectory import Trajectory
+
+    if not samples:
+        raise ValueError("no samples: the run produced none before it stopped")
+    x = np.stack([s.x for s in samples], axis=1)
+    seen = None if samples[0].seen is None else np.stack([s.seen for s in samples], axis=1)
+    return Trajectory(
+        t=np.array([s.t for s in samples]),
+        x=x,
+        omega=np.stack([s.omega for s in samples], axis=1),
+        n_visible=np.stack([s.n_visible for s in samples], axis=1),
+        coincident_events=np.zeros(x.shape[0], dtype=np.int64),
+        config=config,
+        status=f"{status} (coincident measurements not counted)",
+        contacts=no_contacts(),
+        seen=seen,
+    )
