@@ -248,7 +248,9 @@ class LiveObserver:
         self.server, self.trial, self.style = server, int(trial), style
         self.pacer = Pacer(server, speed=speed, max_rate_hz=max_rate_hz)
         self.builder: SceneBuilder | None = None
-        self.last: Any = None
+        self.config: dict = {}
+        self.samples: list[Any] = []
+        """Every sample shown (views of the simulator's records: no copy)."""
         self.sent_last = False
         self.stats: LiveStats | None = None
         if config is not None:
@@ -259,7 +261,7 @@ class LiveObserver:
         self.builder = SceneBuilder.from_description(config, style=self.style)
         self.slots = self.builder.graph.neighbor_table().shape[1]
         self.config = config
-        self.samples: list[Any] = []
+        self.samples = []
 
     def __call__(self, sample: Any) -> None:
         if self.builder is None:
@@ -267,8 +269,7 @@ class LiveObserver:
         if not 0 <= self.trial < sample.x.shape[0]:
             batch = sample.x.shape[0]
             raise ConfigError("trial", self.trial, f"allowed: 0..{batch - 1} (B = {batch})")
-        self.last = sample
-        self.samples.append(sample)  # views of the simulator's records: no copy
+        self.samples.append(sample)
         self.sent_last = self.pacer.due(sample.t)
         if self.sent_last:
             self.pacer.send(self._frame(sample))
@@ -293,8 +294,8 @@ class LiveObserver:
         """After the run: send the last sample's frame if the rate limit skipped it (once; a
         second call returns the same stats)."""
         if self.stats is None:  # once
-            skipped = self.last is not None and not self.sent_last
-            self.stats = self.pacer.finish(self._frame(self.last) if skipped else None)
+            skipped = bool(self.samples) and not self.sent_last
+            self.stats = self.pacer.finish(self._frame(self.samples[-1]) if skipped else None)
         return self.stats
 
 
