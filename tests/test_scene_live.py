@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import asyncio
 import base64
+import contextlib
 import json
 import math
 import signal
@@ -112,27 +113,40 @@ def port_closed(port: int) -> bool:
         return s.connect_ex(("127.0.0.1", port)) != 0
 
 
-def test_cli_live_streams_the_scene_and_stops(tmp_path):
-    out = tmp_path / "run"
-    cmd = [
-        sys.executable, "-m", "circform.cli.main", "run", str(PAPER / "fig8.toml"),
-        "--out", str(out), "--no-plots", "--quiet", "--set", "sim.t_final=8.0",
-        "--live", "--port", "0", "--wait", "30", "--speed", "40", "--linger", "30",
-    ]  # fmt: skip
+@contextlib.contextmanager
+def cli_live(*args: str):
+    """``circform run ARGS --live --port 0`` as a process; yields ``(proc, url, port)``; the
+    process is killed on the way out if it is still running."""
+    cmd = [sys.executable, "-m", "circform.cli.main", "run", *args, "--live", "--port", "0"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         url = read_url(proc)
-        port = int(url.rsplit(":", 1)[1])
+        yield proc, url, int(url.rsplit(":", 1)[1])
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def assert_interrupted_cleanly(proc, stderr: str, port: int, children: list) -> None:
+    """Exit status 130 with the one line, the port closed, no process of the run left."""
+    assert proc.returncode == 130, stderr
+    assert "interrupted" in stderr
+    assert port_closed(port)
+    assert not [c for c in children if c.is_running() and c.status() != psutil.STATUS_ZOMBIE]
+
+
+def test_cli_live_streams_the_scene_and_stops(tmp_path):
+    out = tmp_path / "run"
+    args = (str(PAPER / "fig8.toml"), "--out", str(out), "--no-plots", "--quiet", "--set",
+            "sim.t_final=8.0", "--wait", "30", "--speed", "40", "--linger", "30")  # fmt: skip
+    with cli_live(*args) as (proc, url, port):
         # the stream starts once /scene is subscribed: subscribe to it last; a frame is logged
         # as /tf, /scene, /metrics, so the last frame's /metrics message is the last one
         topics = ["/tf", "/metrics", "/scene"]
         run = collect(url, topics, end=("/metrics", 8_000_000_000))
         received = asyncio.run(asyncio.wait_for(run, CLIENT_TIMEOUT_S))
         stdout, stderr = proc.communicate(timeout=CLIENT_TIMEOUT_S)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
     assert proc.returncode == 0, stderr
     sent = next(line for line in stdout.splitlines() if line.startswith("live: sent"))
     n_sent = int(sent.split()[2])
@@ -153,25 +167,13 @@ def test_cli_live_streams_the_scene_and_stops(tmp_path):
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
 def test_cli_live_ends_on_a_signal_while_waiting(tmp_path, signum):
-    cmd = [
-        sys.executable, "-m", "circform.cli.main", "run", str(PAPER / "fig6.toml"),
-        "--no-plots", "--quiet", "--set", "sim.t_final=2.0",
-        "--live", "--port", "0", "--wait", "120",
-    ]  # fmt: skip
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        port = int(read_url(proc).rsplit(":", 1)[1])
+    args = (str(PAPER / "fig6.toml"), "--no-plots", "--quiet", "--set", "sim.t_final=2.0",
+            "--wait", "120")  # fmt: skip
+    with cli_live(*args) as (proc, url, port):
         children = psutil.Process(proc.pid).children(recursive=True)
         proc.send_signal(signum)
         _, stderr = proc.communicate(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == 130, stderr
-    assert "interrupted" in stderr
-    assert port_closed(port)
-    assert not [c for c in children if c.is_running() and c.status() != psutil.STATUS_ZOMBIE]
+    assert_interrupted_cleanly(proc, stderr, port, children)
 
 
 def test_stream_rate_limit_bounds_the_frames_sent():
@@ -297,28 +299,15 @@ def test_cli_live_stopped_mid_run_keeps_the_run_so_far(tmp_path, signum):
     exit 130, the server closed, no process left, and --out holds the run up to the last
     sample streamed, whose frames the client saw."""
     out = tmp_path / "run"
-    cmd = [
-        sys.executable, "-m", "circform.cli.main", "run", str(PAPER / "fig6.toml"),
-        "--out", str(out), "--no-plots", "--quiet", "--set", "sim.t_final=200.0",
-        "--live", "--port", "0", "--wait", "60", "--speed", "2", "--max-rate", "1e9",
-    ]  # fmt: skip
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        url = read_url(proc)
-        port = int(url.rsplit(":", 1)[1])
+    args = (str(PAPER / "fig6.toml"), "--out", str(out), "--no-plots", "--quiet", "--set",
+            "sim.t_final=200.0", "--wait", "60", "--speed", "2", "--max-rate", "1e9")  # fmt: skip
+    with cli_live(*args) as (proc, url, port):
         run = collect(url, ["/tf", "/scene"], end=("/scene", 1_000_000_000))
         received = asyncio.run(asyncio.wait_for(run, CLIENT_TIMEOUT_S))
         children = psutil.Process(proc.pid).children(recursive=True)
         proc.send_signal(signum)  # the event: frame t = 1 s arrived (the run is at 1..200 s)
         stdout, stderr = proc.communicate(timeout=CLIENT_TIMEOUT_S)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == 130, stderr
-    assert "interrupted" in stderr
-    assert port_closed(port)
-    assert not [c for c in children if c.is_running() and c.status() != psutil.STATUS_ZOMBIE]
+    assert_interrupted_cleanly(proc, stderr, port, children)
     traj = Trajectory.load(out / "trajectory.npz")
     assert traj.status.startswith("interrupted at t = ")
     assert 1.0 <= traj.t[-1] < 200.0 and np.allclose(np.diff(traj.t), 0.1)
