@@ -156,10 +156,11 @@ def make_recorder(
 
     ``scene``: a :class:`~circform.scene.SceneBuilder`; the recorder then also writes the scene
     (``/scene``, ``/tf``, ``/metrics/*``, see :mod:`circform.scene.ros`) of every complete step,
-    stamped with the step's time, at every ``flush()`` (the steps completed since the last one,
-    into the chunk the flush closes: a recording killed by SIGKILL keeps its scene up to its last
-    complete chunk) and at ``close()``. Drawing once a flush, not once a message, keeps the
-    recorder's callbacks what they were while it keeps up with the fleet.
+    stamped with the step's time, as the recording goes: a simulated step when its last
+    odometry arrives (about a millisecond a step, spread over the run: no pause that would stall
+    the fleet), a snapshot of real robots at the next ``flush()``, anything left at ``close()``.
+    A flush closes the chunk, so a recording killed by SIGKILL keeps its scene up to its last
+    complete chunk.
 
     Returns ``(node, record)``; call ``node.close()`` to finish the MCAP file.
     """
@@ -233,6 +234,8 @@ def make_recorder(
                 done = Clock()
                 done.clock.sec, done.clock.nanosec = divmod(stamp, 1_000_000_000)
                 self.recorded_pub.publish(done)
+                if self.scene is not None:  # its frame now: a millisecond a step, no backlog
+                    self.scene.write(stamp, row)
 
         def on_cmd(self, i: int, msg: Any) -> None:
             self.record.add_cmd(i, time.monotonic())
