@@ -157,7 +157,7 @@ def make_recorder(
     ``scene``: a :class:`~circform.scene.SceneBuilder`; the recorder then also writes the scene
     (``/scene``, ``/tf``, ``/metrics/*``, see :mod:`circform.scene.ros`) of every complete step,
     stamped with the step's time, as the recording goes: a simulated step when its last
-    odometry arrives (about a millisecond a step, spread over the run: no pause that would stall
+    odometry arrives (0.6 ms of CPU a step for 5 robots, spread over the run: no pause that would stall
     the fleet), a snapshot of real robots at the next ``flush()``, anything left at ``close()``.
     A flush closes the chunk, so a recording killed by SIGKILL keeps its scene up to its last
     complete chunk.
@@ -234,7 +234,7 @@ def make_recorder(
                 done = Clock()
                 done.clock.sec, done.clock.nanosec = divmod(stamp, 1_000_000_000)
                 self.recorded_pub.publish(done)
-                if self.scene is not None:  # its frame now: a millisecond a step, no backlog
+                if self.scene is not None:  # its frame now: no backlog to draw at a flush
                     self.scene.write(stamp, row)
 
         def on_cmd(self, i: int, msg: Any) -> None:
