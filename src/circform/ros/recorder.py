@@ -157,8 +157,9 @@ def make_recorder(
     ``scene``: a :class:`~circform.scene.SceneBuilder`; the recorder then also writes the scene
     (``/scene``, ``/tf``, ``/metrics/*``, see :mod:`circform.scene.ros`) of every complete step,
     stamped with the step's time, as the recording goes: a simulated step when its last
-    odometry arrives (0.6 ms of CPU a step for 5 robots, spread over the run: no pause that would stall
-    the fleet), a snapshot of real robots at the next ``flush()``, anything left at ``close()``.
+    odometry arrives (0.6 ms of CPU a step for 5 robots, spread over the run: no pause that
+    would stall the fleet), a snapshot of real robots at the next ``flush()``, anything left at
+    ``close()``.
     A flush closes the chunk, so a recording killed by SIGKILL keeps its scene up to its last
     complete chunk.
 
