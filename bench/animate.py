@@ -33,14 +33,27 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--out", type=Path, default=None, help="keep the video here")
+    parser.add_argument(
+        "--workers", type=int, default=None, help="processes drawing (default: by size, 2 here)"
+    )
     args = parser.parse_args(argv)
 
     from circform.config import RunConfig, run_config
-    from circform.viz.animation import FrameRenderer, animate, frame_times, iter_frames
+    from circform.viz.animation import (
+        FrameRenderer,
+        animate,
+        frame_times,
+        iter_frames,
+        render_workers,
+    )
     from circform.viz.run_view import view_of
 
     traj = run_config(RunConfig.from_toml(ROOT / "examples" / "paper" / "fig8.toml"))
-    print(f"fig8: {traj.t[-1]:g} s simulated, {len(traj.t)} samples; load {load()} (2 cores)")
+    workers = render_workers(601, ".mp4") if args.workers is None else args.workers
+    print(
+        f"fig8: {traj.t[-1]:g} s simulated, {len(traj.t)} samples; load {load()} (2 cores); "
+        f"{workers} drawing process(es)"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         out = args.out or Path(tmp) / "fig8.mp4"
         warm = animate(traj, out, fps=30, speed=10, size=(1280, 720), end=20.0)  # warm-up
@@ -48,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
         walls = []
         for k in range(args.repeat):
             before = load()
-            result = animate(traj, out, fps=30, speed=10, size=(1280, 720))
+            result = animate(traj, out, fps=30, speed=10, size=(1280, 720), workers=args.workers)
             walls.append(result.wall_time_s)
             print(
                 f"repeat {k + 1}: {result.frames} frames ({result.duration_s:.2f} s of video) in "

@@ -15,6 +15,7 @@ from circform.viz.animation import (  # noqa: E402
     animate,
     check_output,
     frame_times,
+    iter_frames,
     parse_size,
 )
 from circform.viz.run_view import robot_colors, view_of  # noqa: E402
@@ -270,3 +271,47 @@ def test_run_animate_trial_defaults_to_the_scene_trial(tmp_path, capsys):
     code = main(["run", str(PAPER / "fig6.toml"), "--set", "sim.t_final=12", "--quiet",
                  "--animate", str(tmp_path / "a.gif"), "--trial", "1"])  # fmt: skip
     assert code == 2 and "--trial: got 1" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("suffix", [".mp4", ".webm"])
+def test_two_processes_draw_the_same_video(tmp_path, suffix):
+    """A video drawn by two processes (each a contiguous part, joined without re-encoding) has
+    the frames, duration and pictures of the one drawn by one process."""
+    ffmpeg = pytest.importorskip("imageio_ffmpeg")
+    traj = balanced_circle(4, t_final=20.0)
+    one, two = tmp_path / f"one{suffix}", tmp_path / f"two{suffix}"
+    kw = dict(fps=10, speed=5, size=(160, 120))
+    a = animate(traj, one, workers=1, **kw)
+    b = animate(traj, two, workers=2, **kw)
+    assert a.frames == b.frames == 41
+    assert ffmpeg.count_frames_and_secs(str(one)) == ffmpeg.count_frames_and_secs(str(two))
+
+    def frames(path):
+        reader = ffmpeg.read_frames(str(path))
+        next(reader)
+        return np.array([np.frombuffer(f, np.uint8).reshape(120, 160, 3) for f in reader])
+
+    pictures_one, pictures_two = frames(one), frames(two)
+    assert pictures_one.shape == pictures_two.shape == (41, 120, 160, 3)
+    # against the frames as drawn: the same drawings, the same (lossy) encoding error
+    view = view_of(traj)
+    times = frame_times(view.t, fps=10, speed=5, start=None, end=None)
+    renderer = FrameRenderer(view, size=(160, 120))
+    drawn = np.array([f[..., :3].copy() for f in iter_frames(renderer, view, times)]).astype(int)
+    renderer.close()
+    error_one = np.abs(pictures_one - drawn).mean(axis=(1, 2, 3))
+    error_two = np.abs(pictures_two - drawn).mean(axis=(1, 2, 3))
+    assert error_two.max() < 1.5 * error_one.max() + 0.5 and error_one.max() < 8.0
+    assert sorted(p.name for p in tmp_path.iterdir()) == [one.name, two.name]  # no parts left
+
+
+def test_render_workers_by_format_length_and_cores(monkeypatch):
+    from circform.viz import animation
+
+    monkeypatch.setattr(animation.os, "sched_getaffinity", lambda pid: {0, 1, 2, 3})
+    assert animation.render_workers(601, ".mp4") == animation.MAX_RENDER_WORKERS == 2
+    assert animation.render_workers(601, ".webm") == 2
+    assert animation.render_workers(601, ".gif") == 1  # Pillow holds a GIF in one process
+    assert animation.render_workers(animation.PARALLEL_MIN_FRAMES - 1, ".mp4") == 1
+    monkeypatch.setattr(animation.os, "sched_getaffinity", lambda pid: {0})
+    assert animation.render_workers(601, ".mp4") == 1  # one core: one process

@@ -16,6 +16,7 @@ is drawn. matplotlib's ``pyplot`` is not used (no backend, no window).
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -388,6 +389,7 @@ def animate(
     trail_s: float = 20.0,
     compact: bool = False,
     progress: bool = False,
+    workers: int | None = None,
 ) -> AnimationResult:
     """Render trial ``trial`` of ``traj`` to ``out`` (``.mp4``, ``.webm`` or ``.gif``).
 
@@ -400,6 +402,10 @@ def animate(
         compact: a smaller MP4 (x264 ``veryfast`` instead of ``ultrafast``; about a third of the
             size, slower to encode), as the report embeds.
         progress: a progress line on stderr.
+        workers: processes drawing the frames (default :func:`render_workers`: two on a machine
+            of two cores or more for an MP4/WebM of :data:`PARALLEL_MIN_FRAMES` frames or more,
+            else one); each draws and encodes a contiguous part, and the parts are joined
+            without re-encoding.
 
     Returns:
         An :class:`AnimationResult` (frames written, duration).
@@ -409,29 +415,39 @@ def animate(
     started = time.perf_counter()
     path = check_output(out)
     size = parse_size(size)
-    view = view_of(traj, trial)
-    times = frame_times(view.t, fps=fps, speed=speed, start=start, end=end)
-    visible, neighbors = visibility_of(traj, trial)
-    renderer = FrameRenderer(
-        view, size=size, trail_s=trail_s, window=(float(times[0]), float(times[-1])),
-        visible=visible, neighbors=neighbors,
-    )  # fmt: skip
+    times = frame_times(view_of(traj, trial).t, fps=fps, speed=speed, start=start, end=end)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
-    writer = FrameWriter(tmp, size, float(fps), compact=compact)
+    if workers is None or path.suffix.lower() == ".gif":  # Pillow writes a GIF in one process
+        workers = render_workers(len(times), path.suffix)
+    parts = np.array_split(np.arange(len(times)), max(1, min(int(workers), len(times))))
+    job = _Part(traj, trial, times, size, trail_s, float(fps), compact, parts[0])
+    renderer, view = job.renderer()
+    segments = [tmp] if len(parts) == 1 else [_segment(tmp, k) for k in range(len(parts))]
     bar = Progress(len(times), enabled=progress, label="animate", unit="frames")
+    helpers: list[Any] = []
     try:
-        for k, frame in enumerate(iter_frames(renderer, view, times)):
-            writer.write(frame)
-            bar.update(k + 1)
-        writer.close()
+        for part, seg in zip(parts[1:], segments[1:], strict=True):
+            helpers.append(_start_part(job.other(part), seg))
+        job.render(segments[0], renderer, view, bar, scale=len(parts))
+        for proc, seg in zip(helpers, segments[1:], strict=True):
+            proc.join()
+            if proc.exitcode != 0:
+                raise RuntimeError(f"animate: the process drawing {seg.name} failed")
+        if len(parts) > 1:
+            join_segments(segments, tmp)
     except BaseException:
-        writer.abort()
+        for proc in helpers:
+            if proc.is_alive():
+                proc.kill()
+                proc.join()
         tmp.unlink(missing_ok=True)
         raise
     finally:
         bar.close()
         renderer.close()
+        for seg in segments if len(parts) > 1 else []:
+            seg.unlink(missing_ok=True)
     tmp.replace(path)
     return AnimationResult(
         path=path,
@@ -442,6 +458,121 @@ def animate(
         sim_end_s=float(times[-1]),
         wall_time_s=time.perf_counter() - started,
     )
+
+
+PARALLEL_MIN_FRAMES = 240
+"""Videos of at least this many frames are drawn by :data:`MAX_RENDER_WORKERS` processes."""
+MAX_RENDER_WORKERS = 2
+
+
+def render_workers(frames: int, suffix: str) -> int:
+    """How many processes draw a video of ``frames`` frames: one for a GIF (Pillow holds the
+    frames in one process) or a short video, else up to :data:`MAX_RENDER_WORKERS`, at most the
+    cores this process may use. Drawing is single-threaded Python (matplotlib); on a shared
+    machine two processes also get two shares of the CPU."""
+    if suffix.lower() == ".gif" or frames < PARALLEL_MIN_FRAMES:
+        return 1
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(MAX_RENDER_WORKERS, cores))
+
+
+@dataclass(frozen=True, eq=False)
+class _Part:
+    """Frames ``indices`` of a video, drawn and encoded by one process into a segment."""
+
+    traj: Any
+    trial: int
+    times: np.ndarray
+    size: tuple[int, int]
+    trail_s: float
+    fps: float
+    compact: bool
+    indices: np.ndarray
+
+    def other(self, indices: np.ndarray) -> _Part:
+        return _Part(self.traj, self.trial, self.times, self.size, self.trail_s, self.fps,
+                     self.compact, indices)  # fmt: skip
+
+    def renderer(self) -> tuple[FrameRenderer, RunView]:
+        view = view_of(self.traj, self.trial)
+        visible, neighbors = visibility_of(self.traj, self.trial)
+        window = (float(self.times[0]), float(self.times[-1]))  # the whole video's axes
+        renderer = FrameRenderer(
+            view, size=self.size, trail_s=self.trail_s, window=window, visible=visible,
+            neighbors=neighbors,
+        )  # fmt: skip
+        return renderer, view
+
+    def render(self, out: Path, renderer: Any, view: Any, bar: Any = None, scale: int = 1) -> None:
+        writer = FrameWriter(out, self.size, self.fps, compact=self.compact)
+        try:
+            frames = iter_frames(renderer, view, self.times[self.indices])
+            for k, frame in enumerate(frames):
+                writer.write(frame)
+                if bar is not None:
+                    bar.update(min(len(self.times), (k + 1) * scale))
+            writer.close()
+        except BaseException:
+            writer.abort()
+            out.unlink(missing_ok=True)
+            raise
+
+
+def _draw_part(part: _Part, out: Path, parent: int) -> None:
+    """A helper process: draw and encode ``part`` into ``out`` (it dies with its parent)."""
+    from circform.sweep.executors import die_with_parent
+
+    die_with_parent(parent)
+    renderer, view = part.renderer()
+    try:
+        part.render(out, renderer, view)
+    finally:
+        renderer.close()
+
+
+def _start_part(part: _Part, out: Path) -> Any:
+    """Start the process drawing ``part``: forked when this process has one thread (cheap),
+    else spawned (a fork of a process with other threads, e.g. a live server's, may deadlock)."""
+    import multiprocessing
+
+    try:
+        single = len(os.listdir("/proc/self/task")) == 1
+    except OSError:  # pragma: no cover - no /proc
+        single = False
+    ctx = multiprocessing.get_context("fork" if single else "spawn")
+    proc = ctx.Process(target=_draw_part, args=(part, out, os.getpid()), daemon=True)
+    proc.start()
+    return proc
+
+
+def _segment(tmp: Path, k: int) -> Path:
+    return tmp.with_name(f"{tmp.stem}.seg{k}{tmp.suffix}")
+
+
+def join_segments(segments: list[Path], out: Path) -> None:
+    """Concatenate video segments of one encoding into ``out`` without re-encoding (ffmpeg's
+    concat demuxer, stream copy)."""
+    import subprocess
+
+    import imageio_ffmpeg
+
+    listing = out.with_name(f"{out.name}.segments.txt")
+    quoted = [str(seg.resolve()).replace("'", "'\\''") for seg in segments]
+    listing.write_text("".join(f"file '{q}'\n" for q in quoted))
+    cmd = [
+        imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-loglevel", "error", "-f", "concat", "-safe", "0",
+        "-i", str(listing), "-c", "copy",
+        *(["-movflags", "+faststart"] if out.suffix.lower() == ".mp4" else []), str(out),
+    ]  # fmt: skip
+    try:
+        done = subprocess.run(cmd, capture_output=True, text=True)
+    finally:
+        listing.unlink(missing_ok=True)
+    if done.returncode != 0:
+        raise RuntimeError(f"animate: joining the video parts failed: {done.stderr.strip()}")
 
 
 def visibility_of(traj: Any, trial: int) -> tuple[np.ndarray | None, np.ndarray | None]:
