@@ -449,6 +449,27 @@ def config_cross() -> None:
         ),
         ("n = 1", cfg_with(robots={"n": 1}), ("robots.n", "1")),
         (
+            "states of 2 trials with init.batch 3",
+            cfg_with(
+                init={
+                    "batch": 3,
+                    "states": [[[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]]] * 2,
+                }
+            ),
+            ("init",),
+        ),
+        (
+            "states huge coordinates",
+            cfg_with(init={"states": [[[0, 0, 0], [1e200, 0, 0], [0, 1, 0], [1, 1, 0]]]}),
+            ("init.states", "1e+200"),
+        ),
+        (
+            "states one trial (N, 3) form",
+            cfg_with(init={"states": [[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]]}),
+            None,
+        ),
+        ("states an empty list", cfg_with(init={"states": []}), ("init.states",)),
+        (
             "edges out of range",
             cfg_with(graph={"kind": "edges", "edges": [[0, 9]]}),
             ("graph.edges", "9"),
@@ -1121,6 +1142,8 @@ def api(tmp: Path) -> None:
     from circform.sensing import IdealSensor
     from circform.sensing.bearing import BearingSensor
 
+    if not (tmp / "afile").exists():
+        (tmp / "afile").write_text("x")
     group = "API law calls"
     laws = {
         "law17": BearingOnlyLaw(omega0=0.2, kappa=0.1),
@@ -1390,14 +1413,26 @@ def api(tmp: Path) -> None:
         ("progress a string", {"progress": "yes"}, None),
         ("unknown kwarg", {"frob": 1}, ("frob",)),
         ("omega0 1e308 law", {"law": _law_bypass(BearingOnlyLaw, 1e308)}, ("omega0",)),
+        ("law a law class", {"law": BearingOnlyLaw}, ("law",)),
+        ("graph a list", {"graph": [[0, 1]]}, ("graph",)),
+        ("t_final 1e9 (budget)", {"t_final": 1e9}, ("sim",)),
+        (
+            "rk4 + bearing sensor",
+            {"integrator": "rk4", "sensor": BearingSensor(noise_deg=1.0)},
+            ("sensor",),
+        ),
+        ("x0 coincident", {"x0": np.zeros((1, 5, 3))}, ("x0",)),
     ):
-        api_case(
-            sim,
-            label,
-            lambda kw=kw: sim_with(**kw),
-            names=names or (),
-            ok=traj_ok if names is None else None,
-        )
+        for backend in ("numpy", "numba"):  # the compiled path is fed the same hostile input
+            if backend == "numba" and "backend" in kw:
+                continue
+            api_case(
+                sim,
+                f"{label} [{backend}]",
+                lambda kw=kw, backend=backend: sim_with(**{"backend": backend, **kw}),
+                names=names or (),
+                ok=traj_ok if names is None else None,
+            )
     met = "API metrics"
     good = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 1.0], [0.0, 1.0, 2.0]])
     bad = good.copy()
@@ -1679,6 +1714,21 @@ def files(tmp: Path) -> None:
     api_case(group, "load a zero device", lambda: Trajectory.load(zero), names=("zero-device",))
     api_case(group, "load a path of None", lambda: Trajectory.load(None), names=("path",))
     api_case(group, "load a path of 3", lambda: Trajectory.load(3), names=("path",))
+    p = tmp / "header-lies.npz"
+    with zipfile.ZipFile(p, "w") as zf:
+        for key, value in arrays.items():
+            buf = io.BytesIO()
+            np.save(buf, value, allow_pickle=False)
+            data = buf.getvalue()
+            if key == "x":  # the header claims 10^12 samples; the data holds a few
+                data = data.replace(str(arrays["x"].shape).encode(), b"(2, 1000000000000, 4, 3)", 1)
+            zf.writestr(f"{key}.npy", data)
+    api_case(
+        group,
+        "load an .npy whose header claims 10^12 samples",
+        lambda: Trajectory.load(p),
+        names=(p.name,),
+    )
     p = tmp / "huge-header.npz"
     with zipfile.ZipFile(p, "w") as zf:
         zf.writestr("x.npy", b"\x93NUMPY\x01\x00" + b"\xff\xff" + b"{" * 100)

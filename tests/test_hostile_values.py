@@ -201,3 +201,14 @@ def test_a_config_run_error_names_the_config_field():
     with pytest.raises(ConfigError) as info:
         run_config(RunConfig.from_dict(cfg))
     assert info.value.field == "sim.backend" and "'numba'" in str(info.value)
+
+
+def test_explicit_states_and_a_batch_that_disagrees_are_refused():
+    """Two trials' states with init.batch = 3 ran two trials silently."""
+    cfg = copy.deepcopy(BASE)
+    one = [[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]]
+    cfg["init"] = {"batch": 3, "states": [one, one]}
+    with pytest.raises(ConfigError, match=r"^init.batch: got 3; init.states holds 2 trials"):
+        RunConfig.from_dict(cfg).initial_states()
+    cfg["init"] = {"batch": 3, "states": [one]}  # one trial repeated: fine
+    assert RunConfig.from_dict(cfg).initial_states().shape == (3, 4, 3)

@@ -419,6 +419,13 @@ class RunConfig:
             states = check_states(init["states"], field="init.states")
             if states.shape[1] != n:
                 raise ConfigError("init.states", f"{states.shape[1]} robots", f"robots.n is {n}")
+            if states.shape[0] > 1 and init["batch"] not in (1, states.shape[0]):
+                raise ConfigError(
+                    "init.batch",
+                    init["batch"],
+                    f"init.states holds {states.shape[0]} trials: give batch = "
+                    f"{states.shape[0]}, or one trial's states to repeat {init['batch']} times",
+                )
             return np.repeat(states, init["batch"], axis=0) if states.shape[0] == 1 else states
         rng = np.random.default_rng(init["seed"])
         return random_initial_states(
