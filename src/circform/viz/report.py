@@ -142,6 +142,9 @@ def _drop_none(value: Any) -> Any:
 
 
 def _write(out: Path, text: str) -> Path:
+    from circform.outputs import check_file_target
+
+    check_file_target(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.partial")
     tmp.write_text(text, encoding="utf-8")
@@ -319,6 +322,10 @@ def write_report(source: str | Path, out: str | Path | None = None, **options: A
     :func:`runs_report`). An unknown option is a TypeError."""
     source = Path(source)
     VideoOptions(**options)  # unknown keywords fail here, for every kind of folder
+    if out is not None:  # before anything is computed (a device or FIFO is never replaced)
+        from circform.outputs import check_file_target
+
+        check_file_target(out)
     if (source / "sweep.json").is_file():
         return sweep_report(source, out)
     if (source / "trajectory.npz").is_file():
