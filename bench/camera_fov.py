@@ -13,7 +13,13 @@ from 180 deg. Detections are anonymous (the complete graph). Cases:
 - ``law21``: eq. (21), kappa = 0.08, kappa_s = 0.1, d0 balanced, same camera, monocular ranges
   from the marker's width (0.5 px width noise);
 - ``pursuit``: :class:`circform.laws.bearing_pursuit.BearingPursuitLaw`, kappa = 0.5, search turn
-  1 rad/s, camera yawed by pi/N = 36 deg.
+  1 rad/s, camera yawed by pi/N = 36 deg;
+- ``avoid``: :class:`circform.laws.pursuit_avoidance.PursuitAvoidanceLaw`, the same pursuit plus
+  the repulsive turn (safety distance 0.85 m, kappa_c = 10, monocular ranges with 0.5 px width
+  noise); the camera's right edge at pi/(4N) = 9 deg (yaw = fov/2 + 9 deg, so that it sees the
+  left, where robots circling counter-clockwise come from; pi/N stays 27 deg inside), for lenses
+  of 180 deg and more the axis stays at 99 deg (the blind sector behind-right, around the
+  pursuit's cut). Reference (NumPy) backend: the compiled camera kernel does not run this law.
 
 Balanced: ``|p| <= 0.05`` and circle-centre spread <= 0.1 m, held to the end for >= 10 s (the
 repo's fig8 criteria). Each point reports the rate with its Wilson 95% interval, the median
@@ -35,6 +41,7 @@ from circform.analysis.metrics import ConvergenceCriteria, convergence
 from circform.graphs import complete
 from circform.laws import BearingAvoidanceLaw, BearingOnlyLaw, balanced_d0
 from circform.laws.bearing_pursuit import BearingPursuitLaw
+from circform.laws.pursuit_avoidance import PursuitAvoidanceLaw
 from circform.sensing.camera import CameraSensor
 from circform.sensing.camera_model import CameraModel
 from circform.sim import random_initial_states, simulate
@@ -60,6 +67,23 @@ def law_and_yaw(case: str):
     raise ValueError(case)
 
 
+AVOID_LAW = PursuitAvoidanceLaw(OMEGA0, 0.5, N, safety_m=0.85, kappa_c=10.0, omega_search=1.0)
+
+
+def avoid_yaw(fov: float) -> float:
+    """The ``avoid`` case's mounting: the image's right edge at ``pi/(4N)``, the axis at most
+    ``pi/2 + pi/(4N)``."""
+    return min(fov / 2, 90.0) + 45.0 / N
+
+
+def case_setup(case: str, fov: float):
+    """``(law, yaw_deg, backend)`` of a case at a field of view."""
+    if case == "avoid":
+        return AVOID_LAW, avoid_yaw(fov), "numpy"
+    law, yaw = law_and_yaw(case)
+    return law, yaw, "camera"
+
+
 def camera_for(fov: float, yaw: float, noise_deg: float = 1.0) -> CameraModel:
     return CameraModel(
         fov_deg=fov,
@@ -71,7 +95,7 @@ def camera_for(fov: float, yaw: float, noise_deg: float = 1.0) -> CameraModel:
 
 
 def run_point(case: str, fov: float, seeds: int, *, noise_deg: float = 1.0) -> dict:
-    law, yaw = law_and_yaw(case)
+    law, yaw, backend = case_setup(case, fov)
     rng = np.random.default_rng(2026)
     x0 = random_initial_states(rng, seeds, N, arena=3.0, min_separation=0.4)
     started = time.perf_counter()
@@ -88,7 +112,7 @@ def run_point(case: str, fov: float, seeds: int, *, noise_deg: float = 1.0) -> d
         sensor=CameraSensor(camera_for(fov, yaw, noise_deg), identity="anonymous"),
         record_every=10,
         rng=np.random.default_rng(7),
-        backend="camera",
+        backend=backend,
     )
     wall = time.perf_counter() - started
     conv = convergence(traj.t, traj.x, v=V, omega0=OMEGA0, criteria=CRITERIA)
@@ -114,6 +138,14 @@ def run_point(case: str, fov: float, seeds: int, *, noise_deg: float = 1.0) -> d
     }
 
 
+LABELS = {
+    "law17": "law (17), camera facing in",
+    "law21": "law (21), camera facing in",
+    "pursuit": "bearing pursuit, camera at pi/N",
+    "avoid": "pursuit + collision avoidance, camera edge at pi/(4N)",
+}
+
+
 def plot(rows: list[dict], path: Path) -> None:
     import matplotlib
 
@@ -121,12 +153,7 @@ def plot(rows: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 4))
-    labels = {
-        "law17": "law (17), camera facing in",
-        "law21": "law (21), camera facing in",
-        "pursuit": "bearing pursuit, camera at pi/N",
-    }
-    for case, label in labels.items():
+    for case, label in LABELS.items():
         pts = sorted((r for r in rows if r["case"] == case), key=lambda r: r["fov_deg"])
         if not pts:
             continue
@@ -148,9 +175,11 @@ def plot(rows: list[dict], path: Path) -> None:
 
 
 def markdown(rows: list[dict]) -> str:
-    cases = [c for c in ("law17", "law21", "pursuit") if any(r["case"] == c for r in rows)]
+    known = ("law17", "law21", "pursuit", "avoid")
+    cases = [c for c in known if any(r["case"] == c for r in rows)]
     fovs = sorted({r["fov_deg"] for r in rows})
-    out = ["| FOV (deg) | " + " | ".join(cases) + " |", "|---|" + "---|" * len(cases)]
+    head = [LABELS[c] for c in cases]
+    out = ["| FOV (deg) | " + " | ".join(head) + " |", "|---|" + "---|" * len(cases)]
     for f in fovs:
         cells = []
         for c in cases:
@@ -160,7 +189,7 @@ def markdown(rows: list[dict]) -> str:
                 continue
             t = f", {r['median_time_s']:.0f} s" if r["median_time_s"] is not None else ""
             lo, hi = r["wilson95"]
-            cells.append(f"{r['rate']:.3f} [{lo:.3f}, {hi:.3f}]{t}")
+            cells.append(f"{r['rate']:.3f} [{lo:.3f}, {hi:.3f}]{t}; {r['touched_rate']:.0%}")
         out.append(f"| {f:g} | " + " | ".join(cells) + " |")
     return "\n".join(out)
 
@@ -173,10 +202,16 @@ def main() -> None:
     ap.add_argument("--noise-deg", type=float, default=1.0)
     ap.add_argument("--out", default="bench/results/camera_fov.json")
     ap.add_argument("--plot", default=None, help="write the figure here (e.g. docs/camera_fov.png)")
-    ap.add_argument("--from-json", default=None, help="only redraw table and figure from a run")
+    ap.add_argument(
+        "--from-json", default=None, help="only redraw table and figure from runs (a,b.json)"
+    )
     args = ap.parse_args()
     if args.from_json:
-        rows = json.loads(Path(args.from_json).read_text())["rows"]
+        rows = [
+            row
+            for name in args.from_json.split(",")
+            for row in json.loads(Path(name).read_text())["rows"]
+        ]
         print(markdown(rows))
         if args.plot:
             plot(rows, Path(args.plot))

@@ -68,6 +68,7 @@ def test_pursuit_n_is_the_run_robot_count():
     "name, seeds",
     [
         ("fov90", 6),
+        ("fov90_avoid", 6),
         ("fov60", 4),
         ("fov180_complete", 6),
         ("fov180_law21", 4),
@@ -85,7 +86,7 @@ def test_shipped_camera_configs_converge_over_several_seeds(name, seeds):
 
 
 def test_every_camera_example_is_tested():
-    tested = {"fov90", "fov60", "fov180_complete", "fov180_law21", "ring_markers"}
+    tested = {"fov90", "fov90_avoid", "fov60", "fov180_complete", "fov180_law21", "ring_markers"}
     assert {p.stem for p in EXAMPLES.glob("*.toml")} == tested
 
 
@@ -99,4 +100,8 @@ def test_analyze_camera_prints_the_linearisation(capsys):
     assert main(["analyze", "camera", str(EXAMPLES / "fov180_complete.toml"), "--json"]) == 0
     row = json.loads(capsys.readouterr().out)
     assert row["verdict"] == "stable" and row["visible"] == 4
+    assert main(["analyze", "camera", str(EXAMPLES / "fov90_avoid.toml")]) == 0
+    out = capsys.readouterr().out  # the avoidance is silent at the pentagon: same linearisation
+    assert "pursuit_avoidance" in out and "decay rate +0.1000/s" in out
+    assert "stable for kappa > 0.0763" in out and "nearest field-of-view edge 9.0 deg" in out
     assert main(["analyze", "camera", str(EXAMPLES.parent / "paper" / "fig8.toml")]) == 2

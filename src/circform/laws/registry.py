@@ -9,3 +9,4 @@ LAWS.register(
     "bearing_avoidance", "circform.laws.bearing_avoidance:BearingAvoidanceLaw", compiled=True
 )
 LAWS.register("bearing_pursuit", "circform.laws.bearing_pursuit:BearingPursuitLaw")
+LAWS.register("pursuit_avoidance", "circform.laws.pursuit_avoidance:PursuitAvoidanceLaw")

@@ -34,7 +34,7 @@ from circform.errors import ConfigError, require_positive
 from circform.graphs import Graph
 from circform.registry import take_params
 from circform.sensing.base import Measurements
-from circform.sensing.camera_association import Associator
+from circform.sensing.camera_association import Associator, KalmanAssociator
 from circform.sensing.camera_model import CameraModel
 from circform.sensing.camera_view import camera_view
 from circform.sensing.delay import with_delay
@@ -43,7 +43,16 @@ from circform.sensing.visibility import check_probability
 
 IDENTITIES = ("anonymous", "marker", "associate", "identified")
 CAMERA_KEYS = tuple(f.name for f in dataclasses.fields(CameraModel))
-SENSOR_KEYS = ("identity", "misid_rate", "gate_deg", "gate_log_range")
+SENSOR_KEYS = (
+    "identity",
+    "misid_rate",
+    "association",
+    "gate_sigma",
+    "ambiguity",
+    "gate_deg",
+    "gate_log_range",
+)
+ASSOCIATIONS = ("kalman", "greedy")
 DEFAULT_BODY_RADIUS_M = CameraModel.body_radius_m
 
 
@@ -64,7 +73,9 @@ class CameraSensor(SlotSensor):
         camera: the camera model.
         identity: how detections get identities (module docstring).
         misid_rate: probability that a marker's colour code is read as another robot's.
-        gate_deg, gate_log_range: association gates (``identity = "associate"``).
+        association: ``"kalman"`` (Kalman tracks, joint assignment; gate ``gate_sigma``
+            standard deviations) or ``"greedy"`` (alpha-beta tracks, greedy matching within
+            ``gate_deg`` and ``gate_log_range``), for ``identity = "associate"``.
         speed_mps: the robots' common forward speed, which the association's start-up
             handshake assumes along each robot's initial heading (config: ``robots.v``).
     """
@@ -77,6 +88,9 @@ class CameraSensor(SlotSensor):
         *,
         identity: str = "anonymous",
         misid_rate: float = 0.0,
+        association: str = "kalman",
+        gate_sigma: float = 4.0,
+        ambiguity: float = 4.0,
         gate_deg: float = 15.0,
         gate_log_range: float = 0.4,
         speed_mps: float = 0.0,
@@ -91,7 +105,18 @@ class CameraSensor(SlotSensor):
             raise ConfigError(
                 "sensing.misid_rate", misid_rate, "applies to identity = 'marker' only"
             )
-        self.associator = Associator(gate_deg=gate_deg, gate_log_range=gate_log_range)
+        if association not in ASSOCIATIONS:
+            raise ConfigError(
+                "sensing.association", association, f"allowed: {', '.join(ASSOCIATIONS)}"
+            )
+        self.association = association
+        self.associator: Associator | KalmanAssociator
+        if association == "kalman":
+            self.associator = KalmanAssociator(
+                self.camera, gate_sigma=gate_sigma, ambiguity=ambiguity
+            )
+        else:
+            self.associator = Associator(gate_deg=gate_deg, gate_log_range=gate_log_range)
         self.speed_mps = require_positive("sensing.speed_mps", speed_mps, allow_zero=True)
         cam = self.camera
         self.stateless = (

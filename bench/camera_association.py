@@ -1,0 +1,142 @@
+"""Identities by association in closed loop: the ring with law (21) and an omnidirectional camera.
+
+    python bench/camera_association.py                      # 20 seeds, 600 s (minutes)
+    python bench/camera_association.py --seeds 8 --t-final 300 --association greedy
+
+Five robots on the ring (each needs robots i - 1 and i + 1 by identity), law (21) with kappa =
+0.08, kappa_s = 0.1, d0 balanced for the {5/2} circle (as ``examples/cameras/ring_markers.toml``),
+v = omega0 = 0.2, random starts in a 3 m arena (0.4 m apart), dt = control_dt = 0.1 s. Camera:
+omni 360 deg, 1280 px, centroid noise 0.5 px, width noise 0.5 px (monocular ranges), 5 cm
+markers, bodies of 0.15 m; ``--occlusion``/``--noise-deg`` set the two conditions of the issue.
+``identity = "associate"`` with the chosen ``association``; the start-up handshake gives every
+robot the true poses at t = 0.
+
+Reported: the fraction of *seen* neighbour slots that carried another robot's detection (a
+mislabel), over the first and the second half of the run, the fraction of slots seen, and the
+fraction of runs balanced at the end (``|p| <= 0.05``, centre spread <= 0.1 m, held >= 10 s) with
+its Wilson 95% interval. Writes ``bench/results/camera_association.json`` (appends a row).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from circform.analysis.metrics import ConvergenceCriteria, convergence
+from circform.graphs import ring
+from circform.laws import BearingAvoidanceLaw, balanced_d0
+from circform.sensing.camera import CameraSensor
+from circform.sensing.camera_model import CameraModel
+from circform.sim import random_initial_states, simulate
+from circform.studies.roa import wilson_interval
+
+N = 5
+V = OMEGA0 = 0.2
+
+
+class ScoredCamera(CameraSensor):
+    """The camera sensor, scoring each image's neighbour slots against the true identities."""
+
+    def start(self, x0: np.ndarray) -> None:
+        super().start(x0)
+        self.score: list[tuple[float, np.ndarray, np.ndarray]] = []
+
+    def measure(self, t, x, u_applied=None):
+        meas = super().measure(t, x, u_applied)
+        table = self.table()
+        idx = np.broadcast_to(np.where(table >= 0, table, 0), (x.shape[0], *table.shape))
+        got = np.take_along_axis(self.associator.assigned, idx, -1)
+        wrong = meas.valid & (got != table[None])
+        self.score.append((t, meas.valid.sum(axis=(1, 2)), wrong.sum(axis=(1, 2))))
+        return meas
+
+
+def run(seeds: int, t_final: float, association: str, occlusion: bool, noise_deg: float) -> dict:
+    graph = ring(N)
+    law = BearingAvoidanceLaw(OMEGA0, 0.08, 0.1, balanced_d0(graph, V / OMEGA0, 2))
+    cam = CameraModel(
+        fov_deg=360.0,
+        lens="omni",
+        resolution_px=1280,
+        body_radius_m=0.15,
+        noise_deg=noise_deg,
+        occlusion=occlusion,
+    )
+    sensor = ScoredCamera(cam, identity="associate", association=association, speed_mps=V)
+    x0 = random_initial_states(np.random.default_rng(2026), seeds, N, arena=3.0, min_separation=0.4)
+    started = time.perf_counter()
+    traj = simulate(
+        x0,
+        graph=graph,
+        law=law,
+        v=V,
+        dt=0.1,
+        t_final=t_final,
+        integrator="sampled",
+        control_dt=0.1,
+        omega_max=1.5,
+        sensor=sensor,
+        record_every=10,
+        rng=np.random.default_rng(7),
+        backend="numpy",
+    )
+    wall = time.perf_counter() - started
+    conv = convergence(
+        traj.t, traj.x, v=V, omega0=OMEGA0, criteria=ConvergenceCriteria(0.05, 0.1, 10.0)
+    )
+    t = np.array([s[0] for s in sensor.score])
+    seen = np.array([s[1] for s in sensor.score])  # (T, B)
+    wrong = np.array([s[2] for s in sensor.score])
+    first = t < t_final / 2
+    k = int(conv["converged"].sum())
+    lo, hi = wilson_interval(k, seeds)
+    per_seed = wrong[~first].sum(0) / np.maximum(seen[~first].sum(0), 1)
+    return {
+        "association": association,
+        "occlusion": occlusion,
+        "noise_deg": noise_deg,
+        "seeds": seeds,
+        "t_final": t_final,
+        "mislabel_first_half": float(wrong[first].sum() / max(seen[first].sum(), 1)),
+        "mislabel_second_half": float(wrong[~first].sum() / max(seen[~first].sum(), 1)),
+        "seen_fraction": float(seen.sum() / (seen.size * N * 2)),
+        "converged": k,
+        "wilson95": [lo, hi],
+        "converged_with_no_mislabel": int((conv["converged"] & (per_seed == 0)).sum()),
+        "per_seed_mislabel_second_half": [float(f) for f in per_seed],
+        "wall_s": wall,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--t-final", type=float, default=600.0)
+    ap.add_argument("--association", default="kalman", choices=["kalman", "greedy"])
+    ap.add_argument("--occlusion", type=int, default=1)
+    ap.add_argument("--noise-deg", type=float, default=1.0)
+    ap.add_argument("--out", default="bench/results/camera_association.json")
+    args = ap.parse_args()
+    row = run(args.seeds, args.t_final, args.association, bool(args.occlusion), args.noise_deg)
+    out = Path(args.out)
+    rows = json.loads(out.read_text())["rows"] if out.exists() else []
+    rows.append(row)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"rows": rows}, indent=1))
+    lo, hi = row["wilson95"]
+    print(
+        f"{row['association']:6s} occlusion={int(row['occlusion'])} noise={row['noise_deg']:g} deg "
+        f"seeds={row['seeds']} T={row['t_final']:g} s: mislabelled "
+        f"{row['mislabel_first_half']:.1%} (first half) {row['mislabel_second_half']:.1%} "
+        f"(second), seen {row['seen_fraction']:.0%}, balanced {row['converged']}/{row['seeds']} "
+        f"[{lo:.2f}, {hi:.2f}], balanced with no mislabel in the second half "
+        f"{row['converged_with_no_mislabel']}, wall {row['wall_s']:.0f} s"
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,136 @@
+"""Bearing pursuit with collision avoidance: the repulsive turn in closed form, the polygon's
+equilibrium and linearisation unchanged, and bodies kept apart in scripted encounters."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from circform.analysis.camera_theory import camera_equilibrium
+from circform.errors import ConfigError
+from circform.graphs import complete
+from circform.laws import LAWS
+from circform.laws.bearing_pursuit import BearingPursuitLaw
+from circform.laws.pursuit_avoidance import PursuitAvoidanceLaw, max_safety_distance
+from circform.sensing.camera import CameraSensor
+from circform.sensing.camera_model import CameraModel
+from circform.sim import simulate
+
+N = 5
+V = OMEGA0 = 0.2
+
+
+def law(**kw) -> PursuitAvoidanceLaw:
+    return PursuitAvoidanceLaw(OMEGA0, 0.5, N, **{"safety_m": 1.0, "kappa_c": 2.0, **kw})
+
+
+def test_registered_and_described():
+    assert LAWS.resolve("pursuit_avoidance") is PursuitAvoidanceLaw
+    d = law().describe()
+    assert d["kind"] == "pursuit_avoidance" and d["safety_m"] == 1.0 and d["kappa_c"] == 2.0
+    rebuilt = PursuitAvoidanceLaw(**{k: v for k, v in d.items() if k != "kind"})
+    assert rebuilt == law()
+    assert law().needs_range is True
+
+
+def test_nothing_changes_beyond_the_safety_distance():
+    rng = np.random.default_rng(3)
+    bearing = rng.uniform(-math.pi, math.pi, (200, 4))
+    valid = rng.random((200, 4)) < 0.7
+    far = rng.uniform(1.0, 5.0, (200, 4))
+    plain = BearingPursuitLaw(OMEGA0, 0.5, N).omega(bearing, valid)
+    np.testing.assert_array_equal(law().omega(bearing, valid, far), plain)
+    # a close robot that is not seen (invalid slot) does not count either
+    near = np.where(valid, far, 0.3)
+    np.testing.assert_array_equal(law().omega(bearing, valid, near), plain)
+
+
+@pytest.mark.parametrize(
+    "beta_deg, sign",
+    [(30.0, -1.0), (0.0, -1.0), (-4.0, -1.0), (-6.0, 1.0), (-60.0, 1.0), (120.0, -1.0)],
+)
+def test_repulsive_turn_in_closed_form(beta_deg, sign):
+    beta, rho = math.radians(beta_deg), 0.4
+    pursued = np.radians([[36.0]])  # the pursued robot, far away: pursuit command omega0
+    bearing = np.concatenate([pursued, [[beta]]], axis=-1)
+    valid = np.ones((1, 2), dtype=bool)
+    rng_ = np.array([[3.0, rho]])
+    expected = 2.0 * (1 / rho - 1 / 1.0) * 0.5 * (1 + math.cos(beta)) * sign
+    plain = BearingPursuitLaw(OMEGA0, 0.5, N).omega(bearing, valid)[0]
+    assert law().omega(bearing, valid, rng_)[0] == pytest.approx(plain + expected, rel=1e-12)
+    # clockwise circling is the mirror image
+    mirror = PursuitAvoidanceLaw(-OMEGA0, 0.5, N, safety_m=1.0, kappa_c=2.0)
+    assert mirror.omega(-bearing, valid, rng_)[0] == pytest.approx(-(plain + expected))
+
+
+def test_needs_ranges_and_checks_its_parameters():
+    with pytest.raises(ConfigError, match=r"measurements\.range"):
+        law().omega(np.zeros((1, 2)), np.ones((1, 2), dtype=bool))
+    for key, value in (("safety_m", 0.0), ("kappa_c", -1.0), ("split_deg", 120.0)):
+        with pytest.raises(ConfigError, match=rf"law\.{key}"):
+            law(**{key: value})
+
+
+def test_safety_distance_below_the_chord_is_required_by_a_run_config():
+    from circform.config import load_config
+    from tests.test_camera_configs import EXAMPLES
+
+    assert max_safety_distance(N, 1.0) == pytest.approx(2 * math.sin(math.pi / 5))
+    raw = load_config(EXAMPLES / "fov90_avoid.toml").to_dict()
+    raw["law"]["safety_m"] = 1.2  # the pentagon's chord is 1.176 m
+    from circform.config import RunConfig
+
+    with pytest.raises(ConfigError, match=r"law\.safety_m.*1\.176"):
+        RunConfig.from_dict(raw).make_law()
+
+
+@pytest.mark.parametrize("fov, yaw", [(90.0, 54.0), (60.0, 39.0), (120.0, 69.0)])
+def test_polygon_equilibrium_and_linearisation_are_the_pursuit_laws(fov, yaw):
+    cam = CameraModel(fov_deg=fov, yaw_deg=yaw)
+    safe = camera_equilibrium(law(safety_m=1.1, kappa_c=10.0), cam, N, v=V)
+    plain = camera_equilibrium(BearingPursuitLaw(OMEGA0, 0.5, N), cam, N, v=V)
+    assert safe.residual < 1e-12 and safe.verdict == "stable"
+    np.testing.assert_allclose(safe.eigenvalues, plain.eigenvalues, atol=1e-9)
+    assert safe.decay_rate == pytest.approx(0.1000, abs=5e-4)
+
+
+def test_safety_distance_beyond_the_chord_breaks_the_equilibrium():
+    cam = CameraModel(fov_deg=90.0, yaw_deg=54.0)
+    eq = camera_equilibrium(law(safety_m=1.5, kappa_c=10.0), cam, N, v=V)
+    assert eq.residual > 1e-3 and eq.verdict == "none"
+
+
+def _closest_approach(make_law, x0: np.ndarray, camera: CameraModel) -> float:
+    traj = simulate(
+        x0,
+        graph=complete(x0.shape[1]),
+        law=make_law,
+        v=V,
+        dt=0.05,
+        t_final=15.0,
+        integrator="sampled",
+        control_dt=0.05,
+        omega_max=1.5,
+        sensor=CameraSensor(camera),
+        record_every=1,
+        rng=np.random.default_rng(0),
+        backend="numpy",
+    )
+    xy = traj.x[..., :2]
+    return float(np.linalg.norm(xy[:, :, 0] - xy[:, :, 1], axis=-1).min())
+
+
+@pytest.mark.parametrize("lateral", [0.0, 0.1, -0.1])
+def test_head_on_encounter_keeps_bodies_apart(lateral):
+    """Two robots driving at each other (3 m apart, 0.4 m/s closing): pursuit alone touches
+    (< 0.3 m); with the repulsive turn both turn right and pass left to left, 0.42 m apart
+    (measured)."""
+    x0 = np.array([[[-1.5, 0.0, 0.0], [1.5, lateral, math.pi]]])
+    cam = CameraModel(fov_deg=90.0, yaw_deg=0.0, body_radius_m=0.15)
+    # n = 2 robots with pursuit set to steer nowhere in particular: target pi/2 is abeam
+    plain = BearingPursuitLaw(1e-9, 1e-9, 2)
+    safe = PursuitAvoidanceLaw(1e-9, 1e-9, 2, safety_m=1.0, kappa_c=2.0)
+    assert _closest_approach(plain, x0, cam) < 0.3
+    assert _closest_approach(safe, x0, cam) > 0.35  # bodies 0.3 m apart touch
