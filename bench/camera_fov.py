@@ -152,7 +152,7 @@ def plot(rows: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, (ax, bx) = plt.subplots(2, 1, figsize=(7, 6.5), sharex=True)
     for case, label in LABELS.items():
         pts = sorted((r for r in rows if r["case"] == case), key=lambda r: r["fov_deg"])
         if not pts:
@@ -163,13 +163,16 @@ def plot(rows: list[dict], path: Path) -> None:
         hi = np.array([r["wilson95"][1] for r in pts])
         err = np.clip([y - lo, hi - y], 0.0, None)
         ax.errorbar(f, y, yerr=err, marker="o", capsize=3, label=label)
+        bx.plot(f, [r["touched_rate"] for r in pts], marker="o", label=label)
     ax.axhline(0.95, color="grey", lw=0.8, ls="--")
-    ax.set_xlabel("camera field of view (deg)")
     ax.set_ylabel("balanced within 600 s")
-    ax.set_xticks(FOVS)
     ax.set_ylim(-0.02, 1.02)
     ax.legend(loc="lower right", fontsize=8)
     ax.set_title("Five robots, 1 deg bearing noise, occlusion, 200 seeds (Wilson 95%)")
+    bx.set_xlabel("camera field of view (deg)")
+    bx.set_ylabel("runs with a contact (< 0.3 m)")
+    bx.set_xticks(FOVS)
+    bx.set_ylim(-0.02, 1.02)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
 

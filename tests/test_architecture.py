@@ -74,7 +74,12 @@ def test_registry_refuses_a_second_entry_point_for_a_name():
 
 
 def test_every_layer_owns_its_registry():
-    assert LAWS.names() == ("bearing_only", "bearing_avoidance", "bearing_pursuit")
+    assert LAWS.names() == (
+        "bearing_only",
+        "bearing_avoidance",
+        "bearing_pursuit",
+        "pursuit_avoidance",
+    )
     assert GRAPHS.names() == ("complete", "ring", "directed_ring", "edges")
     assert SENSORS.names() == ("ideal", "bearing", "tracking", "camera")
     assert ACTUATORS.names() == ("unicycle", "differential_drive")

@@ -216,11 +216,15 @@ def crossing_states(t: np.ndarray) -> np.ndarray:
     return x
 
 
-@pytest.mark.parametrize("association", ["kalman", "greedy"])
-def test_association_keeps_identities_through_a_scripted_crossing(association):
+@pytest.mark.parametrize(
+    "association, noisy", [("kalman", True), ("greedy", True), ("kalman", False)]
+)
+def test_association_keeps_identities_through_a_scripted_crossing(association, noisy):
     t = np.arange(0.0, 12.0, 0.1)
     states = crossing_states(t)
     cam = CameraModel(fov_deg=120.0, noise_deg=0.5, width_noise_px=0.3)
+    if not noisy:  # a noise-free camera: no centroid, width or quantisation error
+        cam = CameraModel(fov_deg=120.0, centroid_noise_px=0.0, quantum_px=0.0, width_noise_px=0.0)
     sensor = CameraSensor(cam, identity="associate", association=association, speed_mps=0.2)
     sensor.reset(states[:1], ring(5), np.random.default_rng(3), with_range=False)
     table = ring(5).neighbor_table()[0]  # [1, 4]

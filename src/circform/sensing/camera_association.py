@@ -157,6 +157,8 @@ ACCEL_MPS2 = 0.3
 at 0.2 m/s and 1.5 rad/s (white acceleration of this standard deviation)."""
 RANGE_FLOOR = 0.05
 """Relative floor of a monocular range's standard deviation (model error beyond the width noise)."""
+BEARING_FLOOR_RAD = 1e-3
+"""Floor of a bearing's standard deviation (rad): a noise-free camera still has model error."""
 MAX_STD_M = 2.0
 """Cap of a coasting track's position standard deviation (m), so that it can be re-acquired."""
 MAX_PERMUTATION_SIZE = 7
@@ -175,8 +177,9 @@ class KalmanAssociator:
     ``RANGE_FLOOR rho``). Per image the detections are assigned to the tracks *jointly*: the
     assignment that minimises the total cost ``d^2 + ln(det S / det R)`` (the Mahalanobis distance
     ``d^2 = r' S^-1 r`` and the likelihood's normalisation, so that a vague coasting track does not
-    outbid a sharp one), a track left unassigned costing ``gate^2`` (a pair is only made when
-    ``d <= gate``); exact, by enumerating permutations (SciPy's Hungarian solver beyond
+    outbid a sharp one), clipped at ``gate^2``, the cost of leaving a track unassigned; a pair is
+    kept when ``d < gate`` (the validation gate is on ``d`` alone, so a vague track whose cost was
+    clipped still takes a detection nobody else explains: that re-acquires lost robots); exact, by enumerating permutations (SciPy's Hungarian solver beyond
     ``MAX_PERMUTATION_SIZE``). Ambiguity: when exchanging two tracks' detections (or handing a
     track's detection to another) costs less than ``ambiguity`` more, both tracks are held (they
     coast, and their slots are not seen in that image) until the robots separate. A coasting track
@@ -240,7 +243,7 @@ class KalmanAssociator:
         ang = self.pose[..., 2:3] + det["bearing"]  # (B, N, D) odometry frame
         los = np.stack([np.cos(ang), np.sin(ang)], axis=-1)
         z = self.pose[:, :, None, :2] + safe_rho[..., None] * los  # (B, N, D, 2)
-        sb = safe_rho * cam.bearing_noise_std(det["angle"])
+        sb = safe_rho * np.maximum(cam.bearing_noise_std(det["angle"]), BEARING_FLOOR_RAD)
         sr = np.maximum(cam.range_noise_std(det["angle"], safe_rho), RANGE_FLOOR * safe_rho)
         perp = np.stack([-los[..., 1], los[..., 0]], axis=-1)
         r_cov = sr[..., None, None] ** 2 * (los[..., :, None] * los[..., None, :])
@@ -256,10 +259,11 @@ class KalmanAssociator:
         cost = np.where(ok & (d2 < gate2), np.minimum(d2 + spread, gate2), gate2)
         pick = _assign(cost, gate2)  # (B, N, K) detection index or -1
         matched = pick >= 0
-        matched &= (
-            np.take_along_axis(np.where(ok, d2, np.inf), np.maximum(pick, 0)[..., None], -1)[..., 0]
-            < gate2
-        )
+        # the validation gate is on the Mahalanobis distance alone: a vague (coasting) track
+        # whose likelihood cost was clipped at gate^2 still takes a detection nobody else
+        # explains, which is how a lost robot is re-acquired
+        d2_pick = np.take_along_axis(np.where(ok, d2, np.inf), np.maximum(pick, 0)[..., None], -1)
+        matched &= d2_pick[..., 0] < gate2
         pick = np.where(matched, pick, -1)
         if self.ambiguity > 0:
             matched &= ~_ambiguous(cost, pick, gate2, self.ambiguity)
