@@ -179,8 +179,8 @@ class KalmanAssociator:
     ``d^2 = r' S^-1 r`` and the likelihood's normalisation, so that a vague coasting track does not
     outbid a sharp one), clipped at ``gate^2``, the cost of leaving a track unassigned; a pair is
     kept when ``d < gate`` (the validation gate is on ``d`` alone, so a vague track whose cost was
-    clipped still takes a detection nobody else explains: that re-acquires lost robots); exact, by enumerating permutations (SciPy's Hungarian solver beyond
-    ``MAX_PERMUTATION_SIZE``). Ambiguity: when exchanging two tracks' detections (or handing a
+    clipped still takes a detection nobody else explains: that re-acquires lost robots); exact,
+    by enumerating permutations (SciPy's Hungarian solver beyond ``MAX_PERMUTATION_SIZE``). Ambiguity: when exchanging two tracks' detections (or handing a
     track's detection to another) costs less than ``ambiguity`` more, both tracks are held (they
     coast, and their slots are not seen in that image) until the robots separate. A coasting track
     grows its covariance (capped at ``MAX_STD_M``), so a lost robot is re-acquired by the detection
