@@ -180,11 +180,11 @@ class KalmanAssociator:
     outbid a sharp one), clipped at ``gate^2``, the cost of leaving a track unassigned; a pair is
     kept when ``d < gate`` (the validation gate is on ``d`` alone, so a vague track whose cost was
     clipped still takes a detection nobody else explains: that re-acquires lost robots); exact,
-    by enumerating permutations (SciPy's Hungarian solver beyond ``MAX_PERMUTATION_SIZE``). Ambiguity: when exchanging two tracks' detections (or handing a
-    track's detection to another) costs less than ``ambiguity`` more, both tracks are held (they
-    coast, and their slots are not seen in that image) until the robots separate. A coasting track
-    grows its covariance (capped at ``MAX_STD_M``), so a lost robot is re-acquired by the detection
-    nobody else explains. The known common speed ``speed_mps`` caps each track's speed.
+    by enumerating permutations (SciPy's Hungarian solver beyond ``MAX_PERMUTATION_SIZE``).
+    Ambiguity: when exchanging two tracks' detections (or handing a track's detection to another)
+    costs less than ``ambiguity`` more, both tracks are held (they coast, and their slots are not
+    seen in that image) until the robots separate. A coasting track grows its covariance (capped
+    at ``MAX_STD_M``). The known common speed ``speed_mps`` caps each track's speed.
     """
 
     def __init__(self, camera: Any, *, gate_sigma: float = 4.0, ambiguity: float = 4.0) -> None:
