@@ -8,13 +8,19 @@ Each module named in :data:`SUBCOMMANDS` (under ``circform.cli``) defines
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import math
 import os
+import signal
 import sys
-from collections.abc import Sequence
+import threading
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
 
 from circform import __version__
-from circform.errors import CircformError
+from circform.errors import INT64_MAX, CircformError, ConfigError
 from circform.viz.backend import headless_backend
 
 SUBCOMMANDS = ["run", "paper", "analyze", "sweep", "robustness", "ros", "animate", "report"]
@@ -36,32 +42,118 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in SUBCOMMANDS:
         importlib.import_module(f"circform.cli.{name}").register(sub)
+    checked_types(parser)
     return parser
+
+
+def _finite_float(flag: str):
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise CLIError(f"{flag}: got {text!r}; expected a number") from None
+        if math.isnan(value):  # inf may mean "no limit" (--speed inf): the flag's user decides
+            raise CLIError(f"{flag}: got {text}; expected a number, not NaN")
+        return value
+
+    return parse
+
+
+def _int64(flag: str):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise CLIError(f"{flag}: got {text!r}; expected an integer") from None
+        if abs(value) > INT64_MAX:
+            raise CLIError(f"{flag}: got {text}; expected an integer within int64")
+        return value
+
+    return parse
+
+
+def _path(flag: str):
+    def parse(text: str) -> Path:
+        if not text.strip():  # Path("") is ".": an empty --out would write into the current folder
+            raise CLIError(f"{flag}: got {text!r}; expected a file or folder name")
+        if "\0" in text:
+            raise CLIError(f"{flag}: got {text!r}; a path holds no NUL byte")
+        return Path(text)
+
+    return parse
+
+
+_CHECKED = {float: _finite_float, int: _int64, Path: _path}
+"""What every ``type=float`` / ``int`` / ``Path`` argument of every subcommand is parsed by: no
+NaN for a number (``--fps nan``; ``inf`` passes, for flags where it means "no limit" such as
+``--speed inf``), an integer within int64, no empty path (``--out ''`` would be the current
+folder); a refusal is one line naming the flag and the value (``circform: error: --kappa: got
+nan; expected a number, not NaN``), exit 2. Bounds of a particular flag (``> 0``, finite) are
+checked where it is used, and named by its flag (:func:`flag_error`)."""
+
+
+def checked_types(parser: argparse.ArgumentParser) -> None:
+    """Replace the plain types of ``parser``'s arguments (and its subparsers') by
+    :data:`_CHECKED`."""
+    for action in parser._actions:
+        make = _CHECKED.get(action.type)  # type: ignore[arg-type]
+        if make is not None:
+            flag = action.option_strings[-1] if action.option_strings else action.metavar
+            checked = make(flag or action.dest)
+            checked.plain = action.type  # what it stands for (tests, introspection)
+            action.type = checked
+        for sub in getattr(action, "choices", None) or ():
+            if isinstance(action.choices, dict) and isinstance(
+                action.choices[sub], argparse.ArgumentParser
+            ):
+                checked_types(action.choices[sub])
+
+
+def flag_error(exc: ConfigError, argv: Sequence[str]) -> ConfigError:
+    """``exc`` renamed after the command-line flag that gave its value, when one did.
+
+    A value given as ``--fps 0`` is refused by the code that uses it as ``fps`` (or a config
+    field ``sim.t_final`` for ``--t-final``): the user should read the flag they typed."""
+    field = str(exc.field)
+    name = field.rsplit(".", 1)[-1].replace("_", "-")
+    for flag in (f"--{name}", f"--{name.removesuffix('-size')}"):
+        if any(arg == flag or arg.startswith(f"{flag}=") for arg in argv):
+            shown = flag if field.replace("_", "-") == flag[2:] else f"{flag} ({field})"
+            return type(exc)(shown, exc.value, exc.allowed)
+    return exc
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit status (0 ok, 1 run failed, 2 user error)."""
     parser = build_parser()
+    argv_list = list(sys.argv[1:] if argv is None else argv)
     try:
-        args = parser.parse_args(argv)
+        args = parser.parse_args(argv_list)
     except SystemExit:  # --help, --version, a usage error: argparse printed and exits
         try:
-            sys.stdout.flush()
+            _flush_stdout()
         except BrokenPipeError:
             raise SystemExit(closed_stdout()) from None
         raise
     except BrokenPipeError:
         return closed_stdout()
+    except CircformError as exc:  # a checked argument type (checked_types): one line
+        print(f"circform: error: {exc}", file=sys.stderr)
+        return 2
     if getattr(args, "func", None) is None:
         parser.print_help()
         return 2
     headless_backend()  # Agg when no display is set and MPLBACKEND chose none
     try:
-        status = int(args.func(args) or 0)
-        sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's exit
+        with terminate_as_interrupt():
+            status = int(args.func(args) or 0)
+        _flush_stdout()  # a closed pipe shows here, not in the interpreter's exit
         return status
     except BrokenPipeError:
         return closed_stdout()
+    except ConfigError as exc:
+        print(f"circform: error: {flag_error(exc, argv_list)}", file=sys.stderr)
+        return 2
     except (CircformError, ValueError) as exc:
         print(f"circform: error: {exc}", file=sys.stderr)
         return 2
@@ -74,9 +166,51 @@ def main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 1
-    except KeyboardInterrupt:
-        print("circform: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        signum = getattr(exc, "signum", signal.SIGINT)
+        print(f"circform: interrupted ({signal.Signals(signum).name})", file=sys.stderr)
+        return 128 + signum
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP arrived: unwound like Ctrl-C, so every ``finally`` and ``except
+    BaseException`` runs (an output folder is left as it was, pool workers are stopped)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def terminate_as_interrupt() -> Iterator[None]:
+    """While a command runs, SIGTERM and SIGHUP raise :class:`Terminated` in this process (not
+    in a forked worker, which dies as before). A handler a command sets itself wins."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    owner = os.getpid()
+
+    def handler(signum: int, frame: Any) -> None:
+        if os.getpid() != owner:  # a forked pool worker: the default action, as before
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+            return
+        raise Terminated(signum)
+
+    previous = {}
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        if signal.getsignal(sig) is signal.SIG_DFL:
+            previous[sig] = signal.signal(sig, handler)
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+def _flush_stdout() -> None:
+    if sys.stdout is not None:  # None when the command was started with stdout closed
+        sys.stdout.flush()
 
 
 SIGPIPE_STATUS = 141
