@@ -114,3 +114,91 @@ def wrap_array(a: np.ndarray) -> None:
     """``a[:] = wrap(a)`` in place (see :func:`wrap_angle`)."""
     for i in range(a.shape[0]):
         a[i] = wrap_angle(a[i])
+
+
+_ATAN_EIGHTHS = np.arctan(np.arange(9) / 8.0)
+"""``atan(k/8)``, ``k = 0..8``: the table of :func:`atan2_fast`'s reduction."""
+_HALF_PI = 0.5 * math.pi
+
+
+@njit(cache=True, fastmath=EXACT_MATH, inline="always")
+def atan2_fast(y: float, x: float) -> float:
+    """``atan2(y, x)`` to about one ulp, branch-free (so that a loop around it vectorises).
+
+    ``t = min(|x|, |y|) / max(|x|, |y|)`` in ``[0, 1]``; ``atan(t) = atan(c) + atan(s)`` with
+    ``c = round(8 t)/8`` (a table of nine values) and ``s = (t - c)/(1 + t c)``, ``|s| <= 1/16``,
+    whose odd Taylor series to ``s^13`` truncates below ``1e-18`` relative; then the octant.
+    Zero or non-finite input gives a finite angle (a masked lane never indexes out of the table).
+    """
+    ax = abs(x)
+    ay = abs(y)
+    big = max(ax, ay)
+    small = min(ax, ay)
+    t = small / big if big > 0.0 else 0.0
+    t = t if t <= 1.0 else 0.0  # NaN (inf/inf) too
+    k = math.floor(t * 8.0 + 0.5)
+    c = k * 0.125
+    s = (t - c) / (1.0 + t * c)
+    z = s * s
+    p = 1.0 / 13.0 - z * (1.0 / 15.0)
+    p = 1.0 / 11.0 - z * p
+    p = 1.0 / 9.0 - z * p
+    p = 1.0 / 7.0 - z * p
+    p = 1.0 / 5.0 - z * p
+    p = 1.0 / 3.0 - z * p
+    r = _ATAN_EIGHTHS[int(k)] + (s - s * z * p)
+    r = _HALF_PI - r if ay > ax else r
+    r = math.pi - r if math.copysign(1.0, x) < 0.0 else r  # signed zeros as atan2 has them
+    return -r if math.copysign(1.0, y) < 0.0 else r
+
+
+@njit(cache=True, fastmath=EXACT_MATH, inline="always")
+def atan_fast(t: float) -> float:
+    """``atan(t)`` (see :func:`atan2_fast`)."""
+    return atan2_fast(t, 1.0)
+
+
+@njit(cache=True, fastmath=EXACT_MATH, inline="always")
+def asin_fast(x: float) -> float:
+    """``asin(x)`` for ``x`` in ``[-1, 1]``, as ``atan2(x, sqrt((1 - x)(1 + x)))``."""
+    return atan2_fast(x, math.sqrt((1.0 - x) * (1.0 + x)))
+
+
+_LOG2E = 1.4426950408889634
+_LN2_HI = 6.93147180369123816490e-01
+_LN2_LO = 1.90821492927058770002e-10
+EXP_LIMIT = 708.0
+""":func:`exp_array` clips its argument to ``[-EXP_LIMIT, EXP_LIMIT]`` (normal results)."""
+
+
+@njit(cache=True, fastmath=EXACT_MATH)
+def exp_array(x: np.ndarray, bits: np.ndarray, out: np.ndarray) -> None:
+    """``out[:] = exp(clip(x, -708, 708))`` to about one ulp, vectorised (``bits``: int64 scratch
+    of the same length).
+
+    ``x = k ln 2 + r`` (Cody-Waite, two-part ``ln 2``), ``|r| <= ln(2)/2``; ``exp(r)`` by its
+    Taylor series to ``r^13`` (truncation below ``5e-18`` relative); ``2^k`` built in the
+    exponent bits of a double (``k`` is within the normal range after the clip).
+    """
+    scale = bits.view(np.float64)
+    for i in range(x.shape[0]):
+        xx = min(max(x[i], -EXP_LIMIT), EXP_LIMIT)
+        k = math.floor(xx * _LOG2E + 0.5)
+        r = (xx - k * _LN2_HI) - k * _LN2_LO
+        p = 1.0 / 6227020800.0
+        p = 1.0 / 479001600.0 + r * p
+        p = 1.0 / 39916800.0 + r * p
+        p = 1.0 / 3628800.0 + r * p
+        p = 1.0 / 362880.0 + r * p
+        p = 1.0 / 40320.0 + r * p
+        p = 1.0 / 5040.0 + r * p
+        p = 1.0 / 720.0 + r * p
+        p = 1.0 / 120.0 + r * p
+        p = 1.0 / 24.0 + r * p
+        p = 1.0 / 6.0 + r * p
+        p = 0.5 + r * p
+        p = 1.0 + r * p
+        out[i] = 1.0 + r * p
+        bits[i] = (np.int64(k) + 1023) << 52
+    for i in range(x.shape[0]):
+        out[i] = out[i] * scale[i]

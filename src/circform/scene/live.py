@@ -248,7 +248,9 @@ class LiveObserver:
         self.server, self.trial, self.style = server, int(trial), style
         self.pacer = Pacer(server, speed=speed, max_rate_hz=max_rate_hz)
         self.builder: SceneBuilder | None = None
-        self.last: Any = None
+        self.config: dict = {}
+        self.samples: list[Any] = []
+        """Every sample shown (views of the simulator's records: no copy)."""
         self.sent_last = False
         self.stats: LiveStats | None = None
         if config is not None:
@@ -258,6 +260,8 @@ class LiveObserver:
         """Begin a run described by ``config`` (a Trajectory's ``config``)."""
         self.builder = SceneBuilder.from_description(config, style=self.style)
         self.slots = self.builder.graph.neighbor_table().shape[1]
+        self.config = config
+        self.samples = []
 
     def __call__(self, sample: Any) -> None:
         if self.builder is None:
@@ -265,7 +269,7 @@ class LiveObserver:
         if not 0 <= self.trial < sample.x.shape[0]:
             batch = sample.x.shape[0]
             raise ConfigError("trial", self.trial, f"allowed: 0..{batch - 1} (B = {batch})")
-        self.last = sample
+        self.samples.append(sample)
         self.sent_last = self.pacer.due(sample.t)
         if self.sent_last:
             self.pacer.send(self._frame(sample))
@@ -277,12 +281,21 @@ class LiveObserver:
         seen = sample.visible(self.trial, self.slots)
         return self.builder.step(sample.t, sample.x[self.trial], seen=seen)
 
+    def run_so_far(self) -> Any:
+        """The run up to the last sample shown, as a Trajectory (after Ctrl-C), or None."""
+        if not self.samples:
+            return None
+        from circform.sim.observe import partial_trajectory
+
+        t = self.samples[-1].t
+        return partial_trajectory(self.samples, self.config, f"interrupted at t = {t:g} s")
+
     def finish(self) -> LiveStats:
         """After the run: send the last sample's frame if the rate limit skipped it (once; a
         second call returns the same stats)."""
         if self.stats is None:  # once
-            skipped = self.last is not None and not self.sent_last
-            self.stats = self.pacer.finish(self._frame(self.last) if skipped else None)
+            skipped = bool(self.samples) and not self.sent_last
+            self.stats = self.pacer.finish(self._frame(self.samples[-1]) if skipped else None)
         return self.stats
 
 
