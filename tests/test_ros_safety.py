@@ -215,10 +215,12 @@ def test_killed_controller_stops_its_robot_others_go_on(processes, launch_observ
     }
     assert ros["stopped_because"] == "t_final" and ros["verdict"] == "degraded"
     messages = read_mcap(out / "recording.mcap")
-    t_kill = max(t for t, _ in messages["/robot2/cmd_vel"]) * 1e-9
+    # the step of the dead controller's last answer (its stamp: the log time is when the
+    # recorder, which may lag on a loaded machine, took the message)
+    t_kill = max(stamp_seconds(m.header.stamp) for _, m in messages["/robot2/cmd_vel_stamped"])
     t_end = max(t for t, _ in messages["/robot0/cmd_vel"]) * 1e-9
-    # the clock stood still while it was killed (log times: the recorder's clock, a step behind)
-    assert t_fault - 2 * PERIOD <= t_kill <= t_frozen + 2 * PERIOD
+    # the clock stood still while it was killed
+    assert t_fault - 2 * PERIOD <= t_kill <= t_frozen + 1e-6
     assert t_end >= t_final - 0.2
     # the robot without a controller stops (cmd_vel timeout of the fleet simulator, 0.5 s)
     odom = [(stamp_seconds(m.header.stamp), m) for _, m in messages["/robot2/odom"]]
