@@ -34,22 +34,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--out", type=Path, default=None, help="keep the video here")
     parser.add_argument(
-        "--workers", type=int, default=None, help="processes drawing (default: by size, 2 here)"
+        "--workers", type=int, default=1, help="processes drawing the video (default 1)"
     )
     args = parser.parse_args(argv)
 
     from circform.config import RunConfig, run_config
-    from circform.viz.animation import (
-        FrameRenderer,
-        animate,
-        frame_times,
-        iter_frames,
-        render_workers,
-    )
+    from circform.viz.animation import FrameRenderer, animate, frame_times, iter_frames
     from circform.viz.run_view import view_of
 
     traj = run_config(RunConfig.from_toml(ROOT / "examples" / "paper" / "fig8.toml"))
-    workers = render_workers(601, ".mp4") if args.workers is None else args.workers
+    workers = args.workers
     print(
         f"fig8: {traj.t[-1]:g} s simulated, {len(traj.t)} samples; load {load()} (2 cores); "
         f"{workers} drawing process(es)"

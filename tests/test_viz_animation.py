@@ -303,15 +303,3 @@ def test_two_processes_draw_the_same_video(tmp_path, suffix):
     error_two = np.abs(pictures_two - drawn).mean(axis=(1, 2, 3))
     assert error_two.max() < 1.5 * error_one.max() + 0.5 and error_one.max() < 8.0
     assert sorted(p.name for p in tmp_path.iterdir()) == [one.name, two.name]  # no parts left
-
-
-def test_render_workers_by_format_length_and_cores(monkeypatch):
-    from circform.viz import animation
-
-    monkeypatch.setattr(animation.os, "sched_getaffinity", lambda pid: {0, 1, 2, 3})
-    assert animation.render_workers(601, ".mp4") == animation.MAX_RENDER_WORKERS == 2
-    assert animation.render_workers(601, ".webm") == 2
-    assert animation.render_workers(601, ".gif") == 1  # Pillow holds a GIF in one process
-    assert animation.render_workers(animation.PARALLEL_MIN_FRAMES - 1, ".mp4") == 1
-    monkeypatch.setattr(animation.os, "sched_getaffinity", lambda pid: {0})
-    assert animation.render_workers(601, ".mp4") == 1  # one core: one process

@@ -394,7 +394,7 @@ def animate(
     trail_s: float = 20.0,
     compact: bool = False,
     progress: bool = False,
-    workers: int | None = None,
+    workers: int = 1,
 ) -> AnimationResult:
     """Render trial ``trial`` of ``traj`` to ``out`` (``.mp4``, ``.webm`` or ``.gif``).
 
@@ -407,10 +407,9 @@ def animate(
         compact: a smaller MP4 (x264 ``veryfast`` instead of ``ultrafast``; about a third of the
             size, slower to encode), as the report embeds.
         progress: a progress line on stderr.
-        workers: processes drawing the frames (default :func:`render_workers`: two on a machine
-            of two cores or more for an MP4/WebM of :data:`PARALLEL_MIN_FRAMES` frames or more,
-            else one); each draws and encodes a contiguous part, and the parts are joined
-            without re-encoding.
+        workers: processes drawing the frames (MP4/WebM; default 1): each draws and encodes a
+            contiguous part, and the parts are joined without re-encoding. Measured on this
+            shared 2-core machine two were slower than one (docs/VIZ.md), hence the default.
 
     Returns:
         An :class:`AnimationResult` (frames written, duration).
@@ -423,8 +422,8 @@ def animate(
     times = frame_times(view_of(traj, trial).t, fps=fps, speed=speed, start=start, end=end)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
-    if workers is None or path.suffix.lower() == ".gif":  # Pillow writes a GIF in one process
-        workers = render_workers(len(times), path.suffix)
+    if path.suffix.lower() == ".gif":  # Pillow writes a GIF in one process
+        workers = 1
     parts = np.array_split(np.arange(len(times)), max(1, min(int(workers), len(times))))
     job = _Part(traj, trial, times, size, trail_s, float(fps), compact, parts[0])
     renderer, view = job.renderer()
@@ -463,25 +462,6 @@ def animate(
         sim_end_s=float(times[-1]),
         wall_time_s=time.perf_counter() - started,
     )
-
-
-PARALLEL_MIN_FRAMES = 240
-"""Videos of at least this many frames are drawn by :data:`MAX_RENDER_WORKERS` processes."""
-MAX_RENDER_WORKERS = 2
-
-
-def render_workers(frames: int, suffix: str) -> int:
-    """How many processes draw a video of ``frames`` frames: one for a GIF (Pillow holds the
-    frames in one process) or a short video, else up to :data:`MAX_RENDER_WORKERS`, at most the
-    cores this process may use. Drawing is single-threaded Python (matplotlib); on a shared
-    machine two processes also get two shares of the CPU."""
-    if suffix.lower() == ".gif" or frames < PARALLEL_MIN_FRAMES:
-        return 1
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not Linux
-        cores = os.cpu_count() or 1
-    return max(1, min(MAX_RENDER_WORKERS, cores))
 
 
 @dataclass(frozen=True, eq=False)
