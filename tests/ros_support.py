@@ -101,6 +101,36 @@ def start_launch(env: dict[str, str], *args: str) -> subprocess.Popen:
     )
 
 
+def launch_and_run(
+    out: Path,
+    config: Path,
+    *launch_args: str,
+    timeout: float,
+    run_timeout: float | None = None,
+) -> str:
+    """``circform ros launch CONFIG --out OUT/ros LAUNCH_ARGS`` to completion in a domain of its
+    own (always ended, the claim released), then, with ``run_timeout``, ``circform run CONFIG
+    --out OUT/run`` of the same config for comparison; both must succeed. The launch's stdout."""
+    env, claim = isolated_env(out / "roslog")
+    ros = start_launch(env, str(config), "--out", str(out / "ros"), *launch_args)
+    try:
+        stdout, stderr = ros.communicate(timeout=timeout)
+    finally:
+        kill_tree(ros)
+        claim.release()
+    assert ros.returncode == 0, stderr
+    if run_timeout is not None:
+        sim = subprocess.run(
+            circform_cmd("run", str(config), "--out", str(out / "run"), "--no-plots", "--quiet"),
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=run_timeout,
+        )
+        assert sim.returncode == 0, sim.stderr
+    return stdout
+
+
 def launch_processes(out: Path, timeout: float = 90.0) -> dict:
     """``processes.json`` of a launch writing into ``out`` once it lists the fleet simulator."""
 

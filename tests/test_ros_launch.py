@@ -15,7 +15,6 @@ parameter and centre spread within the convergence tolerances.
 from __future__ import annotations
 
 import json
-import subprocess
 
 import numpy as np
 import pytest
@@ -23,7 +22,7 @@ import pytest
 from circform.analysis.summary import SUMMARY_KEYS
 from circform.angles import wrap
 from circform.trajectory import Trajectory
-from tests.ros_support import ROOT, circform_cmd, isolated_env, kill_tree, read_mcap, start_launch
+from tests.ros_support import ROOT, launch_and_run, read_mcap
 
 FIG8 = ROOT / "examples" / "paper" / "fig8.toml"
 EXACT_TOL = 1e-6
@@ -33,26 +32,9 @@ EXACT_TOL = 1e-6
 def fig8(tmp_path_factory):
     """Fig. 8 through `circform ros launch` (stops on convergence) and through `circform run`."""
     out = tmp_path_factory.mktemp("fig8")
-    env, claim = isolated_env(out / "roslog")
-    ros = start_launch(
-        env,
-        *(str(FIG8), "--out", str(out / "ros"), "--lockstep-timeout", "5"),
-        *("--wall-timeout", "240"),
+    stdout = launch_and_run(
+        out, FIG8, "--lockstep-timeout", "5", "--wall-timeout", "240", timeout=300, run_timeout=120
     )
-    try:
-        stdout, stderr = ros.communicate(timeout=300)
-    finally:
-        kill_tree(ros)
-        claim.release()
-    assert ros.returncode == 0, stderr
-    sim = subprocess.run(
-        circform_cmd("run", str(FIG8), "--out", str(out / "run"), "--no-plots", "--quiet"),
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert sim.returncode == 0, sim.stderr
     return out, stdout
 
 

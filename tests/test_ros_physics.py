@@ -11,7 +11,6 @@ So the outcome must match: both converge, convergence times within 2 s, no conta
 from __future__ import annotations
 
 import json
-import subprocess
 
 import numpy as np
 import pytest
@@ -20,14 +19,7 @@ pytest.importorskip("mujoco")
 
 from circform.ros.fleet_engine import FleetEngine  # noqa: E402
 from circform.trajectory import Trajectory  # noqa: E402
-from tests.ros_support import (  # noqa: E402
-    ROOT,
-    circform_cmd,
-    isolated_env,
-    kill_tree,
-    read_mcap,
-    start_launch,
-)
+from tests.ros_support import ROOT, launch_and_run, read_mcap  # noqa: E402
 
 FIG8 = ROOT / "examples" / "physics" / "fig8.toml"
 
@@ -78,26 +70,9 @@ def test_engine_stops_a_robot_whose_command_went_stale():
 @pytest.fixture(scope="module")
 def fig8(tmp_path_factory):
     out = tmp_path_factory.mktemp("fig8_mujoco")
-    env, claim = isolated_env(out / "roslog")
-    ros = start_launch(
-        env,
-        *(str(FIG8), "--out", str(out / "ros"), "--lockstep-timeout", "20"),
-        *("--wall-timeout", "300"),
+    launch_and_run(
+        out, FIG8, "--lockstep-timeout", "20", "--wall-timeout", "300", timeout=360, run_timeout=180
     )
-    try:
-        stdout, stderr = ros.communicate(timeout=360)
-    finally:
-        kill_tree(ros)
-        claim.release()
-    assert ros.returncode == 0, stderr
-    sim = subprocess.run(
-        circform_cmd("run", str(FIG8), "--out", str(out / "run"), "--no-plots", "--quiet"),
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=180,
-    )
-    assert sim.returncode == 0, sim.stderr
     return out
 
 

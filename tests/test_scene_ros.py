@@ -19,7 +19,7 @@ from circform.graphs import make_graph  # noqa: E402
 from circform.scene.model import SceneBuilder  # noqa: E402
 from circform.scene.ros import RosSceneWriter, scene_builder_for_config  # noqa: E402
 from circform.trajectory import Trajectory  # noqa: E402
-from tests.ros_support import ROOT, isolated_env, kill_tree, read_mcap, start_launch  # noqa: E402
+from tests.ros_support import ROOT, launch_and_run, read_mcap  # noqa: E402
 from tests.scene_support import analysis_metrics, angle_error, yaw  # noqa: E402
 
 FIG8 = ROOT / "examples" / "paper" / "fig8.toml"
@@ -29,18 +29,10 @@ FIG8 = ROOT / "examples" / "paper" / "fig8.toml"
 def launched(tmp_path_factory):
     """Fig. 8 for 3 s of simulated time through the ROS nodes."""
     out = tmp_path_factory.mktemp("scene_ros")
-    env, claim = isolated_env(out / "roslog")
-    ros = start_launch(
-        env,
-        *(str(FIG8), "--out", str(out / "ros"), "--set", "sim.t_final=3.0"),
-        *("--lockstep-timeout", "5", "--wall-timeout", "120"),
-    )
-    try:
-        _, stderr = ros.communicate(timeout=180)
-    finally:
-        kill_tree(ros)
-        claim.release()
-    assert ros.returncode == 0, stderr
+    launch_and_run(
+        out, FIG8, "--set", "sim.t_final=3.0", "--lockstep-timeout", "5", "--wall-timeout", "120",
+        timeout=180,
+    )  # fmt: skip
     return Trajectory.load(out / "ros" / "trajectory.npz"), read_mcap(
         out / "ros" / "recording.mcap"
     )

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -83,9 +84,8 @@ def render_run(
         speed: simulated seconds per second of video.
         size: ``(width, height)`` in pixels (at most 1920 each).
     """
-    from circform.progress import Progress
     from circform.viz.animation import frame_times
-    from circform.viz.encoding import FrameWriter, check_output
+    from circform.viz.encoding import check_output, write_video
     from circform.viz.run_view import view_of
 
     started = time.perf_counter()
@@ -110,30 +110,23 @@ def render_run(
     low, high = xy.min(axis=0), xy.max(axis=0)
     extent = float(max(high - low) + 4 * body.footprint_radius_m) * max(1.0, width / height)
     camera = overhead_camera(mujoco, tuple((low + high) / 2), extent)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
-    writer = FrameWriter(tmp, (width, height), float(fps))
     rgba = np.full((height, width, 4), 255, dtype=np.uint8)
-    bar = Progress(len(times), enabled=progress, label="render", unit="frames")
-    try:
-        with mujoco.Renderer(model, height, width) as renderer:
-            for k, state in enumerate(states):
-                for i, adr in enumerate(free):
-                    px, py, th = state[i]
-                    data.qpos[adr : adr + 7] = (
-                        px, py, body.wheel_radius_m, math.cos(th / 2), 0, 0, math.sin(th / 2)
-                    )  # fmt: skip
-                mujoco.mj_kinematics(model, data)
-                renderer.update_scene(data, camera=camera)
-                rgba[..., :3] = renderer.render()
-                writer.write(rgba)
-                bar.update(k + 1)
-        writer.close()
-    except BaseException:
-        writer.abort()
-        tmp.unlink(missing_ok=True)
-        raise
-    finally:
-        bar.close()
-    tmp.replace(path)
+
+    def frames(renderer: Any) -> Iterator[np.ndarray]:
+        for state in states:
+            for i, adr in enumerate(free):
+                px, py, th = state[i]
+                data.qpos[adr : adr + 7] = (
+                    px, py, body.wheel_radius_m, math.cos(th / 2), 0, 0, math.sin(th / 2)
+                )  # fmt: skip
+            mujoco.mj_kinematics(model, data)
+            renderer.update_scene(data, camera=camera)
+            rgba[..., :3] = renderer.render()
+            yield rgba
+
+    with mujoco.Renderer(model, height, width) as renderer:
+        write_video(
+            path, frames(renderer), (width, height), fps, count=len(times),
+            progress=progress, label="render",
+        )  # fmt: skip
     return RenderResult(path, len(times), float(fps), time.perf_counter() - started)

@@ -194,13 +194,7 @@ class ControllerCore:
         if not np.all(np.isfinite(pose)) or (self.stamp_s is not None and stamp_s <= self.stamp_s):
             return False  # lost own pose, or a stamp already seen
         self.stamp_s, self.pose, self.neighbor_xy = stamp_s, np.asarray(pose, float), neighbor_xy
-        period = self.settings.control_period_s
-        due = self.last_tick_s is None or stamp_s - self.last_tick_s >= period * (
-            1 - TICK_TOLERANCE
-        )
-        if due:
-            self.last_tick_s = stamp_s
-        return due
+        return self._tick_due(stamp_s)
 
     def measure_detections(
         self, stamp_s: float, bearing: np.ndarray, valid: np.ndarray, rng: np.ndarray
@@ -212,6 +206,11 @@ class ControllerCore:
             return False
         self.stamp_s = stamp_s
         self.detections = (np.asarray(bearing, float), np.asarray(valid, bool), np.asarray(rng))
+        return self._tick_due(stamp_s)
+
+    def _tick_due(self, stamp_s: float) -> bool:
+        """Whether a measurement stamped ``stamp_s`` starts a new control tick (a control period,
+        up to :data:`TICK_TOLERANCE`, after the last one); if so it becomes the last tick."""
         period = self.settings.control_period_s
         due = self.last_tick_s is None or stamp_s - self.last_tick_s >= period * (
             1 - TICK_TOLERANCE

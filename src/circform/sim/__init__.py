@@ -14,19 +14,11 @@ kinematic plant and must agree with the reference to 1e-12. A backend is
 
 from __future__ import annotations
 
-import math
+import inspect
 from typing import Any
 
-import numpy as np
-
-from circform.budget import Limits
-from circform.dynamics import Actuator
 from circform.errors import ConfigError
-from circform.graphs import Graph
-from circform.laws import Law
-from circform.plants import Plant
 from circform.registry import Registry
-from circform.sensing import Sensor
 from circform.sim.problem import (
     INTEGRATORS,
     Problem,
@@ -45,28 +37,11 @@ BACKENDS.register("numba", "circform.fast:run", auto=True)
 BACKENDS.register("camera", "circform.fast.camera_loop:run_camera", auto=True)
 
 
-def simulate(
-    x0: Any,
-    *,
-    graph: Graph,
-    law: Law,
-    v: float,
-    dt: float,
-    t_final: float,
-    integrator: str = "rk4",
-    control_dt: float | None = None,
-    omega_max: float = math.inf,
-    actuator: Actuator | None = None,
-    sensor: Sensor | None = None,
-    plant: Plant | None = None,
-    record_every: int = 1,
-    rng: np.random.Generator | None = None,
-    backend: str = "auto",
-    progress: bool = False,
-    config: dict[str, Any] | None = None,
-    limits: Limits | None = None,
-) -> Trajectory:
+def simulate(x0: Any, *, backend: str = "auto", **problem: Any) -> Trajectory:
     """Simulate ``B`` independent trials of ``N`` unicycles under a bearing law.
+
+    The keyword arguments but ``backend`` are those of :func:`make_problem` (the problem is
+    validated there; an unknown keyword is a ``TypeError`` naming it), then :func:`run_problem`.
 
     Args:
         x0: ``(B, N, 3)`` (or ``(N, 3)``) initial states ``[px, py, theta]``.
@@ -98,26 +73,15 @@ def simulate(
     Returns:
         A :class:`~circform.trajectory.Trajectory`.
     """
-    problem = make_problem(
-        x0,
-        graph=graph,
-        law=law,
-        v=v,
-        dt=dt,
-        t_final=t_final,
-        integrator=integrator,
-        control_dt=control_dt,
-        omega_max=omega_max,
-        actuator=actuator,
-        sensor=sensor,
-        plant=plant,
-        record_every=record_every,
-        rng=rng,
-        progress=progress,
-        config=config,
-        limits=limits,
-    )
-    return run_problem(problem, backend=backend)
+    return run_problem(make_problem(x0, **problem), backend=backend)
+
+
+_own = inspect.signature(simulate).parameters["backend"]
+simulate.__signature__ = inspect.signature(make_problem).replace(  # type: ignore[attr-defined]
+    parameters=[*inspect.signature(make_problem).parameters.values(), _own],
+    return_annotation=Trajectory,
+)  # help() and IDEs show every keyword
+del _own
 
 
 def run_problem(problem: Problem, *, backend: str = "auto") -> Trajectory:

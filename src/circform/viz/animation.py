@@ -26,7 +26,7 @@ import numpy as np
 
 from circform.analysis.metrics import circle_centers
 from circform.errors import ConfigError
-from circform.viz.encoding import MIME, FrameWriter, check_output
+from circform.viz.encoding import MIME, check_output, write_video
 from circform.viz.figures import robot_triangle
 from circform.viz.run_view import RunView, robot_colors, view_of
 from circform.viz.sprites import Clock, paste, text_sprite
@@ -379,8 +379,6 @@ def animate(
     Returns:
         An :class:`AnimationResult` (frames written, duration).
     """
-    from circform.progress import Progress
-
     started = time.perf_counter()
     path = check_output(out)
     size = parse_size(size)
@@ -391,23 +389,13 @@ def animate(
         view, size=size, trail_s=trail_s, window=(float(times[0]), float(times[-1])),
         visible=visible, neighbors=neighbors,
     )  # fmt: skip
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
-    writer = FrameWriter(tmp, size, float(fps), compact=compact)
-    bar = Progress(len(times), enabled=progress, label="animate", unit="frames")
     try:
-        for k, frame in enumerate(iter_frames(renderer, view, times)):
-            writer.write(frame)
-            bar.update(k + 1)
-        writer.close()
-    except BaseException:
-        writer.abort()
-        tmp.unlink(missing_ok=True)
-        raise
+        write_video(
+            path, iter_frames(renderer, view, times), size, fps, count=len(times),
+            compact=compact, progress=progress, label="animate",
+        )  # fmt: skip
     finally:
-        bar.close()
         renderer.close()
-    tmp.replace(path)
     return AnimationResult(
         path=path,
         frames=len(times),

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -83,6 +84,41 @@ class FrameWriter:
                 pass
             self._gen = None
         self._frames = []
+
+
+def write_video(
+    path: Path,
+    frames: Iterable[np.ndarray],
+    size: tuple[int, int],
+    fps: float,
+    *,
+    count: int,
+    compact: bool = False,
+    progress: bool = False,
+    label: str = "animate",
+) -> None:
+    """Write ``count`` RGBA ``frames`` to ``path`` through a :class:`FrameWriter`, atomically: into
+    a hidden ``.NAME.partial`` file beside it, renamed to ``path`` once the encoder closed. On any
+    failure (or Ctrl-C) the partial file is removed and ``path`` is left as it was. ``progress``:
+    a progress line ``label`` on stderr."""
+    from circform.progress import Progress
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
+    writer = FrameWriter(tmp, size, float(fps), compact=compact)
+    bar = Progress(count, enabled=progress, label=label, unit="frames")
+    try:
+        for k, frame in enumerate(frames):
+            writer.write(frame)
+            bar.update(k + 1)
+        writer.close()
+    except BaseException:
+        writer.abort()
+        tmp.unlink(missing_ok=True)
+        raise
+    finally:
+        bar.close()
+    tmp.replace(path)
 
 
 def check_output(path: str | Path) -> Path:
