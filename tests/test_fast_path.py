@@ -8,17 +8,28 @@ legitimately grow and the paths diverge; that is not tested and not a defect.
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass
+
 import numba
 import numpy as np
 import pytest
 
 from circform import graphs
 from circform.angles import wrap
+from circform.budget import estimate_config
+from circform.config import RunConfig
 from circform.errors import ConfigError
 from circform.fast import backend as fast_backend
+from circform.laws import LAWS as LAW_REGISTRY
 from circform.laws import BearingAvoidanceLaw, BearingOnlyLaw
+from circform.laws.base import balancing_term
+from circform.laws.registry import fused_variant
 from circform.sensing import IdealSensor
 from circform.sim import make_problem, random_initial_states, run_numpy, simulate
+from circform.sim import problem as problem_module
+
+from .conftest import ROOT
 
 TOL = 1e-12
 N = 7
@@ -209,6 +220,91 @@ def test_auto_falls_back_to_reference_and_numba_refuses_what_it_cannot_run():
         simulate(x0, sensor=NotIdeal(), backend="numba", **kw)
     problem = problem_of(x0, sensor=NotIdeal(), **kw)
     assert "NotIdeal" in fast_backend.unsupported(problem)
+
+
+@dataclass(frozen=True)
+class SpacedBalancing:
+    """A user's own law (21), written apart from circform's: compiled only once declared."""
+
+    omega0: float
+    kappa: float
+    kappa_s: float
+    d0: float
+    needs_range = True
+
+    def omega(self, bearing, valid, range=None):
+        mu = np.where(valid, 1.0 / np.where(valid, range, 1.0) - self.d0 / range**2, 0.0)
+        spacing = self.kappa_s * (mu * np.sin(bearing)).sum(axis=-1)
+        return self.omega0 + balancing_term(bearing, valid, self.omega0, self.kappa) + spacing
+
+    def __call__(self, meas):
+        return self.omega(meas.bearing, meas.valid, meas.range)
+
+    def describe(self):
+        return {"kind": "tests.test_fast_path:SpacedBalancing", **dataclasses.asdict(self)}
+
+
+@pytest.fixture
+def declared(monkeypatch):
+    """``register(name, cls, **meta)`` into circform's law registry for this test only."""
+    monkeypatch.setattr(LAW_REGISTRY, "_entries", dict(LAW_REGISTRY._entries))
+    return LAW_REGISTRY.register
+
+
+def test_a_law_is_compiled_by_its_declared_variant_not_by_its_type(declared):
+    x0 = random_initial_states(np.random.default_rng(12), 3, N, arena=3.0, min_separation=0.3)
+    kw = dict(graph=GRAPHS["edges"], v=0.3, dt=0.05, t_final=1.5, integrator="sampled")
+    mine = SpacedBalancing(0.3, 0.1, 0.05, 1.0)
+    problem = problem_of(x0, law=mine, **kw)
+    assert "no fused kernel declared" in fast_backend.unsupported(problem)
+    with pytest.raises(ConfigError, match="backend"):
+        simulate(x0, law=mine, backend="numba", **kw)
+    declared("spaced_balancing", SpacedBalancing, fused="balancing_spacing")
+    assert fused_variant(mine) == "balancing_spacing"
+    assert fast_backend.unsupported(problem) is None
+    fast, ref = both(x0, law=mine, **kw)
+    assert_same_run(fast, ref)  # the fused kernel computes this law: 1e-12 of its own loop
+    builtin = simulate(x0, law=LAWS["21"], backend="numba", **kw)
+    np.testing.assert_array_equal(fast.x, builtin.x)  # same variant, same parameters: same bits
+    np.testing.assert_array_equal(fast.omega, builtin.omega)
+
+
+def test_a_subclass_or_an_unknown_variant_is_not_compiled(declared):
+    class Tuned(BearingOnlyLaw):  # may change the formula: not its parent's registration
+        pass
+
+    x0 = random_initial_states(np.random.default_rng(13), 1, 4, arena=2.0, min_separation=0.3)
+    kw = dict(graph=graphs.complete(4), v=0.3, dt=0.1, t_final=1.0)
+    assert fused_variant(BearingOnlyLaw(0.3, 0.1)) == "balancing"
+    assert fused_variant(Tuned(0.3, 0.1)) is None
+    assert "no fused kernel declared" in fast_backend.unsupported(
+        problem_of(x0, law=Tuned(0.3, 0.1), **kw)
+    )
+    declared("spaced_typo", SpacedBalancing, fused="balancing_spaceing")
+    law = SpacedBalancing(0.3, 0.1, 0.05, 1.0)
+    assert "unknown variant 'balancing_spaceing'" in fast_backend.unsupported(
+        problem_of(x0, law=law, **kw)
+    )
+    auto = simulate(x0, law=law, **kw)
+    ref = simulate(x0, law=law, backend="numpy", **kw)
+    np.testing.assert_array_equal(auto.x, ref.x)  # auto ran the reference
+
+
+def test_the_size_estimate_assumes_the_compiled_path_only_for_a_fused_law(monkeypatch):
+    seen = []
+    real = problem_module.estimate_run
+    monkeypatch.setattr(
+        problem_module, "estimate_run", lambda **kw: seen.append(kw["compiled"]) or real(**kw)
+    )
+    x0 = random_initial_states(np.random.default_rng(14), 1, 4, arena=2.0, min_separation=0.3)
+    kw = dict(graph=graphs.complete(4), v=0.3, dt=0.1, t_final=1.0)
+    problem_of(x0, law=LAWS["21"], **kw)
+    problem_of(x0, law=SpacedBalancing(0.3, 0.1, 0.05, 1.0), **kw)
+    assert seen == [True, False]
+    data = RunConfig.from_toml(ROOT / "examples" / "paper" / "fig8.toml").data
+    assert estimate_config(data).path == "compiled"
+    pursuit = {**data, "law": {"kind": "bearing_pursuit", "omega0": 0.2, "kappa": 0.1}}
+    assert estimate_config(pursuit).path == "reference"
 
 
 @pytest.mark.parametrize("integrator", ["rk4", "sampled"])

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from circform.dynamics import ACTUATORS
 from circform.errors import ConfigError, as_number
 from circform.graphs import GRAPHS
+from circform.laws.registry import LAWS
 from circform.plants import PLANTS
 from circform.sensing import SENSORS
 
@@ -230,8 +231,11 @@ def estimate_config(data: dict) -> Estimate:
     dt = float(sim["dt"])
     control_dt = sim.get("control_dt")
     control_every = max(1, round(float(control_dt) / dt)) if control_dt else 1
+    law_kind = data.get("law", {}).get("kind")
     compiled = (
         sim.get("backend", "auto") != "numpy"
+        and law_kind in LAWS
+        and LAWS.meta(law_kind).get("fused") is not None
         and data.get("sensing", {}).get("kind", SENSORS.default) == SENSORS.default
         and data.get("actuation", {}).get("kind", ACTUATORS.default) == ACTUATORS.default
         and (data.get("plant") or {}).get("kind", PLANTS.default) == PLANTS.default

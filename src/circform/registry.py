@@ -85,7 +85,8 @@ class Registry:
         """Register ``name``: ``entry_point`` is a ``"module:attr"`` string or the object itself.
 
         ``meta`` is free-form information about the kind that readers of the registry may use
-        (e.g. ``compiled=True``). Registering a name twice with another entry point is an error.
+        (e.g. ``fused="balancing"``, ``auto=True``). Registering a name twice with another entry
+        point is an error.
         """
         if not isinstance(name, str) or not name or ":" in name:
             raise ValueError(f"registry {self.layer}: bad name {name!r}")

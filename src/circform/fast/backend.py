@@ -1,9 +1,10 @@
 """The compiled backend ``"numba"``: what it handles, how it picks threads, what it returns.
 
-It handles the ideal sensor with the laws (17) and (21) on every graph kind, both integrators and
-the ``|omega| <= omega_max`` limit, and returns ``None`` for anything else (stateful or noisy
-sensors, custom actuators, other laws), so that :func:`circform.sim.simulate` with
-``backend="auto"`` falls back to the NumPy reference path.
+It handles the ideal sensor with every law whose registration declares a fused kernel variant
+(:data:`FUSED_LAWS`; laws (17) and (21)), on every graph kind, both integrators and the
+``|omega| <= omega_max`` limit, and returns ``None`` for anything else (stateful or noisy
+sensors, custom actuators, laws without a declared variant), so that
+:func:`circform.sim.simulate` with ``backend="auto"`` falls back to the NumPy reference path.
 
 Threads by size: a parallel launch costs microseconds, more than a whole step of five robots.
 
@@ -24,6 +25,8 @@ from __future__ import annotations
 import math
 import os
 import time
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -33,7 +36,7 @@ from circform.fast.drive_parallel import run_parallel
 from circform.fast.kernels_complete import TilePlan
 from circform.fast.kernels_lanes import LANES
 from circform.fast.loops import COMPLETE, RING, TABLE, run_chunk, run_chunks
-from circform.laws import BearingAvoidanceLaw, BearingOnlyLaw
+from circform.laws.registry import fused_variant
 from circform.plants import no_contacts
 from circform.progress import Progress
 from circform.sensing import IdealSensor
@@ -48,6 +51,35 @@ the parallel driver only beat the serial loop clearly at 10^6 robots)."""
 LANES_MAX_ROBOTS = 12
 """Trials of at most this many robots run ``LANES`` side by side in SIMD lanes (W2-sized studies);
 larger ones one by one, vectorised over neighbours."""
+
+
+@dataclass(frozen=True)
+class FusedVariant:
+    """A law the kernels of :mod:`circform.fast.loops` compute fused with ideal sensing::
+
+        omega_i = omega0 - sgn(omega0) kappa sum_j cos(beta_ij)
+                  [+ kappa_s sum_j (1/rho_ij - d0/rho_ij^2) sin(beta_ij)   where ``spacing``]
+
+    ``params``: the law attributes it reads, in the order ``omega0, kappa[, kappa_s, d0]``."""
+
+    params: tuple[str, ...]
+    spacing: bool
+
+    def law_params(self, law: Any) -> tuple[float, float, float, float, bool]:
+        """``(omega0, -sgn(omega0) kappa, kappa_s, d0, spacing)`` of ``law`` (zeros unused)."""
+        values = [float(getattr(law, name)) for name in self.params]
+        omega0, kappa = values[0], values[1]
+        kappa_s, d0 = (values[2], values[3]) if self.spacing else (0.0, 0.0)
+        return omega0, -math.copysign(1.0, omega0) * kappa, kappa_s, d0, self.spacing
+
+
+FUSED_LAWS = {
+    "balancing": FusedVariant(("omega0", "kappa"), spacing=False),  # eq. (17)
+    "balancing_spacing": FusedVariant(("omega0", "kappa", "kappa_s", "d0"), spacing=True),  # (21)
+}
+"""The fused kernel variants by name. A law is compiled when its registration in
+:data:`circform.laws.LAWS` declares one (``meta`` ``fused=NAME``): declared, not type-checked
+here. A declared law must equal its reference loop to 1e-12 (tests/test_fast_path.py)."""
 
 
 _FORKED = False
@@ -75,8 +107,10 @@ def unsupported(problem: Problem) -> str | None:
         return f"plant {type(plant).__name__} (only the kinematic unicycle is compiled)"
     if type(problem.sensor) is not IdealSensor:
         return f"sensor {type(problem.sensor).__name__} (only IdealSensor is compiled)"
-    if type(problem.law) not in (BearingOnlyLaw, BearingAvoidanceLaw):
-        return f"law {type(problem.law).__name__} (only eq. 17 and 21 are compiled)"
+    variant = fused_variant(problem.law)
+    if variant not in FUSED_LAWS:
+        declared = "no fused kernel declared" if variant is None else f"unknown variant {variant!r}"
+        return f"law {type(problem.law).__name__} ({declared}; see circform.laws.registry)"
     actuator = getattr(problem, "actuator", None)
     if actuator is not None and type(actuator) is not OmegaLimit:
         return f"actuator {type(actuator).__name__} (only the omega limit is compiled)"
@@ -157,15 +191,14 @@ def run(problem: Problem, *, parallel: bool | None = None) -> Trajectory | None:
     ensure_fresh_cache()
     started = time.perf_counter()
     p = problem
-    law = p.law
-    avoid = isinstance(law, BearingAvoidanceLaw)
+    omega0, gain, kappa_s, d0, avoid = FUSED_LAWS[fused_variant(p.law)].law_params(p.law)
     omega_max = _omega_max(p)
     prm = np.array(
         [
-            law.omega0,
-            -math.copysign(1.0, law.omega0) * law.kappa,
-            law.kappa_s if avoid else 0.0,
-            law.d0 if avoid else 0.0,
+            omega0,
+            gain,
+            kappa_s,
+            d0,
             p.v,
             p.dt,
             omega_max if math.isfinite(omega_max) else 0.0,

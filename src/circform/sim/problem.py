@@ -27,6 +27,7 @@ from circform.errors import (
 )
 from circform.graphs import Graph
 from circform.laws import Law
+from circform.laws.registry import fused_variant
 from circform.plants import KinematicUnicycle, Plant
 from circform.sensing import COINCIDENT_DISTANCE, IdealSensor, Sensor
 
@@ -256,7 +257,8 @@ def make_problem(
                 "control_dt", control_dt, "the rk4 integrator is continuous; use 'sampled'"
             )
     compiled = (
-        (sensor is None or type(sensor) is IdealSensor)
+        fused_variant(law) is not None
+        and (sensor is None or type(sensor) is IdealSensor)
         and (actuator is None or type(actuator) is OmegaLimit)
         and (plant is None or type(plant) is KinematicUnicycle)
     )
