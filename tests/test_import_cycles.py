@@ -1,4 +1,4 @@
-"""Import cycles among circform's modules (issue 9: at most one, a lazy optional plugin).
+"""Import cycles among circform's modules (issue 9 asked for at most one; there are none).
 
 Every ``import`` statement counts, at module level or inside a function (a lazy import still
 ties the two modules together). A package's ``__init__`` importing its own submodules is an
@@ -12,7 +12,7 @@ import ast
 from pathlib import Path
 
 SRC = Path(__file__).resolve().parents[1] / "src"
-MAX_CYCLES = 1
+MAX_CYCLES = 0
 
 
 def module_name(path: Path, src: Path = SRC) -> str:
@@ -91,7 +91,7 @@ def test_the_finder_sees_a_known_cycle():
     assert cycles({"a": {"b"}, "b": set()}) == []
 
 
-def test_at_most_one_import_cycle_in_src():
+def test_no_import_cycle_in_src():
     found = cycles(import_graph())
     assert len(found) <= MAX_CYCLES, "\n".join(" <-> ".join(c) for c in found)
 

@@ -129,12 +129,3 @@ def process_executor(workers: int | None = None) -> Executor:
         pool.shutdown(wait=True)
 
     return run
-
-
-def make_executor(*, dask: str | None = None, workers: int | None = None) -> Executor:
-    """The local process executor, or the Dask one for ``dask = ADDRESS`` or ``"local"``."""
-    if dask is None:
-        return process_executor(workers)
-    from circform.sweep.dask_executor import dask_executor
-
-    return dask_executor(dask, workers=workers)

@@ -13,7 +13,7 @@ from circform.io import write_json
 from circform.outputs import check_out_path
 from circform.progress import Progress
 from circform.studies.roa import wilson_interval
-from circform.sweep.executors import make_executor
+from circform.sweep.executors import Executor, process_executor
 from circform.sweep.spec import SweepSpec
 from circform.sweep.table import (
     claim_folder,
@@ -24,6 +24,16 @@ from circform.sweep.table import (
     write_part,
 )
 from circform.sweep.trials import chunk_seeds, column_types, outcome_label, run_chunk
+
+
+def make_executor(*, dask: str | None = None, workers: int | None = None) -> Executor:
+    """The local process executor, or the Dask one for ``dask = ADDRESS`` or ``"local"``
+    (:mod:`circform.sweep.dask_executor`, imported only then: it needs ``circform[sweep]``)."""
+    if dask is None:
+        return process_executor(workers)
+    from circform.sweep.dask_executor import dask_executor
+
+    return dask_executor(dask, workers=workers)
 
 
 @dataclass(frozen=True)
