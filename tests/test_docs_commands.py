@@ -22,8 +22,11 @@ The commands of :data:`LONG` run only with ``pytest -m benchmark`` (the README n
 the default suite their arguments are parsed by the real parser (``circform``) or ``--help``
 (bench scripts) and the files they name must exist, and so for a command that reads what only a
 long command wrote. ``make`` and ``pip`` lines are install steps, not run. A command that differs
-only in its ``--out`` from one an earlier document ran is not run again, unless a later command
-of its document reads what it writes.
+only in its ``--out`` from one an earlier document ran (a sweep without ``--out`` counts as one
+with its default) is not run again: where a later command of its document reads what it writes,
+the outputs that earlier run wrote are copied in instead (as they were right after it ran; the
+command is run when this document is tested alone). A command of :data:`PACED` (paced to wall
+time, its output not checked) runs for fewer simulated seconds.
 """
 
 from __future__ import annotations
@@ -68,6 +71,12 @@ Development section gives it, why it is long)."""
 NOT_RUN = (r"^make\b", r"^pip\b")
 """Install steps: shown in the docs, not run by this test."""
 
+PACED = ((r"^circform run .*--live\b(?!.*--speed inf)", ("--set", "sim.t_final=20")),)
+"""Commands paced to wall time whose outputs nothing here checks: (regex, extra arguments). A
+``--live --speed 20`` run of a 200 s config streams for 10 wall seconds whatever the machine;
+20 simulated seconds exercise the same server, pacing and exit (tests/test_scene_live.py checks
+what is streamed)."""
+
 PLACEHOLDER = re.compile(r"(^|[\s=/])[A-Z][A-Z0-9_]+\b|\[|<|\.\.\.|\bN\b")
 EXPECTED = re.compile(r"\b([a-z_]+)=(True|False|[a-z_]+)(?=\s|$)")
 OUTPUT_OPTIONS = ("--out", "--animate", "--json-out")
@@ -89,7 +98,10 @@ class DocCommand:
     def key(self) -> str:
         if self.kind == "file":
             return f"file:{self.doc}:{self.line}"
-        return re.sub(r"(--out\s+)\S+", r"\1<out>", self.text.split(" #")[0].strip())
+        text = self.text.split(" #")[0].strip()
+        if text.startswith("circform sweep ") and "--out" not in text.split():
+            text += " --out out/default"  # the same run as with its default --out
+        return re.sub(r"(--out\s+)\S+", r"\1<out>", text)
 
     @property
     def long(self) -> bool:
@@ -220,8 +232,9 @@ def plan(doc: str, *, include_long: bool) -> list[tuple[DocCommand, str]]:
 
     ``parse``: long (without ``include_long``), or it reads what only a parsed command would
     have written. ``seen``: an earlier document runs the same command and no later command of
-    this document reads what it writes. The expected words of every occurrence of a command are
-    checked where it runs.
+    this document reads what it writes; ``reuse``: one does, so the earlier run's outputs are
+    copied in (or, when that run is not at hand, the command runs). The expected words of every
+    occurrence of a command are checked where it runs.
     """
     earlier: dict[str, DocCommand] = {}
     for name, cmds in DOCS.items():
@@ -243,8 +256,10 @@ def plan(doc: str, *, include_long: bool) -> list[tuple[DocCommand, str]]:
         if (cmd.long and not include_long) or reads_unwritten:
             action = "parse"
             unwritten.update(cmd.outputs)
-        elif cmd.key in earlier and not needed_later:
-            action = "seen"
+        elif cmd.key in earlier:
+            action = "reuse" if needed_later else "seen"
+            if needed_later:
+                written.update(cmd.outputs)
         else:
             action = "run"
             written.update(cmd.outputs)
@@ -257,6 +272,7 @@ def _all_expected(cmd: DocCommand) -> list[str]:
 
 
 def _workdir(tmp_path: Path) -> Path:
+    tmp_path.mkdir(parents=True, exist_ok=True)
     for name in COPIED:
         shutil.copytree(ROOT / name, tmp_path / name)
     return tmp_path
@@ -279,7 +295,11 @@ def run_as_printed(cmd: DocCommand, cwd: Path) -> subprocess.CompletedProcess:
         script.write_text(cmd.text)
         argv = [sys.executable, script.name]
     else:
-        argv = ["bash", "-c", f"set -o pipefail\n{cmd.text}"]
+        text = cmd.text.split(" #")[0].rstrip()
+        for pattern, extra in PACED:
+            if re.search(pattern, text):
+                text = f"{text} {shlex.join(extra)}"
+        argv = ["bash", "-c", f"set -o pipefail\n{text}"]
     proc = subprocess.Popen(
         argv, cwd=cwd, env=_env(cwd), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
         text=True, start_new_session=True,
@@ -364,13 +384,50 @@ EXTRA_CHECKS = {
 """Checks beyond "exit 0" of particular commands (regex on the command -> check)."""
 
 
+RAN: dict[str, tuple[DocCommand, Path]] = {}
+"""Outputs of the commands run so far in this session, by :attr:`DocCommand.key`: the command
+and a folder holding copies of its outputs as they were right after it ran (for ``reuse``)."""
+
+
+def _copy(src: Path, dst: Path) -> None:
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    if src.is_dir():
+        shutil.copytree(src, dst, dirs_exist_ok=True)
+    else:
+        shutil.copy2(src, dst)
+
+
+def _keep_outputs(cmd: DocCommand, cwd: Path, store: Path) -> None:
+    """Copy what ``cmd`` wrote to ``store`` if a later document reuses it."""
+    names = list(DOCS)
+    later = [c for name in names[names.index(cmd.doc) + 1 :] for c in DOCS[name]]
+    if cmd.key in RAN or not cmd.outputs or not any(c.key == cmd.key for c in later):
+        return
+    kept = store / f"{len(RAN)}"
+    for k, path in enumerate(cmd.outputs):
+        _copy(cwd / path, kept / str(k))
+    RAN[cmd.key] = (cmd, kept)
+
+
+def _reuse(cmd: DocCommand, cwd: Path) -> bool:
+    """Copy in the outputs an earlier document's run of the same command wrote (False: none)."""
+    earlier = RAN.get(cmd.key)
+    if earlier is None or len(earlier[0].outputs) != len(cmd.outputs):
+        return False
+    for k, path in enumerate(cmd.outputs):
+        _copy(earlier[1] / str(k), cwd / path)
+    return True
+
+
 def _run_document(doc: str, tmp_path: Path, *, include_long: bool) -> None:
-    cwd = _workdir(tmp_path)
+    cwd = _workdir(tmp_path / "work")
+    store = tmp_path / "kept"
     for cmd, action in plan(doc, include_long=include_long):
         if action == "write":
             (cwd / cmd.outputs[0]).write_text(cmd.text)
-        elif action == "run":
+        elif action == "run" or (action == "reuse" and not _reuse(cmd, cwd)):
             check_ran(cmd, cwd, run_as_printed(cmd, cwd))
+            _keep_outputs(cmd, cwd, store)
         elif action == "parse":
             check_parses(cmd)
 
@@ -416,3 +473,37 @@ def test_the_plan_reads_documents_in_order():
         del DOCS["x.md"]
     sweep = DocCommand("circform sweep examples/sweeps/ring_roa_small.toml", "shell", "y.md", 1)
     assert sweep.outputs == ["out/ring_roa_small"]
+    again = DocCommand(
+        "circform sweep examples/sweeps/ring_roa_small.toml --out out/x", "shell", "z.md", 1
+    )
+    page = DocCommand("circform report out/x", "shell", "z.md", 2)
+    assert again.key == sweep.key  # the default --out is an --out like any other
+    DOCS["y.md"], DOCS["z.md"] = [sweep], [again, page]
+    try:
+        assert [a for _, a in plan("z.md", include_long=False)] == ["reuse", "run"]
+        DOCS["z.md"] = [again]
+        assert [a for _, a in plan("z.md", include_long=False)] == ["seen"]
+    finally:
+        del DOCS["y.md"], DOCS["z.md"]
+
+
+def test_a_reused_run_is_copied_as_it_was_right_after_it_ran(tmp_path):
+    """The outputs kept for a later document are a snapshot: what a later command of the first
+    document wrote into them is not copied."""
+    first = DocCommand("circform paper --out out/p", "shell", "README.md", 1)
+    again = DocCommand("circform paper --out out/q", "shell", "docs/VIZ.md", 2)
+    assert first.key == again.key and first.key in {c.key for c in DOCS["docs/VIZ.md"]}
+    (tmp_path / "a" / "out" / "p").mkdir(parents=True)
+    (tmp_path / "a" / "out" / "p" / "table.json").write_text("[]")
+    saved = dict(RAN)
+    RAN.pop(first.key, None)
+    try:
+        _keep_outputs(first, tmp_path / "a", tmp_path / "kept")
+        (tmp_path / "a" / "out" / "p" / "report.html").write_text("later")
+        assert _reuse(again, tmp_path / "b")
+        assert sorted(p.name for p in (tmp_path / "b" / "out" / "q").iterdir()) == ["table.json"]
+        RAN.pop(first.key)
+        assert not _reuse(again, tmp_path / "c")  # nothing at hand: the command will run
+    finally:
+        RAN.clear()
+        RAN.update(saved)
