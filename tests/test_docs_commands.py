@@ -376,7 +376,29 @@ def paper_table_as_printed(cmd: DocCommand, cwd: Path, output: str) -> None:
         )
 
 
+def quickstart_as_printed(cmd: DocCommand, cwd: Path, output: str) -> None:
+    """README's Python quickstart: it prints trial 0's summary, saves the run (5 robots) and the
+    figure of its four snapshots (one panel each)."""
+    from circform.trajectory import Trajectory
+
+    assert "'converged'" in output and "'convergence_time_s'" in output, output
+    traj = Trajectory.load(cwd / "run.npz")
+    assert traj.batch == 100 and traj.summary()["n"] == 5
+    assert traj.summary()["converged"] in (True, False)
+    assert (cwd / "paths.png").stat().st_size > 10_000
+    snapshots = re.search(r"plot_paths\(snapshots=(\[[^]]*\])\)", cmd.text)
+    assert snapshots, "the quickstart no longer plots snapshots"
+    fig = traj.plot_paths(snapshots=json.loads(snapshots.group(1)))
+    try:
+        assert len(fig.axes) == 4
+    finally:
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
+
+
 EXTRA_CHECKS = {
+    r"traj\.save\(\"run\.npz\"\)": quickstart_as_printed,
     r"examples/paper/fig9\.toml .*--set robots\.n=7": seven_robots_converge,
     r"^circform sweep ": sweep_writes_its_table,
     r"^circform paper\b": paper_table_as_printed,
@@ -450,8 +472,10 @@ def test_the_finder_sees_the_docs_commands():
     assert any(t.startswith("circform run examples/paper/fig8.toml") for t in texts)
     assert any(t.startswith("circform sweep examples/sweeps/ring_roa_small.toml") for t in texts)
     assert any(c.kind == "python" and "cf.simulate(" in c.text for c in COMMANDS)
+    quickstart = [c for c in COMMANDS if c.kind == "python" and c.doc == "README.md"][0]
+    assert re.search(next(iter(EXTRA_CHECKS)), quickstart.text)  # README's first python block
     assert "circform paper --out out/paper" in texts
-    assert all(any(re.search(p, t) for t in texts) for p in EXTRA_CHECKS)
+    assert all(any(re.search(p, c.text) for c in COMMANDS) for p in EXTRA_CHECKS)
     assert not any("CONFIG" in t or "[--json]" in t or t.startswith("make") for t in texts)
     readme = " ".join((ROOT / "README.md").read_text().split())
     for _, name, _ in LONG:
