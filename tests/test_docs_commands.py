@@ -25,8 +25,9 @@ long command wrote. ``make`` and ``pip`` lines are install steps, not run. A com
 only in its ``--out`` from one an earlier document ran (a sweep without ``--out`` counts as one
 with its default) is not run again: where a later command of its document reads what it writes,
 the outputs that earlier run wrote are copied in instead (as they were right after it ran; the
-command is run when this document is tested alone). A command of :data:`PACED` (paced to wall
-time, its output not checked) runs for fewer simulated seconds.
+command is run when this document is tested alone). A ``--live`` command (paced to wall time,
+its stream not checked here) runs for fewer simulated seconds and on a free port
+(:data:`PACED`).
 """
 
 from __future__ import annotations
@@ -71,11 +72,15 @@ Development section gives it, why it is long)."""
 NOT_RUN = (r"^make\b", r"^pip\b")
 """Install steps: shown in the docs, not run by this test."""
 
-PACED = ((r"^circform run .*--live\b(?!.*--speed inf)", ("--set", "sim.t_final=20")),)
-"""Commands paced to wall time whose outputs nothing here checks: (regex, extra arguments). A
-``--live --speed 20`` run of a 200 s config streams for 10 wall seconds whatever the machine;
-20 simulated seconds exercise the same server, pacing and exit (tests/test_scene_live.py checks
-what is streamed)."""
+PACED = (
+    (r"^circform run .*--live\b(?!.*--speed inf)", ("--set", "sim.t_final=20")),
+    (r"^circform run .*--live\b(?!.*--port\b)", ("--port", "0")),
+)
+"""Changes to ``--live`` commands, whose streams nothing here checks (tests/test_scene_live.py
+does): (regex, extra arguments). A ``--live --speed 20`` run of a 200 s config streams for 10
+wall seconds whatever the machine; 20 simulated seconds exercise the same server, pacing and
+exit. And the server listens on a free port (``--port 0``): on a shared machine another process
+may hold the default 8765."""
 
 PLACEHOLDER = re.compile(r"(^|[\s=/])[A-Z][A-Z0-9_]+\b|\[|<|\.\.\.|\bN\b")
 EXPECTED = re.compile(r"\b([a-z_]+)=(True|False|[a-z_]+)(?=\s|$)")
