@@ -19,6 +19,7 @@ LAWS.register(
     fused="balancing_spacing",
 )
 LAWS.register("bearing_pursuit", "circform.laws.bearing_pursuit:BearingPursuitLaw")
+LAWS.register("pursuit_avoidance", "circform.laws.pursuit_avoidance:PursuitAvoidanceLaw")
 
 
 def fused_variant(law: Any) -> str | None:
