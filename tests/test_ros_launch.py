@@ -32,8 +32,8 @@ EXACT_TOL = 1e-6
 def fig8(tmp_path_factory):
     """Fig. 8 through `circform ros launch` (stops on convergence) and through `circform run`."""
     out = tmp_path_factory.mktemp("fig8")
-    _, _, stdout = launch_and_run(
-        FIG8, out, *("--lockstep-timeout", "5", "--wall-timeout", "240"), timeout=300
+    stdout = launch_and_run(
+        out, FIG8, "--lockstep-timeout", "5", "--wall-timeout", "240", timeout=300, run_timeout=120
     )
     return out, stdout
 

@@ -74,7 +74,9 @@ def test_engine_stops_a_robot_whose_command_went_stale():
 @pytest.fixture(scope="module")
 def fig8(tmp_path_factory):
     out = tmp_path_factory.mktemp("fig8_mujoco")
-    launch_and_run(FIG8, out, *("--lockstep-timeout", "20", "--wall-timeout", "300"), timeout=360)
+    launch_and_run(
+        out, FIG8, "--lockstep-timeout", "20", "--wall-timeout", "300", timeout=360, run_timeout=180
+    )
     return out
 
 
@@ -129,10 +131,11 @@ def test_ros_launch_records_the_contacts_of_a_head_on_pair(tmp_path):
     (tmp_path / "scarab.toml").write_text(profile)  # a profile lives beside its config
     config.write_text(HEAD_ON.format(profile="scarab.toml"))
     launch_and_run(
-        config,
         tmp_path,
+        config,
         *("--lockstep-timeout", "20", "--no-stop-on-convergence", "--wall-timeout", "300"),
         timeout=360,
+        run_timeout=180,
     )
     summary = json.loads((tmp_path / "ros" / "summary.json").read_text())
     reference = json.loads((tmp_path / "run" / "summary.json").read_text())
