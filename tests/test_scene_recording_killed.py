@@ -54,7 +54,12 @@ def check_scene_against_odometry(messages: dict) -> int:
             odom.setdefault(stamp, {})[i] = pose_xyt(msg.pose.pose)
     tf = dict(messages["/tf"])
     order = dict(messages["/metrics/order_parameter"])
-    for log_time, markers in messages["/scene"]:
+    scene = messages["/scene"]
+    # a step's scene, /tf and metrics are separate messages: the last complete chunk of a killed
+    # file may end between them, so only the newest step may lack its /tf or metrics
+    if scene and (scene[-1][0] not in tf or scene[-1][0] not in order):
+        scene = scene[:-1]
+    for log_time, markers in scene:
         truth = np.array([odom[log_time][i] for i in range(N)])  # a step of every robot
         bodies = {m.id: m for m in markers.markers if m.ns == "robots"}
         for i in range(N):
