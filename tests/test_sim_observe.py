@@ -199,3 +199,37 @@ def test_replay_hands_a_finished_run_to_an_observer():
     recorder = Recorder()
     replay(traj, recorder)
     assert_saw_the_run(recorder, traj)
+
+
+def test_auto_with_an_observer_takes_an_observable_backend(monkeypatch):
+    """A camera config (under "auto" the compiled camera path, which cannot be observed) is
+    watched on the reference loop: every sample reaches the observer as it is recorded, and the
+    run is the reference's, bit for bit."""
+    from pathlib import Path
+
+    from circform.config import load_config
+    from circform.fast import camera_loop
+    from circform.sim import make_problem, run_problem
+
+    root = Path(__file__).resolve().parents[1]
+    cfg = load_config(root / "examples" / "cameras" / "fov180_complete.toml")
+
+    def problem():  # a fresh one per run: the camera's noise streams are part of it
+        kwargs = {**cfg.simulate_kwargs(), "t_final": 3.0}
+        kwargs.pop("backend", None)
+        return make_problem(cfg.initial_states(), **kwargs)
+
+    assert camera_loop.unsupported(problem()) is None  # "auto" alone picks the camera path
+    from circform.sim import BACKENDS
+
+    called = []
+    real = BACKENDS.resolve("camera")
+    entry = BACKENDS._entries["camera"]  # the loaded entry "auto" calls
+    monkeypatch.setattr(entry, "loaded", lambda *a, **k: called.append(1) or real(*a, **k))
+    recorder = Recorder()
+    traj = run_problem(problem(), observer=recorder)
+    assert called == []
+    assert_saw_the_run(recorder, traj)
+    assert_same_bits(traj, run_problem(problem(), backend="numpy"))
+    run_problem(problem())  # without an observer "auto" still takes the camera path
+    assert called == [1]

@@ -99,13 +99,17 @@ def run_problem(
     """Run a validated :class:`Problem` on ``backend`` (see :func:`simulate`).
 
     An ``observer`` with a ``start`` method is first handed the run's description (the
-    ``config`` the trajectory will carry), then every sample."""
+    ``config`` the trajectory will carry), then every sample. With an observer, ``"auto"`` takes
+    only backends that can be observed (registered ``observe=True``), so the samples arrive while
+    the run goes; a backend named explicitly that cannot be observed replays its samples after."""
     start = getattr(observer, "start", None)
     if start is not None:
         start(problem.config)
     if backend == "auto":
         for name in BACKENDS:
-            if BACKENDS.meta(name).get("auto"):
+            meta = BACKENDS.meta(name)
+            # watched runs go while they are watched: skip a backend that would only replay
+            if meta.get("auto") and (observer is None or meta.get("observe")):
                 result = _run_on(name, problem, observer)
                 if result is not None:
                     return result

@@ -9,9 +9,11 @@ observer only reads: the run's numbers are the same bits with and without one
 - The compiled path (backend ``"numba"``) runs the kernel in spans of steps, each continuing
   exactly where the last stopped, and calls the observer with the records of a span when it
   ends (:data:`circform.fast.backend.OBSERVE_SPAN_STEPS` steps, at most).
-- A backend that cannot be observed (registered without ``observe=True``) runs whole, then its
-  samples are handed to the observer in order (:func:`replay`): the observer sees the same
-  samples, only not before the run ends.
+- A backend that cannot be observed (registered without ``observe=True``, e.g. the compiled
+  camera path) is skipped by ``backend="auto"`` when an observer is given: the run takes the
+  next observable backend (the reference loop, equal to the camera path to round-off). Named
+  explicitly, it runs whole, then its samples are handed to the observer in order
+  (:func:`replay`): the observer sees the same samples, only not before the run ends.
 
 An observer with a ``start(config)`` method is first handed the run's description (the
 ``config`` the trajectory will carry) by :func:`circform.sim.run_problem`.
