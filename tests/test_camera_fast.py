@@ -2,8 +2,10 @@
 
 Every compiled variant (pinhole and omni lenses, full circle, occlusion, detection probability,
 centroid, width and bearing noise, monocular ranges, quantum a power of two or not, identified
-slots, laws 17, 21 and pursuit) against the reference over several seeds; batched == looped;
-same seed, same bits; what is not compiled falls back under ``"auto"`` with a reason."""
+slots on the complete graph, rings, directed rings and custom graphs, laws 17, 21, pursuit and
+pursuit with avoidance, picked by their declared camera variant) against the reference over
+several seeds; batched == looped; same seed, same bits; what is not compiled falls back under
+``"auto"`` with a reason."""
 
 from __future__ import annotations
 
@@ -12,11 +14,13 @@ import pytest
 from numba import njit
 
 from circform.errors import ConfigError
-from circform.fast.camera_loop import unsupported
+from circform.fast.camera_laws import CAMERA_LAWS, camera_law, law_unsupported
+from circform.fast.camera_loop import neighbour_counts, unsupported
 from circform.fast.trig import EXACT_MATH, asin_fast, atan2_fast, atan_fast, exp_array
-from circform.graphs import complete, ring
+from circform.graphs import complete, directed_ring, from_edges, ring
 from circform.laws import BearingAvoidanceLaw, BearingOnlyLaw, balanced_d0
 from circform.laws.bearing_pursuit import BearingPursuitLaw
+from circform.laws.pursuit_avoidance import PursuitAvoidanceLaw
 from circform.sensing.camera import CameraSensor
 from circform.sensing.camera_model import CameraModel
 from circform.sim import make_problem, random_initial_states, simulate
@@ -28,6 +32,9 @@ LAWS = {
     "17": BearingOnlyLaw(0.2, 0.08),
     "21": BearingAvoidanceLaw(0.2, 0.08, 0.1, balanced_d0(complete(N), 1.0)),
     "17cw": BearingOnlyLaw(-0.2, 0.08),
+    # examples/cameras/fov90_avoid.toml's law, and a clockwise one with another split
+    "avoid": PursuitAvoidanceLaw(0.2, 0.5, N, safety_m=0.85, kappa_c=10.0, omega_search=1.0),
+    "avoid_cw": PursuitAvoidanceLaw(-0.2, 0.5, N, safety_m=1.0, kappa_c=2.0, split_deg=10.0),
 }
 CAMERAS = {
     "pinhole90": CameraModel(fov_deg=90.0, yaw_deg=36.0, noise_deg=1.0),
@@ -39,10 +46,13 @@ CAMERAS = {
 }
 
 
-def run(law, cam, backend, *, identity="anonymous", t_final=30.0, control_dt=0.1, x0=X0, seed=3):
+def run(
+    law, cam, backend, *, identity="anonymous", t_final=30.0, control_dt=0.1, x0=X0, seed=3,
+    graph=None,
+):  # fmt: skip
     return simulate(
         x0,
-        graph=complete(N),
+        graph=complete(x0.shape[1]) if graph is None else graph,
         law=law,
         v=0.2,
         dt=0.1,
@@ -96,7 +106,7 @@ def test_block_draws_equal_successive_draws():
 def test_camera_backend_refuses_what_it_does_not_compile():
     x0 = X0[:2]
     kw = dict(v=0.2, dt=0.1, t_final=1.0, integrator="sampled", backend="camera")
-    with pytest.raises(ConfigError, match="backend"):  # a ring needs identities: not compiled
+    with pytest.raises(ConfigError, match="backend"):  # marker reads: not compiled
         simulate(x0, graph=ring(N), law=LAWS["17"], sensor=CameraSensor(identity="marker"), **kw)
     false_cam = CameraModel(false_rate=0.5)
     with pytest.raises(ConfigError, match="backend"):
@@ -174,13 +184,16 @@ def test_unsupported_names_the_reason_and_auto_falls_back():
         "identity 'marker'": dict(graph=complete(N), sensor=CameraSensor(identity="marker")),
         "identity 'associate'": dict(graph=complete(N), sensor=CameraSensor(identity="associate")),
         "false detections": dict(graph=complete(N), sensor=CameraSensor(CameraModel(false_rate=1))),
-        "graph 'ring'": dict(graph=ring(N), sensor=CameraSensor(identity="identified")),
+        "no camera variant declared": dict(
+            graph=complete(N), sensor=CameraSensor(), law=_UndeclaredLaw(0.2, 0.08)
+        ),
     }
     for reason, extra in cases.items():
-        problem = make_problem(X0[:2], law=LAWS["17"], **kw, **extra)
+        extra = {"law": LAWS["17"], **extra}
+        problem = make_problem(X0[:2], **kw, **extra)
         assert reason in unsupported(problem)
-        auto = simulate(X0[:2], law=LAWS["17"], backend="auto", **kw, **extra)
-        ref = simulate(X0[:2], law=LAWS["17"], backend="numpy", **kw, **extra)
+        auto = simulate(X0[:2], backend="auto", **kw, **extra)
+        ref = simulate(X0[:2], backend="numpy", **kw, **extra)
         np.testing.assert_array_equal(auto.x, ref.x)  # the reference ran
     ok = make_problem(X0[:2], law=LAWS["17"], graph=complete(N), sensor=CameraSensor(), **kw)
     assert unsupported(ok) is None
@@ -212,3 +225,90 @@ def test_vectorised_exp_within_one_ulp_of_numpy_and_clipped():
     big = np.array([800.0, -800.0, np.inf, -np.inf])
     _exp(big, np.empty(4, dtype=np.int64), out[:4])
     np.testing.assert_allclose(out[:4], np.exp([708.0, -708.0, 708.0, -708.0]), rtol=1e-15)
+
+
+class _UndeclaredLaw(BearingOnlyLaw):
+    """A subclass is not its parent's registration (it may change the formula)."""
+
+
+def test_law_variant_and_parameters_come_from_the_declaration():
+    from circform.laws.registry import LAWS as REGISTRY
+
+    for name in ("bearing_only", "bearing_avoidance", "bearing_pursuit", "pursuit_avoidance"):
+        assert REGISTRY.meta(name)["camera"] in CAMERA_LAWS
+    lawp, kind = camera_law(LAWS["avoid_cw"])
+    assert kind == CAMERA_LAWS["pursuit_avoidance"].kind
+    # [omega0, kappa, kappa_s, d0, target, cut, search, sgn, 1/d_s, kappa_c, split]
+    want = [-0.2, 0.5, 0, 0, -np.pi / N, np.radians(-90), -0.2, -1.0, 1.0, 2.0, np.radians(10)]
+    np.testing.assert_array_equal(lawp, want)
+    lawp, kind = camera_law(LAWS["21"])
+    assert kind == CAMERA_LAWS["balancing_spacing"].kind
+    np.testing.assert_array_equal(lawp[:4], [0.2, 0.08, 0.1, LAWS["21"].d0])
+    assert "no camera variant declared" in law_unsupported(_UndeclaredLaw(0.2, 0.08))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("law_key", ["avoid", "avoid_cw"])
+def test_pursuit_avoidance_compiled_equals_reference(seed, law_key):
+    """examples/cameras/fov90_avoid.toml's camera (mirrored for the clockwise law).
+
+    Per evaluation, on every state the closed loop visits in 20 s (close encounters included),
+    the compiled command equals the reference's to 1e-12. Whole trajectories: in a close
+    encounter the avoidance (kappa_c = 10, 1/rho) amplifies any round-off about tenfold per 0.5
+    s, the reference's own too (x0 moved by 1e-15 m: up to 1e-4 m apart after 20 s), so the
+    compiled run must stay as close to the reference as the reference stays to itself under a
+    round-off perturbation of the start (within a factor 100, over all trials)."""
+    law = LAWS[law_key]
+    cam = CameraModel(fov_deg=90.0, yaw_deg=54.0 if law.omega0 > 0 else -54.0, noise_deg=1.0)
+    x0 = random_initial_states(np.random.default_rng(200 + seed), 8, N, arena=3.0)
+    ref = run(law, cam, "numpy", x0=x0, seed=seed, t_final=20.0)
+    states = ref.x.reshape(-1, N, 3)
+    one_ref = run(law, cam, "numpy", x0=states, seed=seed, t_final=0.1)
+    one_fast = run(law, cam, "camera", x0=states, seed=seed, t_final=0.1)
+    np.testing.assert_allclose(one_fast.omega[:, 0], one_ref.omega[:, 0], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(one_fast.n_visible, one_ref.n_visible)
+    fast = run(law, cam, "camera", x0=x0, seed=seed, t_final=20.0)
+    nudged = x0 + 1e-15 * np.random.default_rng(seed).standard_normal(x0.shape)
+    own = np.abs(run(law, cam, "numpy", x0=nudged, seed=seed, t_final=20.0).x - ref.x).max()
+    assert np.abs(fast.x - ref.x).max() <= 100.0 * own + 1e-9
+    # the avoidance term acted: on some visited state the command is not the pursuit law's
+    pursuit = run(law.pursuit, cam, "camera", x0=states, seed=seed, t_final=0.1)
+    assert np.abs(pursuit.omega[:, 0] - one_fast.omega[:, 0]).max() > 0.1
+
+
+GRAPHS = {
+    "ring": ring(N),
+    "directed_ring": directed_ring(N),
+    "custom": from_edges(N, [(0, 1), (1, 2), (2, 0), (3, 4), (4, 0)], directed=True),
+}
+
+
+@pytest.mark.filterwarnings("ignore:graph is directed")
+@pytest.mark.parametrize("graph_key", list(GRAPHS))
+@pytest.mark.parametrize("law_key", ["17", "21", "pursuit", "avoid"])
+def test_identified_detections_on_other_graphs_equal_reference(graph_key, law_key):
+    """Identified detections restricted to each robot's neighbour slots, any graph."""
+    graph = GRAPHS[graph_key]
+    cam = CameraModel(fov_deg=180.0, lens="omni", yaw_deg=90.0, noise_deg=1.0)
+    if law_key == "21":
+        law = BearingAvoidanceLaw(0.2, 0.08, 0.1, balanced_d0(graph, 1.0))
+    else:
+        law = LAWS[law_key]
+    kw = dict(identity="identified", graph=graph, t_final=20.0, x0=X0[:6])
+    ref = run(law, cam, "numpy", **kw)
+    fast = run(law, cam, "camera", **kw)
+    np.testing.assert_allclose(fast.x, ref.x, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(fast.omega, ref.omega, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(fast.n_visible, ref.n_visible)
+    assert ref.n_visible.max() <= graph.neighbor_table().shape[1]
+    # the graph matters: on the complete graph the same run differs
+    other = run(law, cam, "camera", **{**kw, "graph": complete(N)})
+    assert np.abs(other.omega - fast.omega).max() > 1e-3
+
+
+def test_neighbour_counts_weigh_each_slot():
+    """A slot listed twice counts twice (the reference sums slots); padding counts nothing."""
+    table = np.array([[1, 1, 2], [0, -1, -1], [-1, -1, -1]])
+    np.testing.assert_array_equal(neighbour_counts(table, 3), [[0, 2, 1], [1, 0, 0], [0, 0, 0]])
+    complete_counts = neighbour_counts(complete(4).neighbor_table(), 4)
+    np.testing.assert_array_equal(complete_counts, 1.0 - np.eye(4))

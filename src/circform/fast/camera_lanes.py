@@ -42,18 +42,31 @@ from circform.fast.trig import (
 )
 from circform.sensing.base import COINCIDENT_DISTANCE
 
-LAW17, LAW21, PURSUIT = 0, 1, 2
+LAW17, LAW21, PURSUIT, PURSUIT_AVOID = 0, 1, 2, 3
 _OPTS = {"cache": True, "fastmath": EXACT_MATH, "error_model": "numpy"}
 _TWO_PI = 2.0 * math.pi
 _COINCIDENT2 = COINCIDENT_DISTANCE * COINCIDENT_DISTANCE
 
 
+@njit(inline="always", **_OPTS)
+def marker_range(width, tq, f, pinhole, marker):
+    """Monocular range from a measured blob width at ``tq`` (pinhole ``tan a``, omni ``a``), as
+    ``CameraModel.range_from_width`` (``du/da = f (1 + tan^2 a)`` pinhole, ``f`` omni)."""
+    ppm = f * (1.0 + tq * tq) if pinhole else f
+    hh = min(max(0.5 * max(width, 1e-3) / ppm, 1e-9), 0.5 * math.pi)
+    sh, _ = sincos(hh)
+    return 0.5 * marker / sh
+
+
 @njit(**_OPTS)
 def _evaluate(
-    px, py, th, lane_b, e, cam, flags, law_kind, lawp,
+    px, py, th, lane_b, e, cam, flags, law_kind, lawp, adj,
     det_u, cen_z, wid_z, noi_z, scratch, om, nvis,
 ):  # fmt: skip
-    """One image per robot and the law: ``om (N, L)`` and ``nvis (N, L)`` from ``(N, L)`` state."""
+    """One image per robot and the law: ``om (N, L)`` and ``nvis (N, L)`` from ``(N, L)`` state.
+
+    ``adj (N, N)``: how many of robot ``i``'s neighbour slots hold robot ``j`` (the graph; the
+    law sums identified detections over the slots, anonymous ones over the complete graph)."""
     n, lanes = px.shape
     fov_tol, yaw, fwd, left, radius, marker = cam[0], cam[1], cam[2], cam[3], cam[4], cam[5]
     f, c, width_px, q = cam[6], cam[7], cam[8], cam[9]
@@ -64,9 +77,11 @@ def _evaluate(
     occlusion, detect, centroid, widthn, noise, limit = (
         flags[0], flags[1], flags[2], flags[3], flags[4], flags[5],
     )  # fmt: skip
-    ranges = law_kind == LAW21
+    ranges = (law_kind == LAW21) | (law_kind == PURSUIT_AVOID)
+    pursuit = (law_kind == PURSUIT) | (law_kind == PURSUIT_AVOID)
     omega0, kappa, kappa_s, d0 = lawp[0], lawp[1], lawp[2], lawp[3]
     target, cut, search, sgn = lawp[4], lawp[5], lawp[6], lawp[7]
+    inv_safety, kappa_c, split = lawp[8], lawp[9], lawp[10]
     cx, cy, ax, ay, dxs, dys, rho2, ang, tan_a, other, vis, rows, wid, tqs, bms, ends = scratch[:16]
     bits = scratch[16]
     sum_c, sum_s, best_key, best_b, cnt, uu, ex = (
@@ -183,11 +198,12 @@ def _evaluate(
             best_b[lane] = 0.0
             cnt[lane] = 0.0
         for j in range(n):
-            if j == i:
+            w_ij = adj[i, j]  # slots of robot i holding robot j (0: not a neighbour)
+            if j == i or w_ij == 0.0:
                 continue
             for lane in range(lanes):
-                cnt[lane] += 1.0 if vis[j, lane] else 0.0
-            if law_kind == PURSUIT:
+                cnt[lane] += w_ij if vis[j, lane] else 0.0
+            if pursuit:
                 for lane in range(lanes):
                     bm = bms[j, lane]
                     key = sgn * bm - cut
@@ -199,21 +215,23 @@ def _evaluate(
             else:
                 for lane in range(lanes):
                     _, cb = sincos(bms[j, lane])
-                    sum_c[lane] += cb if vis[j, lane] else 0.0
+                    sum_c[lane] += w_ij * cb if vis[j, lane] else 0.0
             if ranges:
                 for lane in range(lanes):
-                    sb, _ = sincos(bms[j, lane])
-                    tq = tqs[j, lane]
-                    ppm = f * (1.0 + tq * tq) if pinhole else f
-                    hh = min(max(0.5 * max(wid[j, lane], 1e-3) / ppm, 1e-9), 0.5 * math.pi)
-                    sh, _ = sincos(hh)
-                    rr = 0.5 * marker / sh
-                    mu = 1.0 / rr - d0 / (rr * rr)
-                    sum_s[lane] += mu * sb if vis[j, lane] else 0.0
-        if law_kind == PURSUIT:
+                    sb, cb = sincos(bms[j, lane])
+                    rr = marker_range(wid[j, lane], tqs[j, lane], f, pinhole, marker)
+                    if law_kind == PURSUIT_AVOID:  # one-sided repulsion inside d_s
+                        phi = max(0.0, 1.0 / rr - inv_safety)
+                        away = -sgn if sgn * bms[j, lane] >= split else sgn
+                        term = phi * (0.5 * (1.0 + cb)) * away
+                    else:
+                        term = (1.0 / rr - d0 / (rr * rr)) * sb
+                    sum_s[lane] += w_ij * term if vis[j, lane] else 0.0
+        if pursuit:
             for lane in range(lanes):
                 steer = omega0 + kappa * wrap_angle(best_b[lane] - target)
-                om[i, lane] = steer if cnt[lane] > 0.0 else search
+                steer = steer if cnt[lane] > 0.0 else search
+                om[i, lane] = steer + kappa_c * sum_s[lane] if ranges else steer
         else:
             for lane in range(lanes):
                 w = omega0 + (-sgn * kappa * sum_c[lane])
@@ -226,7 +244,7 @@ def _evaluate(
 
 @njit(**_OPTS)
 def chunk_steps(
-    st, hold, nvis, b0, batch, k0, k1, control_every, e0, cam, flags, law_kind, lawp, v, dt,
+    st, hold, nvis, b0, batch, k0, k1, control_every, e0, cam, flags, law_kind, lawp, adj, v, dt,
     det_u, cen_z, wid_z, noi_z, rec_slot, rec_x, rec_om, rec_vis,
 ):  # fmt: skip
     """Steps ``k0 .. k1 - 1`` of one chunk ``st (3, N, L)`` (trials ``b0 ..``), in place."""
@@ -249,7 +267,7 @@ def chunk_steps(
         if k % control_every == 0:
             e = k // control_every - e0
             _evaluate(
-                px, py, th, lane_b, e, cam, flags, law_kind, lawp,
+                px, py, th, lane_b, e, cam, flags, law_kind, lawp, adj,
                 det_u, cen_z, wid_z, noi_z, scratch, hold, nvis,
             )  # fmt: skip
         slot = rec_slot[k]
@@ -279,8 +297,8 @@ def chunk_steps(
 
 @njit(parallel=True, **_OPTS)
 def camera_chunks(
-    states, hold, nvis, batch, k0, k1, control_every, e0, cam, flags, law_kind, lawp, v, dt,
-    det_u, cen_z, wid_z, noi_z, rec_slot, rec_x, rec_om, rec_vis,
+    states, hold, nvis, batch, k0, k1, control_every, e0, cam, flags, law_kind, lawp, adj, v,
+    dt, det_u, cen_z, wid_z, noi_z, rec_slot, rec_x, rec_om, rec_vis,
 ):  # fmt: skip
     """Advance every chunk ``states (C, 3, N, L)`` from step ``k0`` to ``k1`` (exclusive),
     chunks in parallel, recording where ``rec_slot[k] >= 0`` into ``(B, T, N, ...)`` records.
@@ -289,13 +307,15 @@ def camera_chunks(
     detect_half, detect_slope, full_circle, pinhole, omax, sigma_centroid, sigma_width,
     sigma_bearing, 1/quantum if a power of two else 0]``;
     ``flags``: ``[occlusion, detect, centroid, width, noise, limit]``;
-    ``lawp``: ``[omega0, kappa, kappa_s, d0, target, cut, search, sgn]``. Noise arrays are
-    standard normal (uniform for detection) ``(E, B, N, N)``, evaluation ``e`` at ``e - e0``.
+    ``lawp``: ``[omega0, kappa, kappa_s, d0, target, cut, search, sgn, 1/d_s, kappa_c, split]``
+    (:data:`circform.fast.camera_laws.LAW_SLOTS`); ``adj (N, N)`` neighbour-slot counts. Noise
+    arrays are standard normal (uniform for detection) ``(E, B, N, N)``, evaluation ``e`` at
+    ``e - e0``.
     """
     lanes = states.shape[3]
     for ch in prange(states.shape[0]):
         chunk_steps(
             states[ch], hold[ch], nvis[ch], ch * lanes, batch, k0, k1, control_every, e0, cam,
-            flags, law_kind, lawp, v, dt, det_u, cen_z, wid_z, noi_z, rec_slot, rec_x, rec_om,
+            flags, law_kind, lawp, adj, v, dt, det_u, cen_z, wid_z, noi_z, rec_slot, rec_x, rec_om,
             rec_vis,
         )  # fmt: skip

@@ -1,12 +1,13 @@
-"""Compiled twin of the camera sensor fused with laws (17), (21) and the bearing pursuit law.
+"""Compiled twin of the camera sensor fused with the laws that declare a camera variant.
 
 :func:`run_camera` runs ``simulate`` problems whose sensor is a
-:class:`~circform.sensing.camera.CameraSensor` (identity ``anonymous`` or ``identified``, on the
-complete graph; no false detections), whose law is :class:`~circform.laws.BearingOnlyLaw`,
-:class:`~circform.laws.BearingAvoidanceLaw` or
-:class:`~circform.laws.bearing_pursuit.BearingPursuitLaw`, with the ``|omega| <= omega_max``
-limit, the kinematic plant and the sampled integrator. Anything else returns None (the reference
-path runs it; :func:`unsupported` says why).
+:class:`~circform.sensing.camera.CameraSensor` (identity ``anonymous`` on the complete graph, or
+``identified`` on any graph: the law sums the detections of the robot's neighbour slots; no false
+detections), whose law's registration declares a camera variant (``camera=`` in
+:mod:`circform.laws.registry`: laws (17), (21), bearing pursuit and pursuit with avoidance,
+:mod:`circform.fast.camera_laws`), with the ``|omega| <= omega_max`` limit, the kinematic plant and
+the sampled integrator. Anything else returns None (the reference path runs it;
+:func:`unsupported` says why).
 
 Random numbers: the camera's draws (detection, centroid, width and bearing noise) are made by
 NumPy from the sensor's own child streams, in blocks of evaluations, exactly the numbers the
@@ -29,17 +30,15 @@ import numpy as np
 from circform.dynamics import OmegaLimit
 from circform.fast.backend import threads_allowed
 from circform.fast.cache import ensure_fresh_cache
-from circform.fast.camera_lanes import LAW17, LAW21, PURSUIT, camera_chunks, chunk_steps
+from circform.fast.camera_lanes import camera_chunks, chunk_steps
+from circform.fast.camera_laws import camera_law, law_unsupported
 from circform.fast.kernels_lanes import LANES
-from circform.laws import BearingAvoidanceLaw, BearingOnlyLaw
-from circform.laws.bearing_pursuit import BearingPursuitLaw
 from circform.sensing.camera import CameraSensor
 from circform.sensing.visibility import BOUNDARY_TOL
 from circform.trajectory import Trajectory
 
 BLOCK_EVALUATIONS = 16
 """Evaluations per block of pre-drawn noise (memory: up to 4 streams x 16 x B N^2 doubles)."""
-LAWS = (BearingOnlyLaw, BearingAvoidanceLaw, BearingPursuitLaw)
 
 
 def unsupported(problem) -> str | None:
@@ -51,12 +50,11 @@ def unsupported(problem) -> str | None:
         return f"plant {type(problem.plant).__name__} (only the kinematic unicycle)"
     if s.identity not in ("anonymous", "identified"):
         return f"identity '{s.identity}' (marker reads and association are not compiled)"
-    if problem.graph.kind != "complete":
-        return f"graph '{problem.graph.kind}' (only the complete graph)"
     if s.camera.false_rate != 0:
         return "false detections (false_rate > 0) are not compiled"
-    if type(law) not in LAWS:
-        return f"law {type(law).__name__} (only eq. 17, eq. 21 and the bearing pursuit law)"
+    reason = law_unsupported(law)
+    if reason is not None:
+        return reason
     if type(problem.actuator) is not OmegaLimit:
         return f"actuator {type(problem.actuator).__name__} (only the omega limit)"
     if problem.integrator != "sampled":
@@ -121,7 +119,8 @@ def run_camera(problem) -> Trajectory | None:
         _exact_inverse(cam.quantum_px),
     ]  # fmt: skip
     camp = np.array(params, dtype=np.float64)
-    lawp, kind = _law_params(law)
+    lawp, kind = camera_law(law)
+    adj = neighbour_counts(p.graph.neighbor_table(), n)
     ce = p.control_every
     n_eval = p.n_steps // ce + 1
     streams = (det_rng, cen_rng, width_rng, noise_rng)
@@ -144,8 +143,8 @@ def run_camera(problem) -> Trajectory | None:
         k0 = e0 * ce
         k1 = min(p.n_steps + 1, (e0 + m) * ce)
         common = (
-            camp, flags, kind, lawp, float(p.v), float(p.dt), *buffers, rec_slot, rec_x, rec_om,
-            rec_vis,
+            camp, flags, kind, lawp, adj, float(p.v), float(p.dt), *buffers, rec_slot, rec_x,
+            rec_om, rec_vis,
         )  # fmt: skip
         if parallel:
             camera_chunks(states, hold, nvis, batch, k0, k1, ce, e0, *common)
@@ -172,14 +171,12 @@ def _exact_inverse(q: float) -> float:
     return 1.0 / q if q > 0 and math.frexp(q)[0] == 0.5 else 0.0
 
 
-def _law_params(law) -> tuple[np.ndarray, int]:
-    sgn = math.copysign(1.0, law.omega0)
-    if type(law) is BearingPursuitLaw:
-        values = [
-            law.omega0, law.kappa, 0.0, 0.0, law.target_bearing, math.radians(law.cut_deg),
-            law.search_rate, sgn,
-        ]  # fmt: skip
-        return np.array(values), PURSUIT
-    if type(law) is BearingAvoidanceLaw:
-        return np.array([law.omega0, law.kappa, law.kappa_s, law.d0, 0, 0, 0, sgn]), LAW21
-    return np.array([law.omega0, law.kappa, 0, 0, 0, 0, 0, sgn]), LAW17
+def neighbour_counts(table: np.ndarray, n: int) -> np.ndarray:
+    """``(N, N)``: how many neighbour slots of robot ``i`` (rows of ``table``, ``-1`` padding)
+    hold robot ``j`` (a slot listed twice, as the ring of two robots does, counts twice)."""
+    counts = np.zeros((n, n))
+    rows = np.repeat(np.arange(n), table.shape[1])
+    cols = table.reshape(-1)
+    keep = cols >= 0
+    np.add.at(counts, (rows[keep], cols[keep]), 1.0)
+    return counts
