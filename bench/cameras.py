@@ -11,7 +11,9 @@ omega0 = v = 0.2), sampled control at dt = 0.1 s, 2000 steps, |omega| <= 1.5. Ca
   random draws (the issue's target: >= 25% of ``ideal``);
 - ``camera180_noisy``: the same with centroid noise, detection probability and 1 deg noise
   (random numbers drawn by NumPy from the sensor's streams);
-- ``pursuit90``: the bearing pursuit law with the 90 deg pinhole of ``fov90.toml`` (noisy).
+- ``pursuit90``: the bearing pursuit law with the 90 deg pinhole of ``fov90.toml`` (noisy);
+- ``avoid90``: ``examples/cameras/fov90_avoid.toml`` (pursuit with avoidance from monocular
+  ranges, 90 deg pinhole yawed 54 deg, width and bearing noise).
 
 Each case runs ``--warmup`` untimed runs (compilation, cache loads), then ``--repeat`` timed
 rounds in which every case runs once in turn (so that a change of the machine's load hits all
@@ -37,6 +39,7 @@ from timing import Timing, load, load_average, spread  # noqa: E402
 from circform.graphs import complete  # noqa: E402
 from circform.laws import BearingOnlyLaw  # noqa: E402
 from circform.laws.bearing_pursuit import BearingPursuitLaw  # noqa: E402
+from circform.laws.pursuit_avoidance import PursuitAvoidanceLaw  # noqa: E402
 from circform.sensing.camera import CameraSensor  # noqa: E402
 from circform.sensing.camera_model import CameraModel  # noqa: E402
 from circform.sim import random_initial_states, simulate  # noqa: E402
@@ -57,6 +60,11 @@ def cases() -> dict:
         "pursuit90": (
             BearingPursuitLaw(0.2, 0.5, N, omega_search=1.0),
             CameraModel(fov_deg=90.0, yaw_deg=36.0, noise_deg=1.0),
+            "camera",
+        ),
+        "avoid90": (
+            PursuitAvoidanceLaw(0.2, 0.5, N, safety_m=0.85, kappa_c=10.0, omega_search=1.0),
+            CameraModel(fov_deg=90.0, yaw_deg=54.0, noise_deg=1.0),
             "camera",
         ),
     }
