@@ -13,7 +13,10 @@ omega0 = v = 0.2), sampled control at dt = 0.1 s, 2000 steps, |omega| <= 1.5. Ca
   (random numbers drawn by NumPy from the sensor's streams);
 - ``pursuit90``: the bearing pursuit law with the 90 deg pinhole of ``fov90.toml`` (noisy);
 - ``avoid90``: ``examples/cameras/fov90_avoid.toml`` (pursuit with avoidance from monocular
-  ranges, 90 deg pinhole yawed 54 deg, width and bearing noise).
+  ranges, 90 deg pinhole yawed 54 deg, width and bearing noise);
+- ``associate180``: law (17) on the *ring* with the 180 deg omni camera (noisy) and
+  ``identity = "associate"`` (Kalman tracks, joint assignment, held ambiguous matches);
+- ``identified180``: the same ring and camera with true identities (what association costs).
 
 Each case runs ``--warmup`` untimed runs (compilation, cache loads), then ``--repeat`` timed
 rounds in which every case runs once in turn (so that a change of the machine's load hits all
@@ -36,7 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from timing import Timing, load, load_average, spread  # noqa: E402
 
-from circform.graphs import complete  # noqa: E402
+from circform.graphs import complete, ring  # noqa: E402
 from circform.laws import BearingOnlyLaw  # noqa: E402
 from circform.laws.bearing_pursuit import BearingPursuitLaw  # noqa: E402
 from circform.laws.pursuit_avoidance import PursuitAvoidanceLaw  # noqa: E402
@@ -51,8 +54,10 @@ CLEAN = {"centroid_noise_px": 0.0, "detect_half_px": 0.0}
 
 
 def cases() -> dict:
+    """``name: (law, camera, backend[, sensor keywords, graph])`` (default: anonymous, complete)."""
     law17 = BearingOnlyLaw(0.2, 0.08)
     omni = {"fov_deg": 180.0, "lens": "omni", "yaw_deg": 90.0}
+    associate = {"identity": "associate", "speed_mps": 0.2}
     return {
         "ideal": (law17, None, "numba"),
         "camera180": (law17, CameraModel(**omni, **CLEAN), "camera"),
@@ -67,15 +72,23 @@ def cases() -> dict:
             CameraModel(fov_deg=90.0, yaw_deg=54.0, noise_deg=1.0),
             "camera",
         ),
+        "associate180": (law17, CameraModel(**omni, noise_deg=1.0), "camera", associate, ring(N)),
+        "identified180": (
+            law17,
+            CameraModel(**omni, noise_deg=1.0),
+            "camera",
+            {"identity": "identified"},
+            ring(N),
+        ),
     }
 
 
-def time_case(x0, law, camera, backend) -> tuple[float, float]:
+def time_case(x0, law, camera, backend, sensor_kw=None, graph=None) -> tuple[float, float]:
     """``(wall seconds, CPU seconds of this process)`` of one run."""
     started, cpu = time.perf_counter(), time.process_time()
     simulate(
         x0,
-        graph=complete(N),
+        graph=complete(N) if graph is None else graph,
         law=law,
         v=0.2,
         dt=DT,
@@ -83,7 +96,7 @@ def time_case(x0, law, camera, backend) -> tuple[float, float]:
         integrator="sampled",
         control_dt=DT,
         omega_max=1.5,
-        sensor=None if camera is None else CameraSensor(camera),
+        sensor=None if camera is None else CameraSensor(camera, **(sensor_kw or {})),
         record_every=STEPS,
         rng=np.random.default_rng(1),
         backend=backend,
@@ -105,9 +118,8 @@ def main() -> None:
         names.insert(0, "ideal")
     print(f"B={args.batch} N={N} steps={STEPS}; {load()}", flush=True)
     for name in names:
-        law, camera, backend = table[name]
         for _ in range(args.warmup):
-            time_case(x0[:64], law, camera, backend)  # compile / load the kernels
+            time_case(x0[:64], *table[name])  # compile / load the kernels
     walls: dict[str, list[float]] = {name: [] for name in names}
     cpus: dict[str, list[float]] = {name: [] for name in names}
     loads = {name: [] for name in names}

@@ -36,6 +36,7 @@ LAWS = {
     "avoid": PursuitAvoidanceLaw(0.2, 0.5, N, safety_m=0.85, kappa_c=10.0, omega_search=1.0),
     "avoid_cw": PursuitAvoidanceLaw(-0.2, 0.5, N, safety_m=1.0, kappa_c=2.0, split_deg=10.0),
 }
+CLEAN_PIXELS = {"centroid_noise_px": 0.0, "quantum_px": 0.0, "detect_half_px": 0.0}
 CAMERAS = {
     "pinhole90": CameraModel(fov_deg=90.0, yaw_deg=36.0, noise_deg=1.0),
     "omni180": CameraModel(fov_deg=180.0, lens="omni", yaw_deg=90.0, noise_deg=1.0),
@@ -182,7 +183,6 @@ def test_unsupported_names_the_reason_and_auto_falls_back():
     kw = dict(v=0.2, dt=0.1, t_final=1.0, integrator="sampled")
     cases = {
         "identity 'marker'": dict(graph=complete(N), sensor=CameraSensor(identity="marker")),
-        "identity 'associate'": dict(graph=complete(N), sensor=CameraSensor(identity="associate")),
         "false detections": dict(graph=complete(N), sensor=CameraSensor(CameraModel(false_rate=1))),
         "no camera variant declared": dict(
             graph=complete(N), sensor=CameraSensor(), law=_UndeclaredLaw(0.2, 0.08)
@@ -312,3 +312,130 @@ def test_neighbour_counts_weigh_each_slot():
     np.testing.assert_array_equal(neighbour_counts(table, 3), [[0, 2, 1], [1, 0, 0], [0, 0, 0]])
     complete_counts = neighbour_counts(complete(4).neighbor_table(), 4)
     np.testing.assert_array_equal(complete_counts, 1.0 - np.eye(4))
+
+
+ASSOCIATE = {
+    "pursuit-ring-pinhole90": (
+        "pursuit", CameraModel(fov_deg=90.0, yaw_deg=36.0, noise_deg=1.0), ring(N), {}
+    ),
+    "17-ring-omni360-speed": (
+        "17", CameraModel(fov_deg=360.0, lens="omni", detect_half_px=2.0), ring(N),
+        {"speed_mps": 0.2},
+    ),
+    "21-ring-pinhole120-q0.7-noambiguity": (
+        "21ring", CameraModel(fov_deg=120.0, yaw_deg=90.0, quantum_px=0.7), ring(N),
+        {"ambiguity": 0.0},
+    ),
+    "17cw-ring-omni180-gate2.5": (
+        "17cw", CameraModel(fov_deg=180.0, lens="omni", yaw_deg=-90.0, noise_deg=1.0), ring(N),
+        {"gate_sigma": 2.5, "ambiguity": 8.0, "speed_mps": 0.2},
+    ),
+    "17-custom-offset": (
+        "17", CameraModel(fov_deg=150.0, yaw_deg=80.0, offset_m=(0.05, 0.02)), GRAPHS["custom"],
+        {},
+    ),
+}  # fmt: skip
+
+
+def run_associate(law, cam, backend, graph, x0, seed, t_final=30.0, **kw):
+    return simulate(
+        x0,
+        graph=graph,
+        law=law,
+        v=0.2,
+        dt=0.1,
+        t_final=t_final,
+        integrator="sampled",
+        control_dt=0.1,
+        omega_max=1.5,
+        sensor=CameraSensor(cam, identity="associate", **kw),
+        record_every=5,
+        rng=np.random.default_rng(seed),
+        backend=backend,
+    )
+
+
+def _law(key, graph):
+    if key == "21ring":
+        return BearingAvoidanceLaw(0.2, 0.08, 0.1, balanced_d0(graph, 1.0))
+    return LAWS[key]
+
+
+@pytest.mark.filterwarnings("ignore:graph is directed")
+@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("case", list(ASSOCIATE))
+def test_association_compiled_equals_reference(case, seed, monkeypatch):
+    """Kalman tracks, joint assignment and held ambiguous matches, compiled: the reference's
+    trajectory to round-off (1e-9 over 30 s; measured ~1e-14), in crowded starts where the
+    reference holds thousands of ambiguous matches (counted) and no assignment meets an exact
+    tie between different costs."""
+    import circform.sensing.camera_association as association
+
+    key, cam, graph, kw = ASSOCIATE[case]
+    law = _law(key, graph)
+    x0 = random_initial_states(np.random.default_rng(300 + seed), 8, N, arena=2.0)
+    held = []
+    ambiguous = association._ambiguous
+
+    def counting(*args):
+        out = ambiguous(*args)
+        held.append(int(out.sum()))
+        return out
+
+    monkeypatch.setattr(association, "_ambiguous", counting)
+    ref = run_associate(law, cam, "numpy", graph, x0, seed, **kw)
+    fast = run_associate(law, cam, "camera", graph, x0, seed, **kw)
+    np.testing.assert_allclose(fast.x, ref.x, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(fast.omega, ref.omega, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(fast.n_visible, ref.n_visible)
+    assert ref.n_visible.sum() > 0
+    if kw.get("ambiguity", 4.0) > 0:
+        assert sum(held) > 100  # the held-match path ran, in both
+    # association is not identification: the identified run differs
+    identified = run(law, cam, "camera", identity="identified", graph=graph, x0=x0, seed=seed)
+    assert np.abs(identified.omega - fast.omega).max() > 1e-3
+
+
+@pytest.mark.filterwarnings("ignore:graph is directed")
+def test_association_with_pursuit_avoidance_within_the_loops_own_sensitivity():
+    """The avoidance term amplifies round-off (see the pursuit avoidance test): the compiled run
+    stays as close to the reference as the reference to itself under a 1e-15 m nudge."""
+    law = PursuitAvoidanceLaw(0.2, 0.5, N, safety_m=0.85, kappa_c=2.0, omega_search=1.0)
+    cam = CameraModel(fov_deg=90.0, yaw_deg=54.0, noise_deg=1.0)
+    x0 = random_initial_states(np.random.default_rng(300), 8, N, arena=2.0)
+    graph = directed_ring(N)
+    ref = run_associate(law, cam, "numpy", graph, x0, 0)
+    fast = run_associate(law, cam, "camera", graph, x0, 0)
+    nudged = x0 + 1e-15 * np.random.default_rng(0).standard_normal(x0.shape)
+    own = np.abs(run_associate(law, cam, "numpy", graph, nudged, 0).x - ref.x).max()
+    assert np.abs(fast.x - ref.x).max() <= 100.0 * own + 1e-9
+    np.testing.assert_allclose(fast.x[:, :13], ref.x[:, :13], rtol=0, atol=1e-9)  # first 6 s
+
+
+def test_association_batched_equals_looped_and_same_seed_same_bits():
+    key, cam, graph, kw = ASSOCIATE["17cw-ring-omni180-gate2.5"]
+    x0 = random_initial_states(np.random.default_rng(301), 5, N, arena=2.0)
+    clean = CameraModel(fov_deg=180.0, lens="omni", yaw_deg=-90.0, **CLEAN_PIXELS)
+    batched = run_associate(LAWS[key], clean, "camera", graph, x0, 4, t_final=20.0, **kw)
+    for b in range(x0.shape[0]):
+        alone = run_associate(LAWS[key], clean, "camera", graph, x0[b : b + 1], 4, 20.0, **kw)
+        np.testing.assert_array_equal(alone.x[0], batched.x[b])
+    first = run_associate(LAWS[key], cam, "camera", graph, x0, 4, t_final=20.0, **kw)
+    again = run_associate(LAWS[key], cam, "camera", graph, x0, 4, t_final=20.0, **kw)
+    other = run_associate(LAWS[key], cam, "camera", graph, x0, 5, t_final=20.0, **kw)
+    np.testing.assert_array_equal(first.x, again.x)
+    np.testing.assert_array_equal(first.omega, again.omega)
+    assert not np.array_equal(first.x, other.x)
+
+
+def test_association_not_compiled_names_the_reason():
+    kw = dict(v=0.2, dt=0.1, t_final=1.0, integrator="sampled", law=LAWS["17"])
+    greedy = make_problem(
+        X0[:2], graph=ring(N), sensor=CameraSensor(identity="associate", association="greedy"), **kw
+    )
+    assert "association 'greedy'" in unsupported(greedy)
+    x8 = random_initial_states(np.random.default_rng(2), 2, 8, arena=4.0)
+    big = make_problem(x8, graph=ring(8), sensor=CameraSensor(identity="associate"), **kw)
+    assert "association of 8 robots" in unsupported(big)
+    ok = make_problem(X0[:2], graph=ring(N), sensor=CameraSensor(identity="associate"), **kw)
+    assert unsupported(ok) is None

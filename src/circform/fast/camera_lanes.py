@@ -31,6 +31,7 @@ import numpy as np
 from numba import njit, prange
 
 from circform.dynamics import ARC_SMALL_TURN
+from circform.fast.camera_associate import associate_observer, associate_work
 from circform.fast.trig import (
     EXACT_MATH,
     asin_fast,
@@ -61,12 +62,14 @@ def marker_range(width, tq, f, pinhole, marker):
 @njit(**_OPTS)
 def _evaluate(
     px, py, th, lane_b, e, cam, flags, law_kind, lawp, adj,
-    det_u, cen_z, wid_z, noi_z, scratch, om, nvis,
+    det_u, cen_z, wid_z, noi_z, scratch, om, nvis, assoc, dt_a, v,
 ):  # fmt: skip
     """One image per robot and the law: ``om (N, L)`` and ``nvis (N, L)`` from ``(N, L)`` state.
 
     ``adj (N, N)``: how many of robot ``i``'s neighbour slots hold robot ``j`` (the graph; the
-    law sums identified detections over the slots, anonymous ones over the complete graph)."""
+    law sums identified detections over the slots, anonymous ones over the complete graph).
+    ``assoc``: ``(on, pose, trk, cov, ap, perms, work)`` of association mode
+    (:mod:`~circform.fast.camera_associate`; ``dt_a`` seconds since the last image)."""
     n, lanes = px.shape
     fov_tol, yaw, fwd, left, radius, marker = cam[0], cam[1], cam[2], cam[3], cam[4], cam[5]
     f, c, width_px, q = cam[6], cam[7], cam[8], cam[9]
@@ -84,6 +87,8 @@ def _evaluate(
     inv_safety, kappa_c, split = lawp[8], lawp[9], lawp[10]
     cx, cy, ax, ay, dxs, dys, rho2, ang, tan_a, other, vis, rows, wid, tqs, bms, ends = scratch[:16]
     bits = scratch[16]
+    associate, pose, trk, cov, ap, perms, work = assoc
+    det_rho = work[7]
     sum_c, sum_s, best_key, best_b, cnt, uu, ex = (
         rows[0],
         rows[1],
@@ -140,7 +145,7 @@ def _evaluate(
         for j in range(n):
             if j == i:
                 continue
-            if detect or ranges:
+            if detect or ranges or associate:
                 for lane in range(lanes):
                     ta = tan_a[j, lane]
                     ppr = f * (1.0 + ta * ta) if pinhole else f
@@ -191,6 +196,17 @@ def _evaluate(
                     bms[j, lane] = bms[j, lane] + sig_b * noi_z[e, lane_b[lane], i, j]
             for lane in range(lanes):
                 bms[j, lane] = wrap_angle(bms[j, lane])
+        if associate:  # detections -> tracks: column k is robot k's, as identified ones
+            for j in range(n):
+                if j == i:
+                    continue
+                for lane in range(lanes):
+                    det_rho[j, lane] = marker_range(wid[j, lane], tqs[j, lane], f, pinhole, marker)
+            for lane in range(lanes):
+                associate_observer(
+                    i, lane, dt_a, v, om[i, lane], vis, bms, wid, tqs, det_rho, f, pinhole, pose,
+                    trk, cov, ap, perms, work,
+                )  # fmt: skip
         for lane in range(lanes):
             sum_c[lane] = 0.0
             sum_s[lane] = 0.0
@@ -245,7 +261,8 @@ def _evaluate(
 @njit(**_OPTS)
 def chunk_steps(
     st, hold, nvis, b0, batch, k0, k1, control_every, e0, cam, flags, law_kind, lawp, adj, v, dt,
-    det_u, cen_z, wid_z, noi_z, rec_slot, rec_x, rec_om, rec_vis,
+    det_u, cen_z, wid_z, noi_z, rec_slot, rec_x, rec_om, rec_vis, associate, pose, trk, cov, ap,
+    perms,
 ):  # fmt: skip
     """Steps ``k0 .. k1 - 1`` of one chunk ``st (3, N, L)`` (trials ``b0 ..``), in place."""
     px, py, th = st[0], st[1], st[2]
@@ -262,13 +279,15 @@ def chunk_steps(
         np.empty(lanes, dtype=np.int64),
     )  # fmt: skip
     real = min(lanes, batch - b0)
+    assoc = (associate, pose, trk, cov, ap, perms, associate_work(n, lanes))
     last = rec_slot.shape[0] - 1
     for k in range(k0, k1):
         if k % control_every == 0:
             e = k // control_every - e0
+            dt_a = k * dt - (k - control_every) * dt if k > 0 else 0.0  # as t - t_last
             _evaluate(
                 px, py, th, lane_b, e, cam, flags, law_kind, lawp, adj,
-                det_u, cen_z, wid_z, noi_z, scratch, hold, nvis,
+                det_u, cen_z, wid_z, noi_z, scratch, hold, nvis, assoc, dt_a, v,
             )  # fmt: skip
         slot = rec_slot[k]
         if slot >= 0:
@@ -298,7 +317,8 @@ def chunk_steps(
 @njit(parallel=True, **_OPTS)
 def camera_chunks(
     states, hold, nvis, batch, k0, k1, control_every, e0, cam, flags, law_kind, lawp, adj, v,
-    dt, det_u, cen_z, wid_z, noi_z, rec_slot, rec_x, rec_om, rec_vis,
+    dt, det_u, cen_z, wid_z, noi_z, rec_slot, rec_x, rec_om, rec_vis, associate, pose, trk, cov,
+    ap, perms,
 ):  # fmt: skip
     """Advance every chunk ``states (C, 3, N, L)`` from step ``k0`` to ``k1`` (exclusive),
     chunks in parallel, recording where ``rec_slot[k] >= 0`` into ``(B, T, N, ...)`` records.
@@ -317,5 +337,5 @@ def camera_chunks(
         chunk_steps(
             states[ch], hold[ch], nvis[ch], ch * lanes, batch, k0, k1, control_every, e0, cam,
             flags, law_kind, lawp, adj, v, dt, det_u, cen_z, wid_z, noi_z, rec_slot, rec_x, rec_om,
-            rec_vis,
+            rec_vis, associate, pose[ch], trk[ch], cov[ch], ap, perms,
         )  # fmt: skip

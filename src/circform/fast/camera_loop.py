@@ -1,12 +1,14 @@
 """Compiled twin of the camera sensor fused with the laws that declare a camera variant.
 
 :func:`run_camera` runs ``simulate`` problems whose sensor is a
-:class:`~circform.sensing.camera.CameraSensor` (identity ``anonymous`` on the complete graph, or
-``identified`` on any graph: the law sums the detections of the robot's neighbour slots; no false
+:class:`~circform.sensing.camera.CameraSensor` (identity ``anonymous`` on the complete graph,
+``identified`` on any graph: the law sums the detections of the robot's neighbour slots, or
+``associate`` with the Kalman associator on any graph of up to ``MAX_PERMUTATION_SIZE`` robots:
+:mod:`~circform.fast.camera_associate` turns detections into tracks first; no false
 detections), whose law's registration declares a camera variant (``camera=`` in
 :mod:`circform.laws.registry`: laws (17), (21), bearing pursuit and pursuit with avoidance,
-:mod:`circform.fast.camera_laws`), with the ``|omega| <= omega_max`` limit, the kinematic plant and
-the sampled integrator. Anything else returns None (the reference path runs it;
+:mod:`circform.fast.camera_laws`), with the ``|omega| <= omega_max`` limit, the kinematic plant
+and the sampled integrator. Anything else returns None (the reference path runs it;
 :func:`unsupported` says why).
 
 Random numbers: the camera's draws (detection, centroid, width and bearing noise) are made by
@@ -30,10 +32,16 @@ import numpy as np
 from circform.dynamics import OmegaLimit
 from circform.fast.backend import threads_allowed
 from circform.fast.cache import ensure_fresh_cache
+from circform.fast.camera_associate import (
+    associate_params,
+    chunk_tracks,
+    permutations,
+)
 from circform.fast.camera_lanes import camera_chunks, chunk_steps
 from circform.fast.camera_laws import camera_law, law_unsupported
 from circform.fast.kernels_lanes import LANES
 from circform.sensing.camera import CameraSensor
+from circform.sensing.camera_association import MAX_PERMUTATION_SIZE
 from circform.sensing.visibility import BOUNDARY_TOL
 from circform.trajectory import Trajectory
 
@@ -48,8 +56,16 @@ def unsupported(problem) -> str | None:
         return f"sensor {type(s).__name__} (only CameraSensor)"
     if not getattr(problem.plant, "stateless_kinematic", False):
         return f"plant {type(problem.plant).__name__} (only the kinematic unicycle)"
-    if s.identity not in ("anonymous", "identified"):
-        return f"identity '{s.identity}' (marker reads and association are not compiled)"
+    if s.identity not in ("anonymous", "identified", "associate"):
+        return f"identity '{s.identity}' (marker reads are not compiled)"
+    if s.identity == "associate":
+        if s.association != "kalman":
+            return f"association '{s.association}' (only 'kalman' is compiled)"
+        if problem.graph.n > MAX_PERMUTATION_SIZE:
+            return (
+                f"association of {problem.graph.n} robots (compiled up to "
+                f"{MAX_PERMUTATION_SIZE}: the reference then solves by SciPy)"
+            )
     if s.camera.false_rate != 0:
         return "false detections (false_rate > 0) are not compiled"
     reason = law_unsupported(law)
@@ -121,6 +137,7 @@ def run_camera(problem) -> Trajectory | None:
     camp = np.array(params, dtype=np.float64)
     lawp, kind = camera_law(law)
     adj = neighbour_counts(p.graph.neighbor_table(), n)
+    assoc = _association(sensor, batch, states.shape[0])
     ce = p.control_every
     n_eval = p.n_steps // ce + 1
     streams = (det_rng, cen_rng, width_rng, noise_rng)
@@ -146,12 +163,27 @@ def run_camera(problem) -> Trajectory | None:
             camp, flags, kind, lawp, adj, float(p.v), float(p.dt), *buffers, rec_slot, rec_x,
             rec_om, rec_vis,
         )  # fmt: skip
+        pose, trk, cov = assoc[1:4]
         if parallel:
-            camera_chunks(states, hold, nvis, batch, k0, k1, ce, e0, *common)
+            camera_chunks(states, hold, nvis, batch, k0, k1, ce, e0, *common, *assoc)
         else:  # a forked worker: Numba's threads do not survive fork; the same kernel, serially
             for ch in range(states.shape[0]):
                 chunk_steps(
-                    states[ch], hold[ch], nvis[ch], ch * LANES, batch, k0, k1, ce, e0, *common
+                    states[ch],
+                    hold[ch],
+                    nvis[ch],
+                    ch * LANES,
+                    batch,
+                    k0,
+                    k1,
+                    ce,
+                    e0,
+                    *common,
+                    assoc[0],
+                    pose[ch],
+                    trk[ch],
+                    cov[ch],
+                    *assoc[4:],
                 )
         e0 += m
     return Trajectory(
@@ -169,6 +201,18 @@ def run_camera(problem) -> Trajectory | None:
 def _exact_inverse(q: float) -> float:
     """``1/q`` when it is exact (``q`` a power of two, so ``u * (1/q) == u / q``), else 0."""
     return 1.0 / q if q > 0 and math.frexp(q)[0] == 0.5 else 0.0
+
+
+def _association(sensor, batch: int, chunks: int) -> tuple:
+    """``(on, pose, trk, cov, ap, perms)`` for the kernel: the associator's start-up tracks by
+    chunk (:mod:`~circform.fast.camera_associate`), or placeholders when not associating."""
+    if sensor.identity != "associate":
+        return (
+            False, np.zeros((chunks, 1, 1, 1)), np.zeros((chunks, 1, 1, 1, 1)),
+            np.zeros((chunks, 1, 1, 1, 1, 1)), np.zeros(9), np.zeros((1, 1), dtype=np.int64),
+        )  # fmt: skip
+    pose, trk, cov = chunk_tracks(sensor, batch, LANES)
+    return True, pose, trk, cov, associate_params(sensor), permutations(sensor.table().shape[0])
 
 
 def neighbour_counts(table: np.ndarray, n: int) -> np.ndarray:
