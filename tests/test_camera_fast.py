@@ -49,7 +49,7 @@ CAMERAS = {
 
 def run(
     law, cam, backend, *, identity="anonymous", t_final=30.0, control_dt=0.1, x0=X0, seed=3,
-    graph=None,
+    graph=None, **sensor_kw,
 ):  # fmt: skip
     return simulate(
         x0,
@@ -61,7 +61,7 @@ def run(
         integrator="sampled",
         control_dt=control_dt,
         omega_max=1.5,
-        sensor=CameraSensor(cam, identity=identity),
+        sensor=CameraSensor(cam, identity=identity, **sensor_kw),
         record_every=5,
         rng=np.random.default_rng(seed),
         backend=backend,
@@ -338,21 +338,8 @@ ASSOCIATE = {
 
 
 def run_associate(law, cam, backend, graph, x0, seed, t_final=30.0, **kw):
-    return simulate(
-        x0,
-        graph=graph,
-        law=law,
-        v=0.2,
-        dt=0.1,
-        t_final=t_final,
-        integrator="sampled",
-        control_dt=0.1,
-        omega_max=1.5,
-        sensor=CameraSensor(cam, identity="associate", **kw),
-        record_every=5,
-        rng=np.random.default_rng(seed),
-        backend=backend,
-    )
+    return run(law, cam, backend, identity="associate", graph=graph, x0=x0, seed=seed,
+               t_final=t_final, **kw)  # fmt: skip
 
 
 def _law(key, graph):
