@@ -85,6 +85,7 @@ def test_compiled_camera_loop_equals_reference(law_key, cam_key):
     np.testing.assert_allclose(fast.x, ref.x, rtol=0, atol=1e-9)
     np.testing.assert_allclose(fast.omega, ref.omega, rtol=0, atol=1e-9)
     np.testing.assert_array_equal(fast.n_visible, ref.n_visible)
+    np.testing.assert_array_equal(fast.seen, ref.seen)  # which slots each robot saw
     assert fast.n_visible.sum() > 0
 
 
@@ -300,6 +301,7 @@ def test_identified_detections_on_other_graphs_equal_reference(graph_key, law_ke
     np.testing.assert_allclose(fast.x, ref.x, rtol=0, atol=1e-9)
     np.testing.assert_allclose(fast.omega, ref.omega, rtol=0, atol=1e-9)
     np.testing.assert_array_equal(fast.n_visible, ref.n_visible)
+    np.testing.assert_array_equal(fast.seen, ref.seen)
     assert ref.n_visible.max() <= graph.neighbor_table().shape[1]
     # the graph matters: on the complete graph the same run differs
     other = run(law, cam, "camera", **{**kw, "graph": complete(N)})
@@ -375,6 +377,7 @@ def test_association_compiled_equals_reference(case, seed, monkeypatch):
     np.testing.assert_allclose(fast.x, ref.x, rtol=0, atol=1e-9)
     np.testing.assert_allclose(fast.omega, ref.omega, rtol=0, atol=1e-9)
     np.testing.assert_array_equal(fast.n_visible, ref.n_visible)
+    np.testing.assert_array_equal(fast.seen, ref.seen)
     assert ref.n_visible.sum() > 0
     if kw.get("ambiguity", 4.0) > 0:
         assert sum(held) > 100  # the held-match path ran, in both

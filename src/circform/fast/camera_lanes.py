@@ -86,7 +86,7 @@ def _evaluate(
     target, cut, search, sgn = lawp[4], lawp[5], lawp[6], lawp[7]
     inv_safety, kappa_c, split = lawp[8], lawp[9], lawp[10]
     cx, cy, ax, ay, dxs, dys, rho2, ang, tan_a, other, vis, rows, wid, tqs, bms, ends = scratch[:16]
-    bits = scratch[16]
+    bits, saw = scratch[16], scratch[17]
     associate, pose, trk, cov, ap, perms, work = assoc
     det_rho = work[7]
     sum_c, sum_s, best_key, best_b, cnt, uu, ex = (
@@ -207,6 +207,10 @@ def _evaluate(
                     i, lane, dt_a, v, om[i, lane], vis, bms, wid, tqs, det_rho, f, pinhole, pose,
                     trk, cov, ap, perms, work,
                 )  # fmt: skip
+        for j in range(n):  # what robot i saw of robot j (after identities), for the record
+            if j != i:
+                for lane in range(lanes):
+                    saw[i, j, lane] = vis[j, lane]
         for lane in range(lanes):
             sum_c[lane] = 0.0
             sum_s[lane] = 0.0
@@ -261,8 +265,8 @@ def _evaluate(
 @njit(**_OPTS)
 def chunk_steps(
     st, hold, nvis, b0, batch, k0, k1, control_every, e0, cam, flags, law_kind, lawp, adj, v, dt,
-    det_u, cen_z, wid_z, noi_z, rec_slot, rec_x, rec_om, rec_vis, associate, pose, trk, cov, ap,
-    perms,
+    det_u, cen_z, wid_z, noi_z, rec_slot, rec_x, rec_om, rec_vis, rec_saw, associate, pose, trk,
+    cov, ap, perms,
 ):  # fmt: skip
     """Steps ``k0 .. k1 - 1`` of one chunk ``st (3, N, L)`` (trials ``b0 ..``), in place."""
     px, py, th = st[0], st[1], st[2]
@@ -276,7 +280,7 @@ def chunk_steps(
         np.empty((n, lanes)), np.empty((n, lanes), dtype=np.bool_),
         np.empty((n, lanes), dtype=np.bool_), np.empty((7, lanes)), np.empty((n, lanes)),
         np.empty((n, lanes)), np.empty((n, lanes)), np.empty((n, lanes)),
-        np.empty(lanes, dtype=np.int64),
+        np.empty(lanes, dtype=np.int64), np.zeros((n, n, lanes), dtype=np.bool_),
     )  # fmt: skip
     real = min(lanes, batch - b0)
     assoc = (associate, pose, trk, cov, ap, perms, associate_work(n, lanes))
@@ -299,6 +303,8 @@ def chunk_steps(
                     rec_x[b, slot, i, 2] = th[i, lane]
                     rec_om[b, slot, i] = hold[i, lane]
                     rec_vis[b, slot, i] = int(nvis[i, lane])
+                    for j in range(n):
+                        rec_saw[b, slot, i, j] = scratch[17][i, j, lane]
         if k == last:
             break
         for i in range(n):  # the exact arc of circform.dynamics.arc_step
@@ -317,11 +323,12 @@ def chunk_steps(
 @njit(parallel=True, **_OPTS)
 def camera_chunks(
     states, hold, nvis, batch, k0, k1, control_every, e0, cam, flags, law_kind, lawp, adj, v,
-    dt, det_u, cen_z, wid_z, noi_z, rec_slot, rec_x, rec_om, rec_vis, associate, pose, trk, cov,
-    ap, perms,
+    dt, det_u, cen_z, wid_z, noi_z, rec_slot, rec_x, rec_om, rec_vis, rec_saw, associate, pose,
+    trk, cov, ap, perms,
 ):  # fmt: skip
     """Advance every chunk ``states (C, 3, N, L)`` from step ``k0`` to ``k1`` (exclusive),
-    chunks in parallel, recording where ``rec_slot[k] >= 0`` into ``(B, T, N, ...)`` records.
+    chunks in parallel, recording where ``rec_slot[k] >= 0`` into ``(B, T, N, ...)`` records
+    (``rec_saw (B, T, N, N)``: robot ``i`` saw robot ``j``'s marker, identities applied).
 
     ``cam``: ``[fov/2 + tol, yaw, fwd, left, body_radius, marker_d, f, c, W, quantum,
     detect_half, detect_slope, full_circle, pinhole, omax, sigma_centroid, sigma_width,
@@ -337,5 +344,5 @@ def camera_chunks(
         chunk_steps(
             states[ch], hold[ch], nvis[ch], ch * lanes, batch, k0, k1, control_every, e0, cam,
             flags, law_kind, lawp, adj, v, dt, det_u, cen_z, wid_z, noi_z, rec_slot, rec_x, rec_om,
-            rec_vis, associate, pose[ch], trk[ch], cov[ch], ap, perms,
+            rec_vis, rec_saw, associate, pose[ch], trk[ch], cov[ch], ap, perms,
         )  # fmt: skip

@@ -111,6 +111,7 @@ def run_camera(problem) -> Trajectory | None:
     rec_x = np.empty((batch, len(record), n, 3))
     rec_om = np.empty((batch, len(record), n))
     rec_vis = np.zeros((batch, len(record), n), dtype=np.int32)
+    rec_saw = np.zeros((batch, len(record), n, n), dtype=np.bool_)
     states = _chunks(x0, LANES)
     hold = np.zeros((states.shape[0], n, LANES))
     nvis = np.zeros_like(hold)
@@ -161,7 +162,7 @@ def run_camera(problem) -> Trajectory | None:
         k1 = min(p.n_steps + 1, (e0 + m) * ce)
         common = (
             camp, flags, kind, lawp, adj, float(p.v), float(p.dt), *buffers, rec_slot, rec_x,
-            rec_om, rec_vis,
+            rec_om, rec_vis, rec_saw,
         )  # fmt: skip
         pose, trk, cov = assoc[1:4]
         if parallel:
@@ -191,6 +192,7 @@ def run_camera(problem) -> Trajectory | None:
         x=rec_x,
         omega=rec_om,
         n_visible=rec_vis,
+        seen=_seen_slots(sensor, p.graph.neighbor_table(), rec_vis, rec_saw),
         coincident_events=np.zeros(batch, dtype=np.int64),
         config=p.config,
         status="ok",
@@ -213,6 +215,18 @@ def _association(sensor, batch: int, chunks: int) -> tuple:
         )  # fmt: skip
     pose, trk, cov = chunk_tracks(sensor, batch, LANES)
     return True, pose, trk, cov, associate_params(sensor), permutations(sensor.table().shape[0])
+
+
+def _seen_slots(sensor, table: np.ndarray, n_visible: np.ndarray, saw: np.ndarray) -> np.ndarray:
+    """``Trajectory.seen`` as the reference records it: the bit-packed ``valid`` of each robot's
+    measurement slots. Anonymous slots hold the detections first (``n_visible`` of them); other
+    slots are the graph's neighbours, seen when the robot saw that neighbour."""
+    if sensor.identity == "anonymous":
+        valid = np.arange(sensor.slots) < n_visible[..., None]
+    else:
+        rows = np.arange(table.shape[0])[:, None]
+        valid = saw[:, :, rows, np.maximum(table, 0)] & (table >= 0)
+    return np.packbits(valid, axis=-1)
 
 
 def neighbour_counts(table: np.ndarray, n: int) -> np.ndarray:
