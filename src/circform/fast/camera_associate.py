@@ -171,6 +171,7 @@ def _assign(cost, perms, pick, used, col, nxt, part):
         return
     for c in range(n):
         used[c] = False
+        pick[c] = perms[0, c]  # no total below inf (e.g. an infinite gate): the first, as argmin
     part[0] = 0.0
     d = 0
     nxt[0] = 0
