@@ -172,6 +172,13 @@ class Observer:
     """An in-process node on simulated time in domain ``domain_id``: ``/clock`` and topics.
 
     ``subscribe(topic, type)`` keeps ``(sim time received, message)`` of a topic.
+
+    Close it as soon as the test is done with it, before the launch it watches ends: a
+    participant that is alive while a launch's nodes go away can deadlock inside Fast DDS 3.2
+    (its receive thread removes a vanished remote writer holding the discovery mutex and waits
+    for the event thread, which waits for that mutex in a remote participant's liveliness check;
+    Fast-DDS issue 6502). Seen once in 6 runs of the resumed-tracker test: the test process hung
+    in the observer's teardown after the launch had ended. :meth:`close` may be called again.
     """
 
     def __init__(self, domain_id: int | None = None) -> None:
@@ -226,18 +233,58 @@ class Observer:
     def close(self) -> None:
         import rclpy
 
+        if self.node is None:
+            return
         self.node.destroy_node()
+        self.node = None
         rclpy.try_shutdown(context=self.context)
 
 
 def wait_for(predicate, timeout: float, step: float = 0.05) -> bool:
-    """Poll ``predicate`` until it is true or ``timeout`` wall seconds have passed."""
+    """Poll ``predicate`` until it is true or ``timeout`` wall seconds have passed.
+
+    Only for what has no event to wait on: a file's content (a recording growing on disk,
+    ``processes.json``, a log line, a lock file, ``/proc``). A process's end is awaited on the
+    event itself (:func:`wait_gone`, ``Popen.wait``), a topic by spinning (:class:`Observer`).
+    """
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if predicate():
             return True
-        time.sleep(step)
+        time.sleep(step)  # polling a file's content: nothing to wake us up when it changes
     return bool(predicate())
+
+
+def wait_gone(pids, timeout: float) -> list[int]:
+    """Wait until every process of ``pids`` has ended (or ``timeout`` wall seconds have passed);
+    return those still running. Not only children: each end is awaited on a pidfd (readable
+    once the process has exited, zombie or reaped), not polled."""
+    import select
+
+    fds: dict[int, int] = {}
+    for pid in pids:
+        try:
+            fds[os.pidfd_open(pid)] = pid
+        except ProcessLookupError:
+            pass  # already reaped
+    try:
+        poller = select.poll()
+        for fd in fds:
+            poller.register(fd, select.POLLIN)
+        left = dict(fds)
+        deadline = time.monotonic() + timeout
+        while left:
+            wait_ms = max(0, int(1000 * (deadline - time.monotonic())))
+            ready = poller.poll(wait_ms)
+            if not ready:
+                break
+            for fd, _ in ready:
+                poller.unregister(fd)
+                left.pop(fd, None)
+        return sorted(left.values())
+    finally:
+        for fd in fds:
+            os.close(fd)
 
 
 def read_unfinished(path: Path) -> dict[str, list[tuple[int, object]]]:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import signal
 import subprocess
 
 import numpy as np
@@ -14,7 +16,16 @@ from circform.errors import ConfigError
 from circform.ros.camera_node import camera_sensor, decode_detections, encode_detections
 from circform.ros.control import ControllerCore, make_settings
 from circform.ros.controller import PARAMETERS
-from tests.ros_support import ROOT, circform_cmd, isolated_env, kill_tree, start_launch
+from circform.trajectory import Trajectory
+from tests.ros_support import (
+    ROOT,
+    Observer,
+    circform_cmd,
+    isolated_env,
+    kill_tree,
+    launch_processes,
+    start_launch,
+)
 
 FOV90 = ROOT / "examples" / "cameras" / "fov90.toml"
 
@@ -31,7 +42,39 @@ def test_detections_round_trip_and_empty_slots():
     np.testing.assert_array_equal(r, rng)
     _, v2, r2 = decode_detections(encode_detections(bearing, valid, None))
     assert np.all(np.isinf(r2)) and v2.tolist() == valid.tolist()
-    assert decode_detections([(math.nan, 1.0, 1.0)])[1].tolist() == [False]
+    # an empty slot's bearing is not read; a detection's must be a number
+    assert decode_detections([(math.nan, math.nan, 0.0)])[1].tolist() == [False]
+
+
+@pytest.mark.parametrize(
+    ("row", "field", "value"),
+    [
+        ((math.nan, 1.0, 1.0), "position.x", "nan"),
+        ((math.inf, math.nan, 1.0), "position.x", "inf"),
+        ((0.3, -1.0, 1.0), "position.y", "-1.0"),
+        ((0.3, 0.0, 1.0), "position.y", "0.0"),
+        ((0.3, -math.inf, 1.0), "position.y", "-inf"),
+        ((0.3, math.nan, 0.5), "position.z", "0.5"),
+        ((0.3, math.nan, math.nan), "position.z", "nan"),
+    ],
+)
+def test_a_detection_that_breaks_the_encoding_is_refused_not_a_missing_neighbour(row, field, value):
+    good = (0.1, math.nan, 1.0)
+    with pytest.raises(ConfigError) as err:
+        decode_detections([good, row])
+    assert err.value.field == f"detections.poses[1].{field}"
+    assert str(err.value.value) == value
+
+
+def test_a_refused_detection_message_changes_nothing_in_the_controller():
+    """The node logs the error and drops the message: no tick, the stored detections stay."""
+    core = ControllerCore(settings("bearing_only", law_params=""))
+    rows = [(0.4, math.nan, 1.0)]
+    assert core.measure_detections(0.0, *decode_detections(rows))
+    before = core.omega()
+    with pytest.raises(ValueError, match=r"poses\[0\]\.position\.x: got nan"):
+        core.measure_detections(0.1, *decode_detections([(math.nan, math.nan, 1.0)]))
+    assert core.stamp_s == 0.0 and core.omega() == before
 
 
 def settings(law: str, **extra):
@@ -105,3 +148,77 @@ def test_camera_launch_converges_as_circform_run_does(tmp_path):
     run = run[0] if isinstance(run, list) else run
     assert summary["converged"] and run["converged"]
     assert summary["convergence_time_s"] == pytest.approx(run["convergence_time_s"], abs=2.0)
+
+
+STALL_S = 3.0
+"""Wall seconds the camera node is stopped for: 6 lock-step timeouts (0.5 s), and 6 times the
+controllers' stale timeout if simulated time ran on meanwhile."""
+
+
+def test_a_stalled_camera_node_holds_the_clock_and_the_run_is_unchanged(tmp_path):
+    """Lock-step includes the camera node: stopped (SIGSTOP) at t = 3 s for longer than the
+    lock-step timeout, it is waited for; simulated time stands still (the stall's length is wall
+    time, because that is what it must not turn into), no step is missed, no robot stops, and the
+    run equals ``circform run`` of the config.
+
+    Before, the fleet simulator waited for the controllers only: they had no detections to
+    answer, so it missed steps and the robots then stood still (stale detections)."""
+    text = FOV90.read_text().replace("t_final = 600.0", "t_final = 40.0")
+    config = tmp_path / "fov90_short.toml"
+    config.write_text(text)
+    out = tmp_path / "ros"
+    env, claim = isolated_env(tmp_path / "roslog")
+    observer = None
+    try:
+        ros = start_launch(
+            env,
+            *(str(config), "--out", str(out), "--no-stop-on-convergence"),
+            *("--measurement-timeout", "60", "--wall-timeout", "200"),
+        )
+        try:
+            procs = launch_processes(out)
+            observer = Observer(procs["domain_id"])
+            camera, sim = procs["nodes"]["circform_camera"], procs["nodes"]["circform_fleet_sim"]
+            observer.wait_clock(3.0)
+            os.kill(sim, signal.SIGSTOP)  # the clock stands still while the fault goes in
+            try:
+                os.kill(camera, signal.SIGSTOP)
+                observer.spin_until(lambda: False, 0.2)  # the last /clock before the freeze
+                before = observer.clock_s
+            finally:
+                os.kill(sim, signal.SIGCONT)
+            try:
+                observer.spin_until(lambda: False, STALL_S)
+                during = observer.clock_s
+            finally:
+                os.kill(camera, signal.SIGCONT)
+            observer.close()  # before the launch ends (Observer)
+            _, stderr = ros.communicate(timeout=260)
+        finally:
+            kill_tree(ros)
+        assert ros.returncode == 0, stderr
+        sim_run = subprocess.run(
+            circform_cmd("run", str(config), "--out", str(tmp_path / "run"), "--no-plots"),
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+    finally:
+        if observer is not None:
+            observer.close()
+        claim.release()
+    assert sim_run.returncode == 0, sim_run.stderr
+    # at most the step whose detections were out before the stop was taken
+    assert during - before <= 0.1 + 1e-9, (before, during)
+    ros_summary = json.loads((out / "summary.json").read_text())["ros"]
+    assert ros_summary["lockstep_misses"] == 0 and ros_summary["measured_misses"] == 0
+    assert ros_summary["verdict"] == "ok" and ros_summary["max_stopped_s"] == 0.0
+    got, want = (
+        Trajectory.load(out / "trajectory.npz"),
+        Trajectory.load(tmp_path / "run" / "trajectory.npz"),
+    )
+    steps_got, steps_want = np.rint(got.t * 10).astype(int), np.rint(want.t * 10).astype(int)
+    common, i_got, i_want = np.intersect1d(steps_got, steps_want, return_indices=True)
+    assert common[-1] == 400 and len(common) == len(steps_want)
+    np.testing.assert_allclose(got.x[0, i_got], want.x[0, i_want], rtol=0, atol=1e-9)

@@ -35,7 +35,6 @@ from tests.ros_support import (  # noqa: F401
     ROOT,
     Observer,
     circform_cmd,
-    is_gone,
     kill_tree,
     launch_processes,
     processes,
@@ -46,6 +45,7 @@ from tests.ros_support import (  # noqa: F401
     run_circform,
     start_launch,
     wait_for,
+    wait_gone,
 )
 
 FIG8 = ROOT / "examples" / "paper" / "fig8.toml"
@@ -178,7 +178,7 @@ def test_sigkill_of_the_launcher_ends_every_node_and_keeps_the_recording(process
     killed = time.monotonic()
     proc.wait(timeout=10)
     nodes = procs["nodes"]
-    assert wait_for(lambda: all(is_gone(pid) for pid in nodes.values()), 10)
+    assert wait_gone(nodes.values(), 10) == []
     gone_after = time.monotonic() - killed
     print(f"FIGURE SIGKILL of the launcher: {len(nodes)} nodes gone after {gone_after:.3f} s")
     assert gone_after < 2.0, f"nodes outlived the launcher by {gone_after:.2f} s"
@@ -248,9 +248,7 @@ def test_killed_parent_ends_the_launch_and_its_outputs_are_written(processes, tm
     killed = time.monotonic()
     parent.wait(timeout=10)
     ours = [launcher, *nodes.values()]
-    assert wait_for(lambda: all(is_gone(pid) for pid in ours), 10, step=0.01), [
-        pid for pid in ours if not is_gone(pid)
-    ]
+    assert wait_gone(ours, 10) == []
     gone_after = time.monotonic() - killed
     print(
         f"FIGURE SIGKILL of the launcher's parent: launcher + {len(nodes)} nodes gone after "

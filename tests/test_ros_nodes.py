@@ -270,6 +270,9 @@ def test_tracker_contract_noise_and_lost_neighbour(ros_env):
         (["--cmd-timeout", "0.5s"], "--cmd-timeout: got '0.5s'; must be a finite number > 0"),
         (["--stale-timeout", "-"], "--stale-timeout: got '-'; must be a finite number > 0"),
         (["--lockstep-timeout", "x"], "--lockstep-timeout: got 'x'; must be a finite number"),
+        (["--measurement-timeout", "0"], "--measurement-timeout: got 0.0; must be a finite num"),
+        (["--measurement-timeout", "nan"], "--measurement-timeout: got nan; must be a finite"),
+        (["--measurement-timeout", "5s"], "--measurement-timeout: got '5s'; must be a finite"),
         (["--real-time-factor", "fast"], "--real-time-factor: got 'fast'; must be a finite"),
         (["--position-noise", "2cm"], "--position-noise: got '2cm'; must be a finite number"),
         (["--heading-noise", "5deg"], "--heading-noise: got '5deg'; must be a finite number"),
@@ -326,3 +329,136 @@ def test_out_that_is_a_file_or_in_use_is_one_line(tmp_path):
         )
     assert "another circform ros launch is writing there" in line
     assert not (out / "processes.json").exists()
+
+
+class _Bench:
+    """In-process helper node on simulated time that publishes ``/clock`` and spins with the
+    node under test: every wait here is on a message, bounded by ``timeout`` wall seconds."""
+
+    def __init__(self, node) -> None:
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        from rosgraph_msgs.msg import Clock
+
+        self.node = node
+        self.helper = Node("test_bench")
+        self.clock_pub = self.helper.create_publisher(Clock, "/clock", 10)
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(node)
+        self.executor.add_node(self.helper)
+
+    def spin_until(self, done, timeout: float = 20.0) -> None:
+        deadline = time.monotonic() + timeout
+        while not done():
+            assert time.monotonic() < deadline, "timed out"
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def set_clock(self, t_ns: int) -> None:
+        from rosgraph_msgs.msg import Clock
+
+        from circform.ros.messages import set_stamp
+
+        msg = Clock()
+        set_stamp(msg.clock, t_ns)
+        self.clock_pub.publish(msg)
+        # the node has the time once its clock reads it
+        self.spin_until(lambda: self.node.get_clock().now().nanoseconds >= t_ns)
+
+    def close(self) -> None:
+        self.helper.destroy_node()
+        self.node.destroy_node()
+
+
+def test_a_controller_first_answers_a_measurement_on_cmd_vel_stamped(ros_env):
+    """Before its first measurement a controller stops on ``cmd_vel`` only; its first
+    ``cmd_vel_stamped`` answers a measurement (the fleet simulator starts lock-step on it); once
+    its measurements are stale, stops go on ``cmd_vel_stamped`` too, stamped with its clock."""
+    import rclpy
+    from geometry_msgs.msg import Pose, PoseArray, Twist, TwistStamped
+
+    from circform.ros.controller import make_node
+    from circform.ros.messages import set_pose, set_stamp, stamp_seconds
+
+    rclpy.init(args=["--ros-args", *GOOD, "-p", "use_sim_time:=true"])
+    try:
+        bench = _Bench(make_node())
+        h = bench.helper
+        plain, stamped = [], []
+        h.create_subscription(Twist, "/robot0/cmd_vel", plain.append, 100)
+        h.create_subscription(TwistStamped, "/robot0/cmd_vel_stamped", stamped.append, 100)
+        tracked = h.create_publisher(PoseArray, "/robot0/tracked", 10)
+        bench.spin_until(
+            lambda: h.count_subscribers("/robot0/tracked") and h.count_publishers("/robot0/cmd_vel")
+        )
+        for k in range(1, 11):  # 1 s of simulated time, no measurement: stops on cmd_vel only
+            bench.set_clock(k * 100_000_000)
+        bench.spin_until(lambda: len(plain) >= 5)
+        assert all((m.linear.x, m.angular.z) == (0.0, 0.0) for m in plain)
+        assert stamped == []
+        msg = PoseArray()
+        set_stamp(msg.header.stamp, 1_000_000_000)
+        for xy in ((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)):
+            pose = Pose()
+            set_pose(pose, *xy)
+            msg.poses.append(pose)
+        tracked.publish(msg)
+        bench.spin_until(lambda: len(stamped) >= 1)
+        first = stamped[0]
+        assert stamp_seconds(first.header.stamp) == 1.0 and first.twist.linear.x == 0.2
+        for k in range(11, 18):  # 0.7 s later the measurement is stale: stamped stops
+            bench.set_clock(k * 100_000_000)
+        bench.spin_until(lambda: stamped[-1].twist.linear.x == 0.0)
+        stop = stamped[-1]
+        assert stamp_seconds(stop.header.stamp) > 1.5 and stop.twist.angular.z == 0.0
+        bench.close()
+    finally:
+        rclpy.try_shutdown()
+
+
+def test_the_tracker_says_which_stamp_it_has_measured(ros_env):
+    """``/circform/measured`` carries the stamp of each complete set once its views are out,
+    never a stamp whose set is incomplete (the fleet simulator's lock-step waits for it)."""
+    import rclpy
+    from geometry_msgs.msg import PoseArray
+    from nav_msgs.msg import Odometry
+    from rosgraph_msgs.msg import Clock
+
+    from circform.ros import MEASURED_TOPIC
+    from circform.ros.messages import set_pose, set_stamp, stamp_seconds
+    from circform.ros.tracker import make_node
+
+    rclpy.init(args=["--ros-args", "-p", "robots:=[a, b, c]"])
+    try:
+        bench = _Bench(make_node())
+        h = bench.helper
+        pubs = {r: h.create_publisher(Odometry, f"/{r}/odom", 100) for r in "abc"}
+        acks, views = [], []
+        h.create_subscription(Clock, MEASURED_TOPIC, lambda m: acks.append(m.clock), 100)
+        h.create_subscription(PoseArray, "/c/tracked", views.append, 100)
+        bench.spin_until(
+            lambda: (
+                all(h.count_subscribers(f"/{r}/odom") for r in "abc")
+                and h.count_publishers(MEASURED_TOPIC)
+                and h.count_publishers("/c/tracked")
+            )
+        )
+
+        def send(k: int, robots: str) -> None:
+            for r in robots:
+                msg = Odometry()
+                set_stamp(msg.header.stamp, k * 100_000_000)
+                set_pose(msg.pose.pose, float(k), 0.0, 0.0)
+                pubs[r].publish(msg)
+
+        send(1, "abc")
+        bench.spin_until(lambda: len(acks) >= 1 and len(views) >= 1)
+        send(2, "ab")  # c's odometry of step 2 is late: no ack of step 2 yet
+        send(3, "abc")
+        bench.spin_until(lambda: len(acks) >= 2 and len(views) >= 2)
+        steps = [round(stamp_seconds(a) * 10) for a in acks]
+        assert steps == [1, 3]
+        # the views of the acknowledged stamps, and only those
+        assert [round(stamp_seconds(v.header.stamp) * 10) for v in views] == [1, 3]
+        bench.close()
+    finally:
+        rclpy.try_shutdown()

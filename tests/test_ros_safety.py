@@ -35,6 +35,7 @@ from tests.ros_support import (  # noqa: F401
     ros_env,
     start_launch,
     wait_for,
+    wait_gone,
 )
 
 FIG8 = ROOT / "examples" / "paper" / "fig8.toml"
@@ -171,7 +172,8 @@ def frozen(pid: int):
 
 @pytest.fixture
 def launch_observer():
-    """``watch(out)``: an Observer in the domain of the launch writing into ``out``."""
+    """``watch(out)``: an Observer in the domain of the launch writing into ``out`` (close it
+    before the launch ends; the teardown closes it otherwise)."""
     made = []
 
     def watch(out):
@@ -199,9 +201,10 @@ def test_killed_controller_stops_its_robot_others_go_on(processes, launch_observ
     observer.wait_clock(t_fault)
     with frozen(pids["circform_fleet_sim"]):
         os.kill(pids["robot2_controller"], signal.SIGKILL)
-        assert wait_for(lambda: is_gone(pids["robot2_controller"]), 10)
+        assert wait_gone([pids["robot2_controller"]], 10) == []
         observer.spin_until(lambda: False, 0.2)  # the last /clock before the freeze
         t_frozen = observer.clock_s
+    observer.close()  # before the launch ends (Observer)
     try:
         stdout, stderr = proc.communicate(timeout=180)
     finally:
@@ -264,6 +267,7 @@ def test_ctrl_c_stops_every_process_cleanly(processes, launch_observer, tmp_path
     processes.append(proc)
     observer, pids = launch_observer(out)
     observer.wait_clock(2.0)
+    observer.close()  # before the launch ends (Observer)
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 1, stderr  # stopped before convergence: not a finished run
@@ -407,6 +411,7 @@ def test_hung_tracker_resumed_the_run_recovers_degraded_and_converges(
         t_resume = observer.wait_clock(t_hang + hang_s)
     finally:
         os.kill(pids["circform_tracker"], signal.SIGCONT)
+    observer.close()  # before the launch ends (Observer)
     try:
         stdout, stderr = proc.communicate(timeout=300)
     finally:
@@ -417,6 +422,8 @@ def test_hung_tracker_resumed_the_run_recovers_degraded_and_converges(
     assert ros["stopped_because"] == "converged" and summary["converged"], stdout
     assert ros["verdict"] == "degraded" and ros["degraded"]
     assert ros["dead_nodes"] == {}
+    # the fleet simulator waited for the tracker's measurements, then took it for hung (once)
+    assert ros["measured_misses"] == 1
     t_end = ros["sim_time_s"]
     messages = read_mcap(out / "recording.mcap")
     for i, r in enumerate(ROBOTS):

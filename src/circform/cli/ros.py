@@ -84,6 +84,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="wall seconds the fleet sim waits for commands at a control step",
     )
     p.add_argument(
+        "--measurement-timeout",
+        default=5.0,
+        metavar="S",
+        help="wall seconds the fleet sim waits for the tracker's or camera's measurements of a "
+        "step before it takes that node for hung (default 5)",
+    )
+    p.add_argument(
         "--no-stop-on-convergence",
         action="store_true",
         help="run to sim.t_final even when the formation has converged",
@@ -159,6 +166,7 @@ NUMBER_OPTIONS = {
     "stale_timeout": "must be a finite number > 0 (seconds)",
     "cmd_timeout": "must be a finite number > 0 (seconds)",
     "lockstep_timeout": "must be a finite number > 0 (seconds)",
+    "measurement_timeout": "must be a finite number > 0 (seconds)",
     "wall_timeout": "must be a finite number > 0 (seconds)",
 }
 """The number options of ``ros launch`` and what each allows. argparse's own ``type=`` would
@@ -198,6 +206,11 @@ def problems(ros: dict) -> list[str]:
         f"up to t = {ros['sim_time_s']:.1f} s"
         for name, dead in ros["dead_nodes"].items()
     ]
+    if ros.get("measured_misses"):
+        lines.append(
+            f"the measurements (tracker or camera) were not there within the measurement timeout "
+            f"{ros['measured_misses']} time(s): the simulation went on without them"
+        )
     if ros["degraded"]:
         still = ", ".join(f"robot{i} {s:.1f} s" for i, s in enumerate(ros["stopped_s"]) if s > 0)
         lines.append(f"degraded: robots stood still, stopped by a safety timeout: {still}")

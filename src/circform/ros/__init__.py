@@ -10,6 +10,7 @@ The paper's Section V stack as ROS 2 processes (every topic name is absolute):
 | ``/<robot>/cmd_vel`` | ``geometry_msgs/Twist`` | controller -> fleet sim (or a real robot) |
 | ``/<robot>/cmd_vel_stamped`` | ``geometry_msgs/TwistStamped`` | controller -> fleet sim |
 | ``/<robot>/controller_stats`` | ``std_msgs/Float64MultiArray`` | controller -> recorder |
+| ``/circform/measured`` | ``rosgraph_msgs/Clock`` | tracker or camera -> fleet sim |
 
 ``tracked`` is the tracking system's view handed to one robot (the paper hides the global state
 and gives each robot "the current state of the robot as well as the positions of each robot's set
@@ -20,12 +21,19 @@ does not currently see has NaN coordinates. ``controller_stats`` holds
 ``[commands, mean_latency_s, max_latency_s, stops]`` (see :mod:`circform.ros.control`).
 ``cmd_vel_stamped`` is the same command as ``cmd_vel``, stamped with the measurement it answers
 (the node's time for a stop); the fleet simulator uses it to step in lock-step with the
-controllers, a real robot ignores it.
+controllers, a real robot ignores it. A controller sends it only once it has had a measurement
+(before that only ``cmd_vel`` stops), so that a robot's first ``cmd_vel_stamped`` answers the
+initial state. ``/circform/measured`` (:data:`MEASURED_TOPIC`) is the newest odometry stamp whose
+measurements the tracker or camera node has published to every robot: the fleet simulator waits
+for it too, so that lock-step includes the node between it and the controllers.
 
 Nothing here imports rclpy at import time; the nodes call :func:`require_ros` first.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
 
 from circform.errors import MissingExtraError
 
@@ -56,6 +64,27 @@ def measurement_qos():
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     return QoSProfile(depth=MEASUREMENT_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+MEASURED_TOPIC = "/circform/measured"
+"""``rosgraph_msgs/Clock``: the newest ground-truth stamp whose measurements (``tracked`` or
+``detections``) the tracker or the camera node has published to every robot."""
+
+
+def measured_publisher(node: Any) -> Callable[[int], None]:
+    """For a tracker or camera node: ``done(stamp_ns)`` publishes on :data:`MEASURED_TOPIC`
+    that every robot's measurement of ``stamp_ns`` is out (call it after publishing them)."""
+    from rclpy.qos import QoSProfile
+    from rosgraph_msgs.msg import Clock
+
+    pub = node.create_publisher(Clock, MEASURED_TOPIC, QoSProfile(depth=PUBLISH_DEPTH))
+
+    def done(stamp_ns: int) -> None:
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = divmod(int(stamp_ns), 1_000_000_000)
+        pub.publish(msg)
+
+    return done
 
 
 ROBOT_PREFIX = "robot"

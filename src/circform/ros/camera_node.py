@@ -14,7 +14,9 @@ probability, identities) and publishes to each robot only what its own camera me
 
 The controller (``input = "detections"``) turns these into the law's ``(bearing, valid, range)``
 with :func:`decode_detections`. The robot's odometry ``[v, omega]`` from the ``odom`` twists is
-handed to the camera model (the association mode dead-reckons with it).
+handed to the camera model (the association mode dead-reckons with it). After each set it
+publishes the stamp on ``/circform/measured`` (:data:`circform.ros.MEASURED_TOPIC`): the fleet
+simulator does not take the next step before the camera has measured this one.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ import numpy as np
 
 from circform.errors import ConfigError, require_positive
 from circform.graphs import make_graph
-from circform.ros import PUBLISH_DEPTH, measurement_qos, require_ros, topic
+from circform.ros import PUBLISH_DEPTH, measured_publisher, measurement_qos, require_ros, topic
 from circform.ros.messages import pose_xyt, yaw_quaternion
 from circform.ros.params import REQUIRED, declare, run_node
 
@@ -106,11 +108,34 @@ def encode_detections(bearing: np.ndarray, valid: np.ndarray, rng: np.ndarray | 
 
 def decode_detections(rows: list[tuple[float, float, float]]) -> tuple[np.ndarray, ...]:
     """``(bearing, valid, range)`` arrays ``(K,)`` from :func:`encode_detections` rows; an
-    undetected slot or a non-finite bearing is invalid, a missing range is ``inf``."""
+    undetected slot is invalid, a missing range (NaN, or inf) is ``inf``.
+
+    A message that breaks the encoding is refused, never read as missing neighbours: ConfigError
+    naming the slot's field and value for a detection flag other than 0 or 1, a detected slot
+    whose bearing is not finite, or a range that is not NaN, inf or > 0.
+    """
     arr = np.asarray(rows, dtype=float).reshape(-1, 3)
-    valid = (arr[:, 2] > 0.5) & np.isfinite(arr[:, 0])
+    flag = arr[:, 2]
+    for k in np.flatnonzero((flag != 0.0) & (flag != 1.0)):
+        raise ConfigError(
+            f"detections.poses[{k}].position.z", float(flag[k]), "expected 1 (detected) or 0"
+        )
+    valid = flag == 1.0
+    for k in np.flatnonzero(valid & ~np.isfinite(arr[:, 0])):
+        raise ConfigError(
+            f"detections.poses[{k}].position.x",
+            float(arr[k, 0]),
+            "a detected slot needs a finite bearing (rad); an empty slot has position.z = 0",
+        )
+    r = arr[:, 1]
+    for k in np.flatnonzero(valid & ~(np.isnan(r) | (r > 0.0))):
+        raise ConfigError(
+            f"detections.poses[{k}].position.y",
+            float(r[k]),
+            "expected a range > 0 (m), or NaN for none",
+        )
     bearing = np.where(valid, arr[:, 0], 0.0)
-    rng = np.where(valid & np.isfinite(arr[:, 1]), arr[:, 1], np.inf)
+    rng = np.where(valid & np.isfinite(r), r, np.inf)
     return bearing, valid, rng
 
 
@@ -157,6 +182,7 @@ def make_node():
                 self.create_subscription(
                     Odometry, topic(robot, "odom"), lambda m, i=i: self.on_odom(i, m), qos
                 )
+            self.measured = measured_publisher(self)  # lock-step: this stamp is out
             self.get_logger().info(f"camera: {self.sensor.describe()}")
 
         def on_odom(self, i: int, msg: Odometry) -> None:
@@ -169,6 +195,7 @@ def make_node():
             newest = int(self.stamp_ns.max())
             if np.all(self.stamp_ns == newest) and np.all(self.arrived):
                 self.publish(newest)
+                self.measured(newest)
 
         def publish(self, stamp_ns: int) -> None:
             """One image per robot of the poses of ``stamp_ns``; each robot gets its own."""

@@ -6,8 +6,9 @@ control tick of measurement time (the same command also as ``geometry_msgs/Twist
 ``/<robot>/cmd_vel_stamped``, stamped with the measurement it answers: the simulator's lock-step
 handshake),
 computed by eq. (17) or (21) through :class:`circform.ros.control.ControllerCore`, and a stop
-at every control period while the measurements are stale. It never subscribes to another
-robot's ground truth.
+at every control period while the measurements are stale (before the first measurement on
+``cmd_vel`` only: the first ``cmd_vel_stamped`` answers a measurement). It never subscribes to
+another robot's ground truth.
 
 Parameters (``--ros-args -p name:=value`` or ``--params-file FILE``): see :data:`PARAMETERS`.
 """
@@ -115,9 +116,9 @@ def make_node():
         def on_detections(self, msg: PoseArray) -> None:
             received = time.perf_counter()
             rows = [(p.position.x, p.position.y, p.position.z) for p in msg.poses]
-            bearing, valid, rng = decode_detections(rows)
             stamp = stamp_seconds(msg.header.stamp)
             try:
+                bearing, valid, rng = decode_detections(rows)
                 due = self.core.measure_detections(stamp, bearing, valid, rng)
             except ValueError as exc:
                 self.get_logger().warning(f"ignoring detections: {exc}")
@@ -129,7 +130,11 @@ def make_node():
 
         def on_watchdog(self) -> None:
             if self.core.is_stale(self.now_s()):
-                self.publish(self.now_s(), None, self.get_clock().now().to_msg())
+                # before the first measurement the stop goes on cmd_vel only: the first
+                # cmd_vel_stamped answers a measurement (lock-step starts on it)
+                measured = self.core.stamp_s is not None
+                answers = self.get_clock().now().to_msg() if measured else None
+                self.publish(self.now_s(), None, answers)
 
         def publish(self, now_s: float, received: float | None, answers) -> None:
             v, omega, note = self.core.command(now_s)
@@ -143,8 +148,11 @@ def make_node():
                 self.get_logger().warning(note) if v == 0.0 else self.get_logger().info(note)
 
         def send(self, cmd: Twist, answers) -> None:
-            """``cmd`` on ``cmd_vel``, and stamped with the measurement it answers."""
+            """``cmd`` on ``cmd_vel``, and stamped with the measurement it answers (None: no
+            stamped copy)."""
             self.cmd_pub.publish(cmd)
+            if answers is None:
+                return
             stamped = TwistStamped(twist=cmd)
             stamped.header.stamp, stamped.header.frame_id = answers, self.core.settings.robot
             self.stamped_pub.publish(stamped)

@@ -38,6 +38,16 @@ Simulated time advances as fast as the robots are commanded:
 - ``wall_clock = true`` makes it a stand-in for real robots: stamps are wall-clock time, there
   is no ``/clock``, no lock-step, and it runs in real time (``circform ros launch --real``).
 
+With ``measured_topic`` set (``rosgraph_msgs/Clock``, :data:`circform.ros.MEASURED_TOPIC`: the
+newest stamp whose measurements the tracker or camera node has published to every robot),
+lock-step includes that node: before the first step until it has measured the initial state,
+and at every lock-step step, before waiting for the controllers, until it has measured the state
+just published, at most ``measured_timeout`` wall seconds. A node slow to measure (a loaded
+machine) is waited for and the run stays the same; one that did not measure within the timeout
+is hung or dead: it is counted (``measured_misses``) and not waited for again until it measures
+a newer stamp, so simulated time goes on (in real time, the controllers' stale-measurement stop
+holds the robots) as it would with a real tracker that stopped.
+
 Before the first step it publishes the initial state until every robot has sent a first command
 and every ``odom`` topic has ``odom_subscribers`` subscribers (the tracker, a recorder), at most
 ``startup_timeout`` seconds of wall time, so that late-starting nodes miss nothing.
@@ -79,6 +89,8 @@ PARAMETERS = {
     "recorder_topic": ("str_or_empty", ""),
     "recorder_lag": ("float", 2.0),
     "recorder_timeout": ("float", 30.0),
+    "measured_topic": ("str_or_empty", ""),
+    "measured_timeout": ("float", 5.0),
     "wall_clock": ("bool", False),
     "t_final": ("float", math.inf),
     "alive_timeout": ("float", 2.0),
@@ -90,7 +102,7 @@ PARAMETERS = {
 seconds (``cmd_timeout`` simulated, ``lockstep_timeout`` and ``startup_timeout`` wall)."""
 
 STATS_TOPIC = "/fleet_sim/stats"
-"""``std_msgs/Float64MultiArray`` ``[steps, lockstep_misses, sim_time_s]``."""
+"""``std_msgs/Float64MultiArray`` ``[steps, lockstep_misses, sim_time_s, measured_misses]``."""
 
 CONTACTS_TOPIC = "/fleet_sim/contacts"
 """``std_msgs/Float64MultiArray`` ``[t, i, j, impulse, t, i, j, ...]``: a step's contacts."""
@@ -103,6 +115,14 @@ against another stands still without any safety stop); this is what the robot wa
 
 STATS_EVERY = 10
 """Steps between two messages on :data:`STATS_TOPIC`."""
+
+MEASURED_REPUBLISH_S = 0.5
+"""While waiting for a step's measurements, the state is re-sent this often (wall s): the
+measuring node subscribes best effort, and a node that was stopped (SIGSTOP, a debugger, a
+loaded machine's scheduler) may have lost it; Fast DDS drops what a stopped process's
+shared-memory port did not take in time (seen: a camera node stopped for 3 s never got the
+odometry of the step it was stopped at). The tracker and the camera node answer a re-sent stamp
+with the same measurements; the controllers with the same command."""
 
 STARTUP_REPUBLISH_S = 0.1
 """While waiting for the first commands, the initial state is re-sent this often (wall s)."""
@@ -156,6 +176,15 @@ def make_node():
             if self.follow_recorder:
                 self.create_subscription(
                     Clock, p["recorder_topic"], self.on_recorded, QoSProfile(depth=10)
+                )
+            self.follow_measured = bool(p["measured_topic"]) and not p["wall_clock"]
+            self.measured_timeout = require_positive("measured_timeout", p["measured_timeout"])
+            self.measured_ns = -1
+            self.measured_misses = 0
+            self.measurer_lost_ns: int | None = None  # the stamp it did not measure in time
+            if self.follow_measured:
+                self.create_subscription(
+                    Clock, p["measured_topic"], self.on_measured, QoSProfile(depth=10)
                 )
             self.alive_timeout = require_positive("alive_timeout", p["alive_timeout"])
             if not p["t_final"] > 0:
@@ -284,6 +313,40 @@ def make_node():
             stamp = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
             self.recorded_ns = max(self.recorded_ns, stamp)
 
+        def on_measured(self, msg: Clock) -> None:
+            stamp = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+            self.measured_ns = max(self.measured_ns, stamp)
+            if self.measurer_lost_ns is not None and stamp > self.measurer_lost_ns:
+                self.get_logger().info(f"measurements again, of t = {stamp * 1e-9:.3f} s")
+                self.measurer_lost_ns = None
+
+        def measured(self) -> bool:
+            """The measuring node published the measurements of the state just published (or
+            is not followed, or is given up on as hung until it measures again)."""
+            if not self.follow_measured or self.measurer_lost_ns is not None:
+                return True
+            return self.measured_ns >= self.t_ns
+
+        def wait_measured(self) -> None:
+            """Wait for :meth:`measured`, at most ``measured_timeout``, re-sending the state every
+            :data:`MEASURED_REPUBLISH_S`; then give the node up."""
+            deadline = time.monotonic() + self.measured_timeout
+            while not self.wait_for(
+                self.measured, min(MEASURED_REPUBLISH_S, deadline - time.monotonic())
+            ):
+                if time.monotonic() >= deadline:
+                    break
+                self.publish_state()  # again: the node may have lost it
+            else:
+                return
+            self.measured_misses += 1
+            self.measurer_lost_ns = self.t_ns
+            self.get_logger().warning(
+                f"no measurements of t = {self.t_ns * 1e-9:.3f} s within "
+                f"{self.measured_timeout} s (last of t = {self.measured_ns * 1e-9:.3f} s): "
+                "not waiting for them until they come again"
+            )
+
         def recorder_keeps_up(self) -> bool:
             """The recorder holds the initial state and is within ``recorder_lag`` of now."""
             if not self.follow_recorder:
@@ -292,11 +355,12 @@ def make_node():
 
         def ready(self) -> bool:
             """Every robot answered the initial state; every odom topic has its subscribers; the
-            recorder (if followed) holds the initial state."""
+            recorder and the measuring node (if followed) hold the initial state."""
             subs = min(pub.get_subscription_count() for pub in self.odom_pubs)
             answered = bool(self.ever.all()) and subs >= self.odom_subscribers
             if self.require_stamped:  # not on a plain cmd_vel that matched first: lock-step
                 answered = answered and bool(self.stamped.all())
+            answered = answered and (not self.follow_measured or self.measured_ns >= 0)
             return answered and (not self.follow_recorder or self.recorded_ns >= 0)
 
         def run(self) -> None:
@@ -320,6 +384,7 @@ def make_node():
                 if step == 0:
                     pass  # every robot's first command answered the state at t = 0
                 elif self.lockstep and step % self.lockstep_every == 0:
+                    self.wait_measured()  # the tracker or camera first: it may be slow
                     live = self.live()
                     if not self.wait_for(
                         lambda live=live: bool(np.all(self.answered() | ~live)),
@@ -352,7 +417,8 @@ def make_node():
                 step += 1
                 self.publish_state()
                 if step % STATS_EVERY == 0:
-                    stats = [float(step), float(self.lockstep_misses), self.t_ns * 1e-9]
+                    misses = float(self.lockstep_misses)
+                    stats = [float(step), misses, self.t_ns * 1e-9, float(self.measured_misses)]
                     self.stats_pub.publish(Float64MultiArray(data=stats))
 
     return FleetSim()

@@ -51,7 +51,7 @@ from circform.analysis.metrics import convergence
 from circform.errors import ConfigError, StateError, require_positive
 from circform.io import write_json
 from circform.outputs import check_out_path
-from circform.ros import require_ros, robot_names, topic
+from circform.ros import MEASURED_TOPIC, require_ros, robot_names, topic
 from circform.ros.camera_node import use_camera
 from circform.ros.control import law_node_parameters
 from circform.ros.domain import DomainClaim, check_domain_id, claim_domain
@@ -130,6 +130,9 @@ class LaunchOptions:
     stale_timeout: float = 0.5
     cmd_timeout: float = 0.5
     lockstep_timeout: float = 0.5
+    measurement_timeout: float = 5.0
+    """Wall seconds the fleet simulator waits for the tracker's or camera's measurements of a
+    step before it takes that node for hung (``fleet_sim.measured_timeout``)."""
     stop_on_convergence: bool = True
     wall_timeout: float = 600.0
     extra: dict[str, dict[str, Any]] = field(default_factory=dict)
@@ -137,7 +140,8 @@ class LaunchOptions:
 
     def check(self) -> None:
         """Refuse a value no node would take, before anything starts (ConfigError: option)."""
-        for name in ("stale_timeout", "cmd_timeout", "lockstep_timeout", "wall_timeout"):
+        timeouts = ("stale_timeout", "cmd_timeout", "lockstep_timeout", "measurement_timeout")
+        for name in (*timeouts, "wall_timeout"):
             require_positive(f"--{name.replace('_', '-')}", getattr(self, name))
         for name in ("real_time_factor", "position_noise", "heading_noise"):
             require_positive(f"--{name.replace('_', '-')}", getattr(self, name), allow_zero=True)
@@ -217,6 +221,8 @@ def node_parameters(cfg: Any, opts: LaunchOptions) -> dict[str, dict[str, Any]]:
             "odom_subscribers": 2 if opts.tracker else 1,
             "t_final": float(sim["t_final"]),
             "recorder_topic": RECORDED_TOPIC,
+            "measured_topic": MEASURED_TOPIC,  # lock-step includes the tracker or camera
+            "measured_timeout": opts.measurement_timeout,
         }
         if robots_cfg["omega_max"] is not None:
             fleet["omega_max"] = float(robots_cfg["omega_max"])
@@ -774,6 +780,7 @@ def write_summary(
         },
         "stops": [int(s[3]) if s else None for s in stats],
         "lockstep_misses": int(record.fleet_stats[1]) if len(record.fleet_stats) > 1 else None,
+        "measured_misses": int(record.fleet_stats[3]) if len(record.fleet_stats) > 3 else None,
         "exit_codes": {c.name: c.proc.returncode for c in children},
         "dead_nodes": dead_nodes(children),
         "domain_id": int(os.environ.get("ROS_DOMAIN_ID", "0")),

@@ -13,6 +13,7 @@ import difflib
 import math
 import os
 import re
+import signal
 import sys
 import tempfile
 from collections.abc import Callable, Sequence
@@ -202,6 +203,19 @@ def rcl_error_line(exc: BaseException) -> str:
     return text.removeprefix("failed to initialize rcl: ")
 
 
+STACKS_SIGNAL = signal.SIGUSR1
+"""``kill -USR1 <pid>`` makes a circform node write every thread's Python stack to its stderr
+(its log under ``logs/``) and go on: how to see where a node that stopped answering hangs."""
+
+
+def dump_stacks_on(signum: int) -> None:
+    """Write every thread's stack to stderr on ``signum`` (:func:`faulthandler.register`: it
+    works while the node is blocked in C code, holding the GIL or not)."""
+    import faulthandler
+
+    faulthandler.register(signum, file=sys.stderr, all_threads=True, chain=False)
+
+
 def run_node(prog: str, make_node: Callable[[], Any], args: list[str] | None = None) -> int:
     """``main`` of a circform node: init, build, spin, shut down; one-line errors, exit 2.
 
@@ -213,6 +227,7 @@ def run_node(prog: str, make_node: Callable[[], Any], args: list[str] | None = N
     from circform.ros.lifeline import die_with_parent
 
     die_with_parent()
+    dump_stacks_on(STACKS_SIGNAL)
     args = sys.argv if args is None else args
     _node_args[:] = args
     try:

@@ -12,6 +12,8 @@ Publication:
   exactly the state the simulator would sense.
 - ``sync = false`` (real robots): a robot's view is published whenever its own odometry arrives,
   with the latest positions of its neighbours.
+  Then it publishes the stamp on ``/circform/measured`` (:data:`circform.ros.MEASURED_TOPIC`):
+  the fleet simulator's lock-step waits for it.
 - ``rate > 0``: also a timer that publishes every view at ``rate`` Hz.
 """
 
@@ -21,7 +23,7 @@ import numpy as np
 
 from circform.errors import ConfigError, require_positive
 from circform.graphs import make_graph
-from circform.ros import PUBLISH_DEPTH, measurement_qos, require_ros, topic
+from circform.ros import PUBLISH_DEPTH, measured_publisher, measurement_qos, require_ros, topic
 from circform.ros.messages import pose_xyt, set_pose
 from circform.ros.params import REQUIRED, declare, run_node
 
@@ -79,6 +81,7 @@ def make_node():
             self.stamp_ns = np.full(n, -1, dtype=np.int64)
             self.pose = np.full((n, 3), np.nan)
             self.arrived = np.zeros(n, dtype=bool)
+            self.sent_ns, self.sent = -1, []  # the last synced set: (publisher, message)
             qos = measurement_qos()  # the newest odometry, never a backlog (a hang, resumed)
             pub_qos = QoSProfile(depth=PUBLISH_DEPTH)
             self.pubs = [
@@ -88,6 +91,7 @@ def make_node():
                 self.create_subscription(
                     Odometry, topic(robot, "odom"), lambda m, i=i: self.on_odom(i, m), qos
                 )
+            self.measured = measured_publisher(self)  # lock-step: this stamp is out
             rate = require_positive("rate", p["rate"], allow_zero=True)
             if rate > 0:
                 self.create_timer(1.0 / rate, self.on_timer)
@@ -103,10 +107,17 @@ def make_node():
                 return
             newest = int(self.stamp_ns.max())
             fresh = self.stamp_ns >= newest - self.stale_ns
-            # the whole set of this stamp is in (again: a re-sent initial state is re-published,
-            # for controllers that started late; they ignore stamps they have seen)
+            # the whole set of this stamp is in (again: a state the simulator re-sent, for
+            # controllers that started late or a node that lost it, gets the same views again;
+            # controllers ignore stamps they have seen)
             if np.all(self.stamp_ns[fresh] == newest) and np.all(self.arrived[fresh]):
-                self.publish(newest)
+                if newest == self.sent_ns:
+                    self.arrived[:] = False
+                    for pub, msg in self.sent:
+                        pub.publish(msg)
+                else:
+                    self.publish(newest)
+                self.measured(newest)
 
         def on_timer(self) -> None:
             if self.stamp_ns.max() >= 0:
@@ -115,6 +126,7 @@ def make_node():
         def publish(self, newest_ns: int, only: int | None = None) -> None:
             """Each robot's view (or robot ``only``'s) of the latest poses, with noise."""
             self.arrived[:] = False
+            self.sent_ns, self.sent = newest_ns, []
             seen = (self.stamp_ns >= 0) & (self.stamp_ns >= newest_ns - self.stale_ns)
             noisy = self.pose + self.sigma * self.rng.standard_normal(self.pose.shape)
             for i, pub in enumerate(self.pubs):
@@ -136,6 +148,7 @@ def make_node():
                         other.position.x = other.position.y = float("nan")
                     msg.poses.append(other)
                 pub.publish(msg)
+                self.sent.append((pub, msg))
 
     return Tracker()
 
