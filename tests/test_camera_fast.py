@@ -84,13 +84,16 @@ def test_identified_slots_and_a_held_command_also_match():
     np.testing.assert_allclose(fast.x, ref.x, rtol=0, atol=1e-9)
 
 
-def test_block_draws_equal_successive_draws():
-    """The compiled path draws a block of evaluations at once: the same numbers."""
-    a, b = np.random.default_rng(5), np.random.default_rng(5)
-    block = a.normal(0.0, 0.3, (4, 3, 5, 5))
-    step = np.stack([b.normal(0.0, 0.3, (3, 5, 5)) for _ in range(4)])
-    np.testing.assert_array_equal(block, step)
-    np.testing.assert_array_equal(a.random((2, 7)), np.stack([b.random(7) for _ in range(2)]))
+def test_noisy_trials_do_not_depend_on_the_batch_around_them():
+    """Counter-based draws: trial b's noise is a function of b, not of its lane, chunk or B."""
+    x0 = random_initial_states(np.random.default_rng(9), 40, N, arena=3.0)  # two chunks
+    cam = CameraModel(fov_deg=180.0, lens="omni", yaw_deg=90.0, noise_deg=1.0)
+    many = run(LAWS["21"], cam, "camera", x0=x0, t_final=10.0)
+    few = run(LAWS["21"], cam, "camera", x0=x0[:3], t_final=10.0)
+    np.testing.assert_array_equal(few.x, many.x[:3])
+    np.testing.assert_array_equal(few.omega, many.omega[:3])
+    ref = run(LAWS["21"], cam, "numpy", x0=x0, t_final=10.0)
+    np.testing.assert_allclose(many.x, ref.x, rtol=0, atol=1e-9)
 
 
 def test_camera_backend_refuses_what_it_does_not_compile():

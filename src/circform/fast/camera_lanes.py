@@ -16,8 +16,9 @@ vectorisation):
 - the law's ``cos`` and ``sin`` of the measured bearing by :func:`~circform.fast.trig.sincos`,
   the detection probability's ``exp`` by :func:`~circform.fast.trig.exp_array`.
 
-Noise arrays are NumPy's draws ``(E, B, N, N)``, read at the trial's own index (padding lanes
-read the last trial's and are never recorded), so a trial's numbers do not depend on its lane.
+Random draws are hashed in the lanes (:mod:`~circform.fast.camera_draws`: counter-based, the
+same function the reference evaluates with NumPy) from the trial's own index (padding lanes take
+the last trial's and are never recorded), so a trial's numbers do not depend on its lane.
 Laws sum their detections in index order (the reference sums them right to left in the image: the
 same set, so equal to round-off); the pursuit law's choice does not depend on the order (equal
 keys are equal bearings).
@@ -31,6 +32,15 @@ import numpy as np
 from numba import njit, prange
 
 from circform.dynamics import ARC_SMALL_TURN
+from circform.fast.camera_draws import (
+    DETECTION,
+    PIXEL,
+    STREAMS,
+    WIDTH,
+    bases_lanes,
+    normal_lanes,
+    uniform_lanes,
+)
 from circform.fast.trig import (
     EXACT_MATH,
     asin_fast,
@@ -50,8 +60,7 @@ _COINCIDENT2 = COINCIDENT_DISTANCE * COINCIDENT_DISTANCE
 
 @njit(**_OPTS)
 def _evaluate(
-    px, py, th, lane_b, e, cam, flags, law_kind, lawp,
-    det_u, cen_z, wid_z, noi_z, scratch, om, nvis,
+    px, py, th, lane_b, e, cam, flags, law_kind, lawp, keys, scratch, om, nvis,
 ):  # fmt: skip
     """One image per robot and the law: ``om (N, L)`` and ``nvis (N, L)`` from ``(N, L)`` state."""
     n, lanes = px.shape
@@ -68,7 +77,8 @@ def _evaluate(
     omega0, kappa, kappa_s, d0 = lawp[0], lawp[1], lawp[2], lawp[3]
     target, cut, search, sgn = lawp[4], lawp[5], lawp[6], lawp[7]
     cx, cy, ax, ay, dxs, dys, rho2, ang, tan_a, other, vis, rows, wid, tqs, bms, ends = scratch[:16]
-    bits = scratch[16]
+    bits, bases, draws = scratch[16], scratch[17], scratch[18]
+    u_det, z_pix, z_bear, z_wid, z_spare = draws[0], draws[1], draws[2], draws[3], draws[4]
     sum_c, sum_s, best_key, best_b, cnt, uu, ex = (
         rows[0],
         rows[1],
@@ -78,6 +88,12 @@ def _evaluate(
         rows[5],
         rows[6],
     )
+    if detect:
+        bases_lanes(keys[DETECTION], e, lane_b, bases[DETECTION])
+    if centroid or noise:
+        bases_lanes(keys[PIXEL], e, lane_b, bases[PIXEL])
+    if widthn:
+        bases_lanes(keys[WIDTH], e, lane_b, bases[WIDTH])
     for i in range(n):
         for lane in range(lanes):
             s, co = sincos(th[i, lane])
@@ -136,19 +152,23 @@ def _evaluate(
                     zz = min(max((wid[j, lane] - half_px) / slope, -700.0), 700.0)
                     uu[lane] = -zz
                 exp_array(uu, bits, ex)
+                uniform_lanes(bases[DETECTION], i, j, 0, u_det)
                 for lane in range(lanes):
-                    u_draw = det_u[e, lane_b[lane], i, j]
-                    vis[j, lane] = vis[j, lane] & (u_draw < 1.0 / (1.0 + ex[lane]))
+                    vis[j, lane] = vis[j, lane] & (u_det[lane] < 1.0 / (1.0 + ex[lane]))
+            if centroid or noise:
+                normal_lanes(bases[PIXEL], i, j, z_pix, z_bear)
+            if widthn:
+                normal_lanes(bases[WIDTH], i, j, z_wid, z_spare)
             for lane in range(lanes):
                 ta = tan_a[j, lane]
                 a = ang[j, lane]
                 uu[lane] = c + f * ta if pinhole else c + a * f
             if centroid:
                 for lane in range(lanes):
-                    uu[lane] = uu[lane] + sig_c * cen_z[e, lane_b[lane], i, j]
+                    uu[lane] = uu[lane] + sig_c * z_pix[lane]
             if widthn:
                 for lane in range(lanes):
-                    wid[j, lane] = wid[j, lane] + sig_w * wid_z[e, lane_b[lane], i, j]
+                    wid[j, lane] = wid[j, lane] + sig_w * z_wid[lane]
             if q_inv > 0:  # a power-of-two quantum: u / q is u * (1/q), exactly
                 for lane in range(lanes):
                     uu[lane] = (math.floor(uu[lane] * q_inv) + 0.5) * q
@@ -173,7 +193,7 @@ def _evaluate(
                     bms[j, lane] = wrap_angle(tqs[j, lane]) + yaw
             if noise:
                 for lane in range(lanes):
-                    bms[j, lane] = bms[j, lane] + sig_b * noi_z[e, lane_b[lane], i, j]
+                    bms[j, lane] = bms[j, lane] + sig_b * z_bear[lane]
             for lane in range(lanes):
                 bms[j, lane] = wrap_angle(bms[j, lane])
         for lane in range(lanes):
@@ -226,8 +246,8 @@ def _evaluate(
 
 @njit(**_OPTS)
 def chunk_steps(
-    st, hold, nvis, b0, batch, k0, k1, control_every, e0, cam, flags, law_kind, lawp, v, dt,
-    det_u, cen_z, wid_z, noi_z, rec_slot, rec_x, rec_om, rec_vis,
+    st, hold, nvis, b0, batch, k0, k1, control_every, cam, flags, law_kind, lawp, v, dt, keys,
+    rec_slot, rec_x, rec_om, rec_vis,
 ):  # fmt: skip
     """Steps ``k0 .. k1 - 1`` of one chunk ``st (3, N, L)`` (trials ``b0 ..``), in place."""
     px, py, th = st[0], st[1], st[2]
@@ -241,16 +261,16 @@ def chunk_steps(
         np.empty((n, lanes)), np.empty((n, lanes), dtype=np.bool_),
         np.empty((n, lanes), dtype=np.bool_), np.empty((7, lanes)), np.empty((n, lanes)),
         np.empty((n, lanes)), np.empty((n, lanes)), np.empty((n, lanes)),
-        np.empty(lanes, dtype=np.int64),
+        np.empty(lanes, dtype=np.int64), np.empty((len(STREAMS), lanes), dtype=np.uint64),
+        np.empty((5, lanes)),
     )  # fmt: skip
     real = min(lanes, batch - b0)
     last = rec_slot.shape[0] - 1
     for k in range(k0, k1):
         if k % control_every == 0:
-            e = k // control_every - e0
             _evaluate(
-                px, py, th, lane_b, e, cam, flags, law_kind, lawp,
-                det_u, cen_z, wid_z, noi_z, scratch, hold, nvis,
+                px, py, th, lane_b, k // control_every, cam, flags, law_kind, lawp, keys,
+                scratch, hold, nvis,
             )  # fmt: skip
         slot = rec_slot[k]
         if slot >= 0:
@@ -279,8 +299,8 @@ def chunk_steps(
 
 @njit(parallel=True, **_OPTS)
 def camera_chunks(
-    states, hold, nvis, batch, k0, k1, control_every, e0, cam, flags, law_kind, lawp, v, dt,
-    det_u, cen_z, wid_z, noi_z, rec_slot, rec_x, rec_om, rec_vis,
+    states, hold, nvis, batch, k0, k1, control_every, cam, flags, law_kind, lawp, v, dt, keys,
+    rec_slot, rec_x, rec_om, rec_vis,
 ):  # fmt: skip
     """Advance every chunk ``states (C, 3, N, L)`` from step ``k0`` to ``k1`` (exclusive),
     chunks in parallel, recording where ``rec_slot[k] >= 0`` into ``(B, T, N, ...)`` records.
@@ -289,13 +309,13 @@ def camera_chunks(
     detect_half, detect_slope, full_circle, pinhole, omax, sigma_centroid, sigma_width,
     sigma_bearing, 1/quantum if a power of two else 0]``;
     ``flags``: ``[occlusion, detect, centroid, width, noise, limit]``;
-    ``lawp``: ``[omega0, kappa, kappa_s, d0, target, cut, search, sgn]``. Noise arrays are
-    standard normal (uniform for detection) ``(E, B, N, N)``, evaluation ``e`` at ``e - e0``.
+    ``lawp``: ``[omega0, kappa, kappa_s, d0, target, cut, search, sgn]``; ``keys``: the
+    sensor's stream keys (:mod:`~circform.fast.camera_draws`), hashed at evaluation
+    ``k // control_every``, the trial's index and the pair's.
     """
     lanes = states.shape[3]
     for ch in prange(states.shape[0]):
         chunk_steps(
-            states[ch], hold[ch], nvis[ch], ch * lanes, batch, k0, k1, control_every, e0, cam,
-            flags, law_kind, lawp, v, dt, det_u, cen_z, wid_z, noi_z, rec_slot, rec_x, rec_om,
-            rec_vis,
+            states[ch], hold[ch], nvis[ch], ch * lanes, batch, k0, k1, control_every, cam,
+            flags, law_kind, lawp, v, dt, keys, rec_slot, rec_x, rec_om, rec_vis,
         )  # fmt: skip

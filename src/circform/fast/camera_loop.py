@@ -8,12 +8,11 @@ complete graph; no false detections), whose law is :class:`~circform.laws.Bearin
 limit, the kinematic plant and the sampled integrator. Anything else returns None (the reference
 path runs it; :func:`unsupported` says why).
 
-Random numbers: the camera's draws (detection, centroid, width and bearing noise) are made by
-NumPy from the sensor's own child streams, in blocks of evaluations, exactly the numbers the
-reference draws one evaluation at a time (a block of ``m`` draws of shape ``s`` from a Generator
-equals ``m`` successive draws of ``s``, and ``normal(0, s)`` is ``s`` times ``standard_normal``;
-tested), into buffers reused from block to block, and handed to the kernel. So the compiled run
-equals the reference run to round-off, noise included.
+Random numbers: the camera's draws (detection, centroid, width and bearing noise) are
+counter-based (:mod:`~circform.fast.camera_draws`): each is a hash of the sensor's stream key, the
+evaluation, the trial, the observer and the target, which the kernel computes in the lanes, in
+parallel, and the reference computes with NumPy over whole arrays, to the same bits (tested). So
+the compiled run equals the reference run to round-off, noise included, in one parallel launch.
 
 The kernel (:mod:`~circform.fast.camera_lanes`) runs ``LANES`` trials side by side in SIMD lanes,
 chunks of them in parallel.
@@ -37,8 +36,6 @@ from circform.sensing.camera import CameraSensor
 from circform.sensing.visibility import BOUNDARY_TOL
 from circform.trajectory import Trajectory
 
-BLOCK_EVALUATIONS = 16
-"""Evaluations per block of pre-drawn noise (memory: up to 4 streams x 16 x B N^2 doubles)."""
 LAWS = (BearingOnlyLaw, BearingAvoidanceLaw, BearingPursuitLaw)
 
 
@@ -90,7 +87,6 @@ def run_camera(problem) -> Trajectory | None:
     x0 = np.ascontiguousarray(p.x0, dtype=np.float64)
     batch, n = x0.shape[0], x0.shape[1]
     sensor.reset(x0, p.graph, p.rng, with_range=law.needs_range)
-    det_rng, cen_rng, noise_rng, width_rng, _, _ = sensor.noise_streams()
     record = p.record_steps()
     rec_slot = np.full(p.n_steps + 1, -1, dtype=np.int64)
     rec_slot[record] = np.arange(len(record))
@@ -123,38 +119,16 @@ def run_camera(problem) -> Trajectory | None:
     camp = np.array(params, dtype=np.float64)
     lawp, kind = _law_params(law)
     ce = p.control_every
-    n_eval = p.n_steps // ce + 1
-    streams = (det_rng, cen_rng, width_rng, noise_rng)
-    used = (flags[1], flags[2], flags[3], flags[4])
-    # without random draws the whole run is one parallel launch (each launch is a barrier)
-    block = BLOCK_EVALUATIONS if any(used) else n_eval
-    parallel = threads_allowed()
-    shape = (min(block, n_eval), batch, n, n)
-    buffers = [np.empty(shape if on else (1, 1, 1, 1)) for on in used]
-    e0 = 0
-    while e0 < n_eval:
-        m = min(block, n_eval - e0)
-        for k, (rng, on) in enumerate(zip(streams, used, strict=True)):
-            if on:
-                out = buffers[k][:m]
-                if k == 0:
-                    rng.random(out=out)
-                else:
-                    rng.standard_normal(out=out)
-        k0 = e0 * ce
-        k1 = min(p.n_steps + 1, (e0 + m) * ce)
-        common = (
-            camp, flags, kind, lawp, float(p.v), float(p.dt), *buffers, rec_slot, rec_x, rec_om,
-            rec_vis,
-        )  # fmt: skip
-        if parallel:
-            camera_chunks(states, hold, nvis, batch, k0, k1, ce, e0, *common)
-        else:  # a forked worker: Numba's threads do not survive fork; the same kernel, serially
-            for ch in range(states.shape[0]):
-                chunk_steps(
-                    states[ch], hold[ch], nvis[ch], ch * LANES, batch, k0, k1, ce, e0, *common
-                )
-        e0 += m
+    keys = sensor.draw_keys()
+    common = (
+        camp, flags, kind, lawp, float(p.v), float(p.dt), keys, rec_slot, rec_x, rec_om, rec_vis
+    )  # fmt: skip
+    k1 = p.n_steps + 1  # the draws are hashed in the kernel: one launch for the whole run
+    if threads_allowed():
+        camera_chunks(states, hold, nvis, batch, 0, k1, ce, *common)
+    else:  # a forked worker: Numba's threads do not survive fork; the same kernel, serially
+        for ch in range(states.shape[0]):
+            chunk_steps(states[ch], hold[ch], nvis[ch], ch * LANES, batch, 0, k1, ce, *common)
     return Trajectory(
         t=record * p.dt,
         x=rec_x,

@@ -31,6 +31,20 @@ import numpy as np
 
 from circform.angles import wrap
 from circform.errors import ConfigError, require_positive
+from circform.fast.camera_draws import (
+    DETECTION,
+    FALSE,
+    MARKER,
+    PIXEL,
+    STREAMS,
+    WIDTH,
+    capped_poisson,
+    integers_below,
+    normals,
+    poisson_thresholds,
+    stream_keys,
+    uniforms,
+)
 from circform.graphs import Graph
 from circform.registry import take_params
 from circform.sensing.base import Measurements
@@ -54,6 +68,8 @@ SENSOR_KEYS = (
 )
 ASSOCIATIONS = ("kalman", "greedy")
 DEFAULT_BODY_RADIUS_M = CameraModel.body_radius_m
+FALSE_WIDTH_SPAN_PX = 10.0
+"""A false detection's blob width is uniform on ``[detect_half_px, detect_half_px + 10)`` px."""
 
 
 def footprint_radius(ctx: Any) -> float | None:
@@ -80,7 +96,7 @@ class CameraSensor(SlotSensor):
             handshake assumes along each robot's initial heading (config: ``robots.v``).
     """
 
-    streams = 6  # detection, centroid, extra noise, width, false detections, marker IDs
+    streams = len(STREAMS)  # keys of the counter-based draws (circform.fast.camera_draws)
 
     def __init__(
         self,
@@ -129,6 +145,8 @@ class CameraSensor(SlotSensor):
             and self.misid_rate == 0
         )
         self._n = 0
+        self._keys: np.ndarray | None = None
+        self._evaluation = 0
 
     @classmethod
     def from_config(cls, params: dict[str, Any], ctx: Any) -> Any:
@@ -168,6 +186,8 @@ class CameraSensor(SlotSensor):
             )
         self._n = graph.n
         super().reset(x0, graph, rng, with_range=with_range)
+        self._keys = stream_keys(self._rngs)
+        self._evaluation = 0
 
     def start(self, x0: np.ndarray) -> None:
         if self.identity == "associate":
@@ -183,33 +203,41 @@ class CameraSensor(SlotSensor):
         return self.table().shape[1]
 
     # -- one image per robot ----------------------------------------------------------------
-    def detect(self, x: np.ndarray) -> dict[str, np.ndarray]:
+    def detect(self, x: np.ndarray, evaluation: int = 0) -> dict[str, np.ndarray]:
         """Detections of one image per robot, ``(B, N, D)`` with ``D = N + max_false``.
 
         Column ``j < N`` is robot ``j``'s marker, the rest false detections. Keys: ``valid``,
         ``bearing`` (body frame, measured), ``angle`` (camera frame, measured), ``width_px``
-        (measured), ``truth`` (robot index, -1 for a false detection).
+        (measured), ``truth`` (robot index, -1 for a false detection). The random draws are
+        those of image number ``evaluation`` (:mod:`circform.fast.camera_draws`: a pure
+        function of the stream, the evaluation, the trial, the observer and the target).
         """
         cam = self.camera
-        det_rng, cen_rng, noise_rng, width_rng, false_rng, _ = self._rngs
+        keys, e = self.draw_keys(), evaluation
         view = camera_view(x, cam)
         b, n = x.shape[0], x.shape[1]
+        false_cols = cam.max_false if cam.false_rate > 0 else 0
         valid = view.visible.copy()
         if cam.detect_half_px > 0:
-            valid &= det_rng.random(valid.shape) < cam.detection_probability(view.width_px)
+            draw = uniforms(keys[DETECTION], e, (b, n, n))
+            valid &= draw < cam.detection_probability(view.width_px)
         u = cam.project(view.angle)
-        if cam.centroid_noise_px > 0:
-            u = u + cen_rng.normal(0.0, cam.centroid_noise_px, size=u.shape)
+        bearing_z = None
+        if cam.centroid_noise_px > 0 or cam.noise_deg > 0:
+            pixel_z, bearing_z = normals(keys[PIXEL], e, (b, n, n + false_cols))
+            if cam.centroid_noise_px > 0:
+                u = u + cam.centroid_noise_px * pixel_z[..., :n]
         width = view.width_px
         if cam.width_noise_px > 0 and self._with_range:
-            width = width + width_rng.normal(0.0, cam.width_noise_px, size=width.shape)
+            width = width + cam.width_noise_px * normals(keys[WIDTH], e, (b, n, n))[0]
         truth = np.broadcast_to(np.arange(n), (b, n, n))
-        if cam.false_rate > 0 and cam.max_false > 0:
-            f = cam.max_false
-            count = np.minimum(false_rng.poisson(cam.false_rate, size=(b, n)), f)
+        if false_cols:
+            f = false_cols
+            thresholds = poisson_thresholds(cam.false_rate, f)
+            count = capped_poisson(uniforms(keys[FALSE], e, (b, n, 1))[..., 0], thresholds)
             fvalid = np.arange(f)[None, None] < count[..., None]
-            fu = false_rng.uniform(0.0, cam.resolution_px, size=(b, n, f))
-            fw = false_rng.uniform(cam.detect_half_px, cam.detect_half_px + 10.0, size=(b, n, f))
+            fu = cam.resolution_px * uniforms(keys[FALSE], e, (b, n, f), 1)
+            fw = cam.detect_half_px + FALSE_WIDTH_SPAN_PX * uniforms(keys[FALSE], e, (b, n, f), 2)
             valid = np.concatenate([valid, fvalid], axis=-1)
             u = np.concatenate([u, fu], axis=-1)
             width = np.concatenate([width, fw], axis=-1)
@@ -222,7 +250,7 @@ class CameraSensor(SlotSensor):
         angle = wrap(cam.unproject(uq))
         bearing = angle + cam.yaw
         if cam.noise_deg > 0:
-            bearing = bearing + noise_rng.normal(0.0, math.radians(cam.noise_deg), angle.shape)
+            bearing = bearing + math.radians(cam.noise_deg) * bearing_z
         bearing = wrap(bearing)
         return {
             "valid": valid,
@@ -232,15 +260,20 @@ class CameraSensor(SlotSensor):
             "truth": np.asarray(truth),
         }
 
-    def noise_streams(self) -> list[np.random.Generator]:
-        """The child generators ``[detection, centroid, noise, width, false, marker]`` (the
-        compiled path draws from them what :meth:`detect` would)."""
-        return list(self._rngs)
+    def draw_keys(self) -> np.ndarray:
+        """The 64-bit keys of the camera's streams (:data:`~circform.fast.camera_draws.STREAMS`),
+        from the child generators of the last :meth:`reset`; the compiled path hashes the same
+        draws from them."""
+        if self._keys is None:
+            raise RuntimeError("CameraSensor.detect called before reset")
+        return self._keys
 
     def measure(self, t: float, x: np.ndarray, u_applied: np.ndarray | None = None) -> Measurements:
         table = self.table()
         x = np.asarray(x, dtype=float)
-        det = self.detect(x)
+        evaluation = self._evaluation
+        self._evaluation += 1
+        det = self.detect(x, evaluation)
         rho = None
         if self._with_range or self.identity == "associate":
             rho = np.where(
@@ -258,7 +291,7 @@ class CameraSensor(SlotSensor):
         else:
             read = det["truth"]
             if self.identity == "marker":
-                read = self._read_markers(det["truth"])
+                read = self._read_markers(det["truth"], evaluation)
             bearing, valid, srho = _by_identity(det, rho, read, table)
             neighbors = table
         out_rho = srho if self._with_range else None
@@ -276,20 +309,24 @@ class CameraSensor(SlotSensor):
         neighbors = np.full((self._n, k), -1, dtype=np.int64)
         return bearing, valid, srho, neighbors
 
-    def _read_markers(self, truth: np.ndarray) -> np.ndarray:
-        """The colour code each detection is read as: right, or another robot's."""
-        id_rng = self._rngs[5]
+    def _read_markers(self, truth: np.ndarray, evaluation: int = 0) -> np.ndarray:
+        """The colour code each detection ``(B, N, D)`` is read as: right, or another robot's.
+
+        Stream ``marker``: slot 0 decides a misread (probability ``misid_rate``), slot 1 picks
+        the code read instead, uniformly among the robots other than the observer and the truth
+        (a false detection: other than the observer)."""
+        key = self.draw_keys()[MARKER]
         b, n, d = truth.shape
         observer = np.arange(n)[None, :, None]
-        wrong = id_rng.random(truth.shape) < self.misid_rate
-        # a uniformly random robot other than the observer (and than the truth when wrong)
-        draw = id_rng.integers(0, n - 1, size=truth.shape)
-        other = np.where(draw >= observer, draw + 1, draw)  # != observer
         false = truth < 0
-        alt = id_rng.integers(0, max(n - 2, 1), size=truth.shape)
+        wrong = uniforms(key, evaluation, truth.shape) < self.misid_rate
+        choices = np.where(false, n - 1, max(n - 2, 1))
+        draw = integers_below(key, evaluation, truth.shape, 1, choices)
+        other = np.where(draw >= observer, draw + 1, draw)  # != observer
         lo = np.minimum(observer, truth)
         hi = np.maximum(observer, truth)
-        alt = alt + (alt >= lo) + ((alt + (alt >= lo)) >= hi)
+        alt = draw + (draw >= lo)
+        alt = alt + (alt >= hi)
         alt = np.where(n > 2, alt, truth)
         read = np.where(wrong, alt, truth)
         return np.where(false, other, read)
