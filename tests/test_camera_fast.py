@@ -29,6 +29,7 @@ LAWS = {
     "21": BearingAvoidanceLaw(0.2, 0.08, 0.1, balanced_d0(complete(N), 1.0)),
     "17cw": BearingOnlyLaw(-0.2, 0.08),
 }
+CLEAN_PIXELS = {"centroid_noise_px": 0.0, "quantum_px": 0.0, "detect_half_px": 0.0}
 CAMERAS = {
     "pinhole90": CameraModel(fov_deg=90.0, yaw_deg=36.0, noise_deg=1.0),
     "omni180": CameraModel(fov_deg=180.0, lens="omni", yaw_deg=90.0, noise_deg=1.0),
@@ -39,7 +40,18 @@ CAMERAS = {
 }
 
 
-def run(law, cam, backend, *, identity="anonymous", t_final=30.0, control_dt=0.1, x0=X0, seed=3):
+def run(
+    law,
+    cam,
+    backend,
+    *,
+    identity="anonymous",
+    t_final=30.0,
+    control_dt=0.1,
+    x0=X0,
+    seed=3,
+    misid=0.0,
+):
     return simulate(
         x0,
         graph=complete(N),
@@ -50,7 +62,7 @@ def run(law, cam, backend, *, identity="anonymous", t_final=30.0, control_dt=0.1
         integrator="sampled",
         control_dt=control_dt,
         omega_max=1.5,
-        sensor=CameraSensor(cam, identity=identity),
+        sensor=CameraSensor(cam, identity=identity, misid_rate=misid),
         record_every=5,
         rng=np.random.default_rng(seed),
         backend=backend,
@@ -101,11 +113,11 @@ def test_camera_backend_refuses_what_it_does_not_compile():
     kw = dict(v=0.2, dt=0.1, t_final=1.0, integrator="sampled", backend="camera")
     with pytest.raises(ConfigError, match="backend"):  # a ring needs identities: not compiled
         simulate(x0, graph=ring(N), law=LAWS["17"], sensor=CameraSensor(identity="marker"), **kw)
-    false_cam = CameraModel(false_rate=0.5)
+    tracks = CameraSensor(identity="associate")
     with pytest.raises(ConfigError, match="backend"):
-        simulate(x0, graph=complete(N), law=LAWS["17"], sensor=CameraSensor(false_cam), **kw)
+        simulate(x0, graph=complete(N), law=LAWS["17"], sensor=tracks, **kw)
     # "auto" falls back to the reference for these, and picks the compiled path otherwise
-    auto = simulate(x0, graph=complete(N), law=LAWS["17"], sensor=CameraSensor(false_cam),
+    auto = simulate(x0, graph=complete(N), law=LAWS["17"], sensor=tracks,
                     **{**kw, "backend": "auto"})  # fmt: skip
     assert auto.x.shape[0] == 2
 
@@ -174,9 +186,7 @@ def test_vectorised_inverse_trig_within_two_ulp_of_numpy():
 def test_unsupported_names_the_reason_and_auto_falls_back():
     kw = dict(v=0.2, dt=0.1, t_final=1.0, integrator="sampled")
     cases = {
-        "identity 'marker'": dict(graph=complete(N), sensor=CameraSensor(identity="marker")),
         "identity 'associate'": dict(graph=complete(N), sensor=CameraSensor(identity="associate")),
-        "false detections": dict(graph=complete(N), sensor=CameraSensor(CameraModel(false_rate=1))),
         "graph 'ring'": dict(graph=ring(N), sensor=CameraSensor(identity="identified")),
     }
     for reason, extra in cases.items():
@@ -215,3 +225,58 @@ def test_vectorised_exp_within_one_ulp_of_numpy_and_clipped():
     big = np.array([800.0, -800.0, np.inf, -np.inf])
     _exp(big, np.empty(4, dtype=np.int64), out[:4])
     np.testing.assert_allclose(out[:4], np.exp([708.0, -708.0, 708.0, -708.0]), rtol=1e-15)
+
+
+FALSE = {"false_rate": 0.6, "max_false": 2}
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize(
+    "law_key, cam, identity, misid",
+    [
+        ("17", CameraModel(fov_deg=180.0, lens="omni", yaw_deg=90.0, noise_deg=1.0, **FALSE),
+         "anonymous", 0.0),
+        ("pursuit", CameraModel(fov_deg=90.0, yaw_deg=36.0, noise_deg=1.0, **FALSE),
+         "anonymous", 0.0),
+        ("21", CameraModel(fov_deg=360.0, lens="omni", noise_deg=1.0), "marker", 0.1),
+        ("17", CameraModel(fov_deg=120.0, yaw_deg=90.0, quantum_px=0.7, **FALSE), "marker", 0.2),
+        ("pursuit", CameraModel(fov_deg=90.0, yaw_deg=36.0, **FALSE), "marker", 0.05),
+        ("21", CameraModel(fov_deg=180.0, lens="omni", yaw_deg=90.0, **FALSE), "identified", 0.0),
+        ("21", CameraModel(fov_deg=360.0, lens="omni", false_rate=2.0, max_false=3), "anonymous",
+         0.0),
+    ],
+    ids=["17-false", "pursuit-false", "21-markers", "17-markers-false", "pursuit-markers-false",
+         "21-identified-false", "21-many-false"],
+)  # fmt: skip
+def test_false_detections_and_marker_ids_compiled_equal_reference(
+    seed, law_key, cam, identity, misid
+):
+    x0 = random_initial_states(np.random.default_rng(200 + seed), 6, N, arena=3.0)
+    runs = {}
+    for backend in ("numpy", "camera"):
+        runs[backend] = simulate(
+            x0, graph=complete(N), law=LAWS[law_key], v=0.2, dt=0.1, t_final=20.0,
+            integrator="sampled", control_dt=0.1, omega_max=1.5,
+            sensor=CameraSensor(cam, identity=identity, misid_rate=misid), record_every=5,
+            rng=np.random.default_rng(seed), backend=backend,
+        )  # fmt: skip
+    ref, fast = runs["numpy"], runs["camera"]
+    np.testing.assert_allclose(fast.x, ref.x, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(fast.omega, ref.omega, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(fast.n_visible, ref.n_visible)
+
+
+def test_false_detections_and_misreads_change_what_the_kernel_sees():
+    """The compiled false detections and misreads act (counts differ from the clean camera)."""
+    omni = {"fov_deg": 360.0, "lens": "omni", "occlusion": False, **CLEAN_PIXELS}
+    x0 = X0[:6]
+    clean = run(LAWS["17"], CameraModel(**omni), "camera", x0=x0, t_final=10.0)
+    assert np.all(clean.n_visible == N - 1)  # everybody, always
+    false_cam = CameraModel(**omni, false_rate=1.0, max_false=2)
+    false = run(LAWS["17"], false_cam, "camera", x0=x0, t_final=10.0)
+    extra = false.n_visible - (N - 1)
+    assert extra.min() >= 0 and extra.max() == 2
+    assert extra.mean() == pytest.approx(0.896, abs=0.1)  # E min(Poisson(1), 2) = 2 - 3/e
+    marker = CameraModel(**omni)
+    misread = run(LAWS["17"], marker, "camera", x0=x0, t_final=10.0, identity="marker", misid=0.3)
+    assert misread.n_visible.mean() < N - 1.5  # 3.03 expected: two reads of one code, one slot

@@ -43,6 +43,8 @@ from numba import njit, types
 from numba.core import cgutils
 from numba.extending import intrinsic, overload, register_jitable
 
+from circform.fast.trig import taylor_sincos
+
 GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
 _M2 = np.uint64(0x94D049BB133111EB)
@@ -66,6 +68,8 @@ extra bearing noise), ``width`` (slots 0, 1: Box-Muller, the blob width noise), 
 0 slot 0: the count; false detection ``f`` slots 1, 2: its pixel and its width), ``marker``
 (detection ``d`` slot 0: misread or not, slot 1: which other code)."""
 DETECTION, PIXEL, WIDTH, FALSE, MARKER = range(len(STREAMS))
+FALSE_WIDTH_SPAN_PX = 10.0
+"""A false detection's blob width is uniform on ``[detect_half_px, detect_half_px + 10)`` px."""
 DRAW_OPTS = {"cache": True, "fastmath": False, "error_model": "numpy"}
 
 
@@ -213,25 +217,7 @@ def sincos_turn(t):
     """``(sin(2 pi t), cos(2 pi t))`` for ``t`` in ``[0, 1)`` (exact quarter-turn reduction)."""
     k = np.floor(4.0 * t + 0.5)
     r = (t - 0.25 * k) * _TWO_PI
-    z = r * r
-    sp = 1.0 / 355687428096000.0 - z * (1.0 / 121645100408832000.0)
-    sp = 1.0 / 1307674368000.0 - z * sp
-    sp = 1.0 / 6227020800.0 - z * sp
-    sp = 1.0 / 39916800.0 - z * sp
-    sp = 1.0 / 362880.0 - z * sp
-    sp = 1.0 / 5040.0 - z * sp
-    sp = 1.0 / 120.0 - z * sp
-    sp = 1.0 / 6.0 - z * sp
-    sin_r = r - r * z * sp
-    cp = 1.0 / 6402373705728000.0 - z * (1.0 / 6402373705728000.0 / 306.0)
-    cp = 1.0 / 20922789888000.0 - z * cp
-    cp = 1.0 / 87178291200.0 - z * cp
-    cp = 1.0 / 479001600.0 - z * cp
-    cp = 1.0 / 3628800.0 - z * cp
-    cp = 1.0 / 40320.0 - z * cp
-    cp = 1.0 / 720.0 - z * cp
-    cp = 1.0 / 24.0 - z * cp
-    cos_r = 1.0 - 0.5 * z + z * z * cp
+    sin_r, cos_r = taylor_sincos(r)
     swap = (k == 1.0) | (k == 3.0)
     s = select(swap, cos_r, sin_r)
     c = select(swap, sin_r, cos_r)

@@ -13,6 +13,10 @@ vectorisation):
   without early exit;
 - the pixel ``u = c + f a`` (omni) or ``c + f cross/dot`` (pinhole: ``tan a`` without a tangent),
   the pixel rounding ``(floor(u/q) + 1/2) q``, the measured angle back (pinhole: ``atan``);
+- false detections (columns ``N .. N+F-1`` of the image: a capped Poisson count, a uniform
+  pixel and width) and colour-coded markers (each detection's read code; robot ``j``'s slot takes
+  the widest detection read as ``j``), in :func:`_false_detection`, :func:`_marker_reads` and
+  :func:`_marker_slots`;
 - the law's ``cos`` and ``sin`` of the measured bearing by :func:`~circform.fast.trig.sincos`,
   the detection probability's ``exp`` by :func:`~circform.fast.trig.exp_array`.
 
@@ -34,10 +38,14 @@ from numba import njit, prange
 from circform.dynamics import ARC_SMALL_TURN
 from circform.fast.camera_draws import (
     DETECTION,
+    FALSE,
+    FALSE_WIDTH_SPAN_PX,
+    MARKER,
     PIXEL,
     STREAMS,
     WIDTH,
     bases_lanes,
+    below_lanes,
     normal_lanes,
     uniform_lanes,
 )
@@ -53,6 +61,11 @@ from circform.fast.trig import (
 from circform.sensing.base import COINCIDENT_DISTANCE
 
 LAW17, LAW21, PURSUIT = 0, 1, 2
+ANONYMOUS, IDENTIFIED, MARKER_IDS = 0, 1, 2
+"""Identity codes (``cam[20]``): detections as a set, the true identities, colour codes."""
+CAM_FALSE = 19
+"""``cam[19:]``: false detections per image at most ``F``, the identity code, ``misid_rate`` and
+the ``F`` thresholds ``P(X <= k)`` of the Poisson count."""
 _OPTS = {"cache": True, "fastmath": EXACT_MATH, "error_model": "numpy"}
 _TWO_PI = 2.0 * math.pi
 _COINCIDENT2 = COINCIDENT_DISTANCE * COINCIDENT_DISTANCE
@@ -78,6 +91,12 @@ def _evaluate(
     target, cut, search, sgn = lawp[4], lawp[5], lawp[6], lawp[7]
     cx, cy, ax, ay, dxs, dys, rho2, ang, tan_a, other, vis, rows, wid, tqs, bms, ends = scratch[:16]
     bits, bases, draws = scratch[16], scratch[17], scratch[18]
+    ent, ent_v, read, m_lanes = scratch[19], scratch[20], scratch[21], scratch[22]
+    n_false, ident, misid = int(cam[CAM_FALSE]), int(cam[CAM_FALSE + 1]), cam[CAM_FALSE + 2]
+    thresholds = cam[CAM_FALSE + 3 : CAM_FALSE + 3 + n_false]
+    n_det = n + n_false
+    markers = ident == MARKER_IDS
+    entries = n_det if ident == ANONYMOUS else n  # what the law sums over
     u_det, z_pix, z_bear, z_wid, z_spare = draws[0], draws[1], draws[2], draws[3], draws[4]
     sum_c, sum_s, best_key, best_b, cnt, uu, ex = (
         rows[0],
@@ -94,6 +113,10 @@ def _evaluate(
         bases_lanes(keys[PIXEL], e, lane_b, bases[PIXEL])
     if widthn:
         bases_lanes(keys[WIDTH], e, lane_b, bases[WIDTH])
+    if n_false > 0:
+        bases_lanes(keys[FALSE], e, lane_b, bases[FALSE])
+    if markers:
+        bases_lanes(keys[MARKER], e, lane_b, bases[MARKER])
     for i in range(n):
         for lane in range(lanes):
             s, co = sincos(th[i, lane])
@@ -138,16 +161,23 @@ def _evaluate(
                         p = dxs[j, lane] * dys[m, lane] - dys[j, lane] * dxs[m, lane]
                         blocks = (t > 0.0) & (t < r2) & (p * p < radius2 * r2) & other[m, lane]
                         vis[j, lane] = vis[j, lane] & (not blocks)
-        for j in range(n):
+        for j in range(n_det):
             if j == i:
                 continue
-            if detect or ranges:
+            if j >= n:  # a false detection: its pixel, width and bearing noise
+                _false_detection(
+                    bases[FALSE], i, j - n, thresholds, width_px, half_px, u_det, z_spare, uu,
+                    vis[j], wid[j],
+                )  # fmt: skip
+                if noise:
+                    normal_lanes(bases[PIXEL], i, j, z_spare, z_bear)
+            if j < n and (detect or ranges or markers):
                 for lane in range(lanes):
                     ta = tan_a[j, lane]
                     ppr = f * (1.0 + ta * ta) if pinhole else f
                     r = math.sqrt(rho2[j, lane])
                     wid[j, lane] = 2.0 * asin_fast(min(1.0, 0.5 * marker / r)) * ppr
-            if detect:  # P(w) = 1 / (1 + exp(-z)), z = (w - w_half) / slope clipped to 700
+            if j < n and detect:  # P(w) = 1 / (1 + exp(-z)), z = (w - w_half) / slope, clipped
                 for lane in range(lanes):
                     zz = min(max((wid[j, lane] - half_px) / slope, -700.0), 700.0)
                     uu[lane] = -zz
@@ -155,20 +185,11 @@ def _evaluate(
                 uniform_lanes(bases[DETECTION], i, j, 0, u_det)
                 for lane in range(lanes):
                     vis[j, lane] = vis[j, lane] & (u_det[lane] < 1.0 / (1.0 + ex[lane]))
-            if centroid or noise:
-                normal_lanes(bases[PIXEL], i, j, z_pix, z_bear)
-            if widthn:
-                normal_lanes(bases[WIDTH], i, j, z_wid, z_spare)
-            for lane in range(lanes):
-                ta = tan_a[j, lane]
-                a = ang[j, lane]
-                uu[lane] = c + f * ta if pinhole else c + a * f
-            if centroid:
-                for lane in range(lanes):
-                    uu[lane] = uu[lane] + sig_c * z_pix[lane]
-            if widthn:
-                for lane in range(lanes):
-                    wid[j, lane] = wid[j, lane] + sig_w * z_wid[lane]
+            if j < n:
+                _marker_pixel(
+                    i, j, bases, centroid, noise, widthn, pinhole, c, f, sig_c, sig_w, tan_a, ang,
+                    uu, wid, z_pix, z_bear, z_wid, z_spare,
+                )  # fmt: skip
             if q_inv > 0:  # a power-of-two quantum: u / q is u * (1/q), exactly
                 for lane in range(lanes):
                     uu[lane] = (math.floor(uu[lane] * q_inv) + 0.5) * q
@@ -196,13 +217,16 @@ def _evaluate(
                     bms[j, lane] = bms[j, lane] + sig_b * z_bear[lane]
             for lane in range(lanes):
                 bms[j, lane] = wrap_angle(bms[j, lane])
+        if markers:
+            _marker_reads(bases[MARKER], i, n, n_det, misid, u_det, m_lanes, read)
+            _marker_slots(i, n, n_det, read, vis, bms, tqs, wid, ent, ent_v, z_spare)
         for lane in range(lanes):
             sum_c[lane] = 0.0
             sum_s[lane] = 0.0
             best_key[lane] = np.inf
             best_b[lane] = 0.0
             cnt[lane] = 0.0
-        for j in range(n):
+        for j in range(entries):
             if j == i:
                 continue
             for lane in range(lanes):
@@ -245,6 +269,115 @@ def _evaluate(
 
 
 @njit(**_OPTS)
+def _marker_pixel(
+    i, j, bases, centroid, noise, widthn, pinhole, c, f, sig_c, sig_w, tan_a, ang,
+    uu, wid, z_pix, z_bear, z_wid, z_spare,
+):  # fmt: skip
+    """Robot ``j``'s marker in ``i``'s image: its pixel ``uu`` with centroid noise, its width
+    noise, and the pair's bearing noise ``z_bear`` (streams ``pixel`` and ``width``)."""
+    lanes = uu.shape[0]
+    if centroid or noise:
+        normal_lanes(bases[PIXEL], i, j, z_pix, z_bear)
+    if widthn:
+        normal_lanes(bases[WIDTH], i, j, z_wid, z_spare)
+    for lane in range(lanes):
+        uu[lane] = c + f * tan_a[j, lane] if pinhole else c + ang[j, lane] * f
+    if centroid:
+        for lane in range(lanes):
+            uu[lane] = uu[lane] + sig_c * z_pix[lane]
+    if widthn:
+        for lane in range(lanes):
+            wid[j, lane] = wid[j, lane] + sig_w * z_wid[lane]
+
+
+@njit(**_OPTS)
+def _false_detection(
+    base, observer, f, thresholds, width_px, half_px, count_u, draw, uu, vis_row, wid_row
+):  # fmt: skip
+    """False detection ``f`` of ``observer``'s image (stream ``false``, as
+    ``CameraSensor.detect``): present when ``f`` is below the capped Poisson count, at pixel
+    ``W u`` with blob width ``half + 10 u``."""
+    lanes = uu.shape[0]
+    uniform_lanes(base, observer, 0, 0, count_u)
+    for lane in range(lanes):
+        count = 0.0
+        for k in range(thresholds.shape[0]):
+            count += 1.0 if count_u[lane] >= thresholds[k] else 0.0
+        vis_row[lane] = f < count
+    uniform_lanes(base, observer, f, 1, draw)
+    for lane in range(lanes):
+        uu[lane] = width_px * draw[lane]
+    uniform_lanes(base, observer, f, 2, draw)
+    for lane in range(lanes):
+        wid_row[lane] = half_px + FALSE_WIDTH_SPAN_PX * draw[lane]
+
+
+@njit(**_OPTS)
+def _marker_reads(base, observer, n, n_det, misid, u, m_lanes, read):
+    """``read (D, L)``: the colour code each detection of ``observer`` is read as (stream
+    ``marker``, as ``CameraSensor._read_markers``): right, or with probability ``misid`` another
+    robot's other than the observer and the truth; a false detection as any other robot's."""
+    lanes = u.shape[0]
+    draw = read[observer]  # the observer's own row is never read: scratch
+    for d in range(n_det):
+        if d == observer:
+            continue
+        false = d >= n
+        m = n - 1 if false else max(n - 2, 1)
+        for lane in range(lanes):
+            m_lanes[lane] = m
+        below_lanes(base, observer, d, 1, m_lanes, draw)
+        if false:
+            for lane in range(lanes):
+                read[d, lane] = draw[lane] + (1 if draw[lane] >= observer else 0)
+            continue
+        uniform_lanes(base, observer, d, 0, u)
+        lo, hi = min(observer, d), max(observer, d)
+        for lane in range(lanes):
+            alt = draw[lane] + (1 if draw[lane] >= lo else 0)
+            alt = alt + (1 if alt >= hi else 0)
+            alt = alt if n > 2 else d
+            read[d, lane] = alt if u[lane] < misid else d
+
+
+@njit(**_OPTS)
+def _marker_slots(observer, n, n_det, read, vis, bms, tqs, wid, ent, ent_v, best):
+    """Rows ``j < N`` of ``vis, bms, tqs, wid`` become robot ``j``'s slot: the widest valid
+    detection read as ``j`` (the first of equal widths), as ``camera._by_identity``."""
+    lanes = best.shape[0]
+    e_b, e_t, e_w = ent[0], ent[1], ent[2]
+    for j in range(n):
+        if j == observer:
+            continue
+        for lane in range(lanes):
+            best[lane] = -1.0
+            e_b[j, lane] = 0.0
+            e_t[j, lane] = 0.0
+            e_w[j, lane] = 0.0
+        for d in range(n_det):
+            if d == observer:
+                continue
+            for lane in range(lanes):
+                match = vis[d, lane] & (read[d, lane] == j)
+                score = max(wid[d, lane], 1e-3) if match else -1.0
+                better = score > best[lane]
+                best[lane] = score if better else best[lane]
+                e_b[j, lane] = bms[d, lane] if better else e_b[j, lane]
+                e_t[j, lane] = tqs[d, lane] if better else e_t[j, lane]
+                e_w[j, lane] = wid[d, lane] if better else e_w[j, lane]
+        for lane in range(lanes):
+            ent_v[j, lane] = best[lane] > -1.0
+    for j in range(n):
+        if j == observer:
+            continue
+        for lane in range(lanes):
+            vis[j, lane] = ent_v[j, lane]
+            bms[j, lane] = e_b[j, lane]
+            tqs[j, lane] = e_t[j, lane]
+            wid[j, lane] = e_w[j, lane]
+
+
+@njit(**_OPTS)
 def chunk_steps(
     st, hold, nvis, b0, batch, k0, k1, control_every, cam, flags, law_kind, lawp, v, dt, keys,
     rec_slot, rec_x, rec_om, rec_vis,
@@ -255,14 +388,16 @@ def chunk_steps(
     lane_b = np.empty(lanes, dtype=np.int64)
     for lane in range(lanes):
         lane_b[lane] = min(b0 + lane, batch - 1)
+    d = n + int(cam[CAM_FALSE])  # detections per image: markers and false detections
     scratch = (
         np.empty((n, lanes)), np.empty((n, lanes)), np.empty((n, lanes)), np.empty((n, lanes)),
         np.empty((n, lanes)), np.empty((n, lanes)), np.empty((n, lanes)), np.empty((n, lanes)),
         np.empty((n, lanes)), np.empty((n, lanes), dtype=np.bool_),
-        np.empty((n, lanes), dtype=np.bool_), np.empty((7, lanes)), np.empty((n, lanes)),
-        np.empty((n, lanes)), np.empty((n, lanes)), np.empty((n, lanes)),
+        np.empty((d, lanes), dtype=np.bool_), np.empty((7, lanes)), np.empty((d, lanes)),
+        np.empty((d, lanes)), np.empty((d, lanes)), np.empty((n, lanes)),
         np.empty(lanes, dtype=np.int64), np.empty((len(STREAMS), lanes), dtype=np.uint64),
-        np.empty((5, lanes)),
+        np.empty((5, lanes)), np.empty((3, n, lanes)), np.empty((n, lanes), dtype=np.bool_),
+        np.empty((d, lanes), dtype=np.int64), np.empty(lanes, dtype=np.int64),
     )  # fmt: skip
     real = min(lanes, batch - b0)
     last = rec_slot.shape[0] - 1
@@ -307,7 +442,8 @@ def camera_chunks(
 
     ``cam``: ``[fov/2 + tol, yaw, fwd, left, body_radius, marker_d, f, c, W, quantum,
     detect_half, detect_slope, full_circle, pinhole, omax, sigma_centroid, sigma_width,
-    sigma_bearing, 1/quantum if a power of two else 0]``;
+    sigma_bearing, 1/quantum if a power of two else 0, F, identity code, misid_rate,
+    P(X <= 0 .. F-1)]`` (:data:`CAM_FALSE`);
     ``flags``: ``[occlusion, detect, centroid, width, noise, limit]``;
     ``lawp``: ``[omega0, kappa, kappa_s, d0, target, cut, search, sgn]``; ``keys``: the
     sensor's stream keys (:mod:`~circform.fast.camera_draws`), hashed at evaluation

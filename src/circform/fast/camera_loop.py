@@ -1,14 +1,15 @@
 """Compiled twin of the camera sensor fused with laws (17), (21) and the bearing pursuit law.
 
 :func:`run_camera` runs ``simulate`` problems whose sensor is a
-:class:`~circform.sensing.camera.CameraSensor` (identity ``anonymous`` or ``identified``, on the
-complete graph; no false detections), whose law is :class:`~circform.laws.BearingOnlyLaw`,
-:class:`~circform.laws.BearingAvoidanceLaw` or
+:class:`~circform.sensing.camera.CameraSensor` (identity ``anonymous``, ``identified`` or
+``marker`` with its misreads, on the complete graph; false detections too), whose law is
+:class:`~circform.laws.BearingOnlyLaw`, :class:`~circform.laws.BearingAvoidanceLaw` or
 :class:`~circform.laws.bearing_pursuit.BearingPursuitLaw`, with the ``|omega| <= omega_max``
 limit, the kinematic plant and the sampled integrator. Anything else returns None (the reference
 path runs it; :func:`unsupported` says why).
 
-Random numbers: the camera's draws (detection, centroid, width and bearing noise) are
+Random numbers: the camera's draws (detection, centroid, width and bearing noise, false
+detections, marker misreads) are
 counter-based (:mod:`~circform.fast.camera_draws`): each is a hash of the sensor's stream key, the
 evaluation, the trial, the observer and the target, which the kernel computes in the lanes, in
 parallel, and the reference computes with NumPy over whole arrays, to the same bits (tested). So
@@ -28,7 +29,17 @@ import numpy as np
 from circform.dynamics import OmegaLimit
 from circform.fast.backend import threads_allowed
 from circform.fast.cache import ensure_fresh_cache
-from circform.fast.camera_lanes import LAW17, LAW21, PURSUIT, camera_chunks, chunk_steps
+from circform.fast.camera_draws import poisson_thresholds
+from circform.fast.camera_lanes import (
+    ANONYMOUS,
+    IDENTIFIED,
+    LAW17,
+    LAW21,
+    MARKER_IDS,
+    PURSUIT,
+    camera_chunks,
+    chunk_steps,
+)
 from circform.fast.kernels_lanes import LANES
 from circform.laws import BearingAvoidanceLaw, BearingOnlyLaw
 from circform.laws.bearing_pursuit import BearingPursuitLaw
@@ -37,6 +48,7 @@ from circform.sensing.visibility import BOUNDARY_TOL
 from circform.trajectory import Trajectory
 
 LAWS = (BearingOnlyLaw, BearingAvoidanceLaw, BearingPursuitLaw)
+IDENTITY_CODES = {"anonymous": ANONYMOUS, "identified": IDENTIFIED, "marker": MARKER_IDS}
 
 
 def unsupported(problem) -> str | None:
@@ -46,12 +58,10 @@ def unsupported(problem) -> str | None:
         return f"sensor {type(s).__name__} (only CameraSensor)"
     if not getattr(problem.plant, "stateless_kinematic", False):
         return f"plant {type(problem.plant).__name__} (only the kinematic unicycle)"
-    if s.identity not in ("anonymous", "identified"):
-        return f"identity '{s.identity}' (marker reads and association are not compiled)"
+    if s.identity not in IDENTITY_CODES:
+        return f"identity '{s.identity}' (association is not compiled)"
     if problem.graph.kind != "complete":
         return f"graph '{problem.graph.kind}' (only the complete graph)"
-    if s.camera.false_rate != 0:
-        return "false detections (false_rate > 0) are not compiled"
     if type(law) not in LAWS:
         return f"law {type(law).__name__} (only eq. 17, eq. 21 and the bearing pursuit law)"
     if type(problem.actuator) is not OmegaLimit:
@@ -116,6 +126,7 @@ def run_camera(problem) -> Trajectory | None:
         cam.centroid_noise_px, cam.width_noise_px, math.radians(cam.noise_deg),
         _exact_inverse(cam.quantum_px),
     ]  # fmt: skip
+    params += _identity_params(sensor)
     camp = np.array(params, dtype=np.float64)
     lawp, kind = _law_params(law)
     ce = p.control_every
@@ -139,6 +150,14 @@ def run_camera(problem) -> Trajectory | None:
         status="ok",
         wall_time_s=time.perf_counter() - started,
     )
+
+
+def _identity_params(sensor: CameraSensor) -> list[float]:
+    """``cam[CAM_FALSE:]``: ``[F, identity code, misid_rate, P(X <= 0 .. F-1)]``."""
+    cam = sensor.camera
+    n_false = int(cam.max_false) if cam.false_rate > 0 else 0
+    thresholds = poisson_thresholds(cam.false_rate, n_false)
+    return [float(n_false), float(IDENTITY_CODES[sensor.identity]), sensor.misid_rate, *thresholds]
 
 
 def _exact_inverse(q: float) -> float:

@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 from numba import njit
+from numba.extending import register_jitable
 
 FASTMATH = {"contract", "reassoc", "nsz", "arcp"}
 """LLVM flags of the kernels: reassociation (vectorised sums) and FMA contraction; NaN and inf
@@ -32,13 +33,12 @@ _TWO_PI = 2.0 * math.pi
 _INV_TWO_PI = 1.0 / _TWO_PI
 
 
-@njit(cache=True, fastmath=EXACT_MATH, inline="always")
-def sincos(x: float) -> tuple[float, float]:
-    """``(sin(x), cos(x))`` for ``|x| < REDUCTION_LIMIT``, about 1 ulp, branch-free."""
-    k = math.floor(x * _TWO_OVER_PI + 0.5)
-    r = ((x - k * _PIO2_1) - k * _PIO2_2) - k * _PIO2_3
+@register_jitable(inline="always")
+def taylor_sincos(r):
+    """``(sin(r), cos(r))`` for ``|r| <= pi/4`` by Taylor polynomials (degree 17 and 18), on
+    floats or arrays (:mod:`~circform.fast.camera_draws` evaluates it in NumPy too)."""
     z = r * r
-    sp = 1.0 / 355687428096000.0 - z / 121645100408832000.0
+    sp = 1.0 / 355687428096000.0 - z * (1.0 / 121645100408832000.0)
     sp = 1.0 / 1307674368000.0 - z * sp
     sp = 1.0 / 6227020800.0 - z * sp
     sp = 1.0 / 39916800.0 - z * sp
@@ -46,8 +46,7 @@ def sincos(x: float) -> tuple[float, float]:
     sp = 1.0 / 5040.0 - z * sp
     sp = 1.0 / 120.0 - z * sp
     sp = 1.0 / 6.0 - z * sp
-    sin_r = r - r * z * sp
-    cp = 1.0 / 6402373705728000.0 - z / 6402373705728000.0 / 306.0
+    cp = 1.0 / 6402373705728000.0 - z * (1.0 / 6402373705728000.0 / 306.0)
     cp = 1.0 / 20922789888000.0 - z * cp
     cp = 1.0 / 87178291200.0 - z * cp
     cp = 1.0 / 479001600.0 - z * cp
@@ -55,7 +54,15 @@ def sincos(x: float) -> tuple[float, float]:
     cp = 1.0 / 40320.0 - z * cp
     cp = 1.0 / 720.0 - z * cp
     cp = 1.0 / 24.0 - z * cp
-    cos_r = 1.0 - 0.5 * z + z * z * cp
+    return r - r * z * sp, 1.0 - 0.5 * z + z * z * cp
+
+
+@njit(cache=True, fastmath=EXACT_MATH, inline="always")
+def sincos(x: float) -> tuple[float, float]:
+    """``(sin(x), cos(x))`` for ``|x| < REDUCTION_LIMIT``, about 1 ulp, branch-free."""
+    k = math.floor(x * _TWO_OVER_PI + 0.5)
+    r = ((x - k * _PIO2_1) - k * _PIO2_2) - k * _PIO2_3
+    sin_r, cos_r = taylor_sincos(r)
     q = int(k) & 3
     swap = (q & 1) == 1
     s = cos_r if swap else sin_r

@@ -31,20 +31,7 @@ import numpy as np
 
 from circform.angles import wrap
 from circform.errors import ConfigError, require_positive
-from circform.fast.camera_draws import (
-    DETECTION,
-    FALSE,
-    MARKER,
-    PIXEL,
-    STREAMS,
-    WIDTH,
-    capped_poisson,
-    integers_below,
-    normals,
-    poisson_thresholds,
-    stream_keys,
-    uniforms,
-)
+from circform.fast import camera_draws as draws
 from circform.graphs import Graph
 from circform.registry import take_params
 from circform.sensing.base import Measurements
@@ -68,8 +55,6 @@ SENSOR_KEYS = (
 )
 ASSOCIATIONS = ("kalman", "greedy")
 DEFAULT_BODY_RADIUS_M = CameraModel.body_radius_m
-FALSE_WIDTH_SPAN_PX = 10.0
-"""A false detection's blob width is uniform on ``[detect_half_px, detect_half_px + 10)`` px."""
 
 
 def footprint_radius(ctx: Any) -> float | None:
@@ -96,7 +81,7 @@ class CameraSensor(SlotSensor):
             handshake assumes along each robot's initial heading (config: ``robots.v``).
     """
 
-    streams = len(STREAMS)  # keys of the counter-based draws (circform.fast.camera_draws)
+    streams = len(draws.STREAMS)  # keys of the counter-based draws (circform.fast.camera_draws)
 
     def __init__(
         self,
@@ -186,7 +171,7 @@ class CameraSensor(SlotSensor):
             )
         self._n = graph.n
         super().reset(x0, graph, rng, with_range=with_range)
-        self._keys = stream_keys(self._rngs)
+        self._keys = draws.stream_keys(self._rngs)
         self._evaluation = 0
 
     def start(self, x0: np.ndarray) -> None:
@@ -219,25 +204,28 @@ class CameraSensor(SlotSensor):
         false_cols = cam.max_false if cam.false_rate > 0 else 0
         valid = view.visible.copy()
         if cam.detect_half_px > 0:
-            draw = uniforms(keys[DETECTION], e, (b, n, n))
+            draw = draws.uniforms(keys[draws.DETECTION], e, (b, n, n))
             valid &= draw < cam.detection_probability(view.width_px)
         u = cam.project(view.angle)
         bearing_z = None
         if cam.centroid_noise_px > 0 or cam.noise_deg > 0:
-            pixel_z, bearing_z = normals(keys[PIXEL], e, (b, n, n + false_cols))
+            pixel_z, bearing_z = draws.normals(keys[draws.PIXEL], e, (b, n, n + false_cols))
             if cam.centroid_noise_px > 0:
                 u = u + cam.centroid_noise_px * pixel_z[..., :n]
         width = view.width_px
         if cam.width_noise_px > 0 and self._with_range:
-            width = width + cam.width_noise_px * normals(keys[WIDTH], e, (b, n, n))[0]
+            width_z, _ = draws.normals(keys[draws.WIDTH], e, (b, n, n))
+            width = width + cam.width_noise_px * width_z
         truth = np.broadcast_to(np.arange(n), (b, n, n))
         if false_cols:
             f = false_cols
-            thresholds = poisson_thresholds(cam.false_rate, f)
-            count = capped_poisson(uniforms(keys[FALSE], e, (b, n, 1))[..., 0], thresholds)
+            thresholds = draws.poisson_thresholds(cam.false_rate, f)
+            count_u = draws.uniforms(keys[draws.FALSE], e, (b, n, 1))[..., 0]
+            count = draws.capped_poisson(count_u, thresholds)
             fvalid = np.arange(f)[None, None] < count[..., None]
-            fu = cam.resolution_px * uniforms(keys[FALSE], e, (b, n, f), 1)
-            fw = cam.detect_half_px + FALSE_WIDTH_SPAN_PX * uniforms(keys[FALSE], e, (b, n, f), 2)
+            fu = cam.resolution_px * draws.uniforms(keys[draws.FALSE], e, (b, n, f), 1)
+            span = draws.FALSE_WIDTH_SPAN_PX
+            fw = cam.detect_half_px + span * draws.uniforms(keys[draws.FALSE], e, (b, n, f), 2)
             valid = np.concatenate([valid, fvalid], axis=-1)
             u = np.concatenate([u, fu], axis=-1)
             width = np.concatenate([width, fw], axis=-1)
@@ -315,13 +303,13 @@ class CameraSensor(SlotSensor):
         Stream ``marker``: slot 0 decides a misread (probability ``misid_rate``), slot 1 picks
         the code read instead, uniformly among the robots other than the observer and the truth
         (a false detection: other than the observer)."""
-        key = self.draw_keys()[MARKER]
+        key = self.draw_keys()[draws.MARKER]
         b, n, d = truth.shape
         observer = np.arange(n)[None, :, None]
         false = truth < 0
-        wrong = uniforms(key, evaluation, truth.shape) < self.misid_rate
+        wrong = draws.uniforms(key, evaluation, truth.shape) < self.misid_rate
         choices = np.where(false, n - 1, max(n - 2, 1))
-        draw = integers_below(key, evaluation, truth.shape, 1, choices)
+        draw = draws.integers_below(key, evaluation, truth.shape, 1, choices)
         other = np.where(draw >= observer, draw + 1, draw)  # != observer
         lo = np.minimum(observer, truth)
         hi = np.maximum(observer, truth)
