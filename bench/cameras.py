@@ -10,8 +10,11 @@ omega0 = v = 0.2), sampled control at dt = 0.1 s, 2000 steps, |omega| <= 1.5. Ca
 - ``camera180``: a 180 deg omni camera facing into the circle, occlusion, pixel quantisation, no
   random draws (the issue's target: >= 25% of ``ideal``);
 - ``camera180_noisy``: the same with centroid noise, detection probability and 1 deg noise
-  (random numbers drawn by NumPy from the sensor's streams);
-- ``pursuit90``: the bearing pursuit law with the 90 deg pinhole of ``fov90.toml`` (noisy).
+  (counter-based random draws hashed in the kernel, :mod:`circform.fast.camera_draws`; the
+  issue asks >= 25% of ``ideal`` for every camera model);
+- ``pursuit90``: the bearing pursuit law with the 90 deg pinhole of ``fov90.toml`` (noisy);
+- ``markers180``: ``camera180_noisy`` with colour-coded marker IDs (2% misreads) and false
+  detections (0.5 per image, at most 2).
 
 Each case runs ``--warmup`` untimed runs (compilation, cache loads), then ``--repeat`` timed
 rounds in which every case runs once in turn (so that a change of the machine's load hits all
@@ -50,19 +53,27 @@ CLEAN = {"centroid_noise_px": 0.0, "detect_half_px": 0.0}
 def cases() -> dict:
     law17 = BearingOnlyLaw(0.2, 0.08)
     omni = {"fov_deg": 180.0, "lens": "omni", "yaw_deg": 90.0}
+    false = {"false_rate": 0.5, "max_false": 2}
     return {
         "ideal": (law17, None, "numba"),
-        "camera180": (law17, CameraModel(**omni, **CLEAN), "camera"),
-        "camera180_noisy": (law17, CameraModel(**omni, noise_deg=1.0), "camera"),
+        "camera180": (law17, CameraSensor(CameraModel(**omni, **CLEAN)), "camera"),
+        "camera180_noisy": (law17, CameraSensor(CameraModel(**omni, noise_deg=1.0)), "camera"),
         "pursuit90": (
             BearingPursuitLaw(0.2, 0.5, N, omega_search=1.0),
-            CameraModel(fov_deg=90.0, yaw_deg=36.0, noise_deg=1.0),
+            CameraSensor(CameraModel(fov_deg=90.0, yaw_deg=36.0, noise_deg=1.0)),
+            "camera",
+        ),
+        "markers180": (
+            law17,
+            CameraSensor(
+                CameraModel(**omni, noise_deg=1.0, **false), identity="marker", misid_rate=0.02
+            ),
             "camera",
         ),
     }
 
 
-def time_case(x0, law, camera, backend) -> tuple[float, float]:
+def time_case(x0, law, sensor, backend) -> tuple[float, float]:
     """``(wall seconds, CPU seconds of this process)`` of one run."""
     started, cpu = time.perf_counter(), time.process_time()
     simulate(
@@ -75,7 +86,7 @@ def time_case(x0, law, camera, backend) -> tuple[float, float]:
         integrator="sampled",
         control_dt=DT,
         omega_max=1.5,
-        sensor=None if camera is None else CameraSensor(camera),
+        sensor=sensor,
         record_every=STEPS,
         rng=np.random.default_rng(1),
         backend=backend,
@@ -97,9 +108,9 @@ def main() -> None:
         names.insert(0, "ideal")
     print(f"B={args.batch} N={N} steps={STEPS}; {load()}", flush=True)
     for name in names:
-        law, camera, backend = table[name]
+        law, sensor, backend = table[name]
         for _ in range(args.warmup):
-            time_case(x0[:64], law, camera, backend)  # compile / load the kernels
+            time_case(x0[:64], law, sensor, backend)  # compile / load the kernels
     walls: dict[str, list[float]] = {name: [] for name in names}
     cpus: dict[str, list[float]] = {name: [] for name in names}
     loads = {name: [] for name in names}
