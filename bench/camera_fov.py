@@ -68,6 +68,9 @@ def law_and_yaw(case: str):
 
 
 AVOID_LAW = PursuitAvoidanceLaw(OMEGA0, 0.5, N, safety_m=0.85, kappa_c=10.0, omega_search=1.0)
+AVOID_ARC_LAW = PursuitAvoidanceLaw(
+    OMEGA0, 0.5, N, safety_m=0.85, kappa_c=10.0, omega_search=1.0, error="arc"
+)
 
 
 def avoid_yaw(fov: float) -> float:
@@ -80,6 +83,8 @@ def case_setup(case: str, fov: float):
     """``(law, yaw_deg, backend)`` of a case at a field of view."""
     if case == "avoid":
         return AVOID_LAW, avoid_yaw(fov), "numpy"
+    if case == "avoid_arc":
+        return AVOID_ARC_LAW, avoid_yaw(fov), "numpy"
     law, yaw = law_and_yaw(case)
     return law, yaw, "camera"
 
@@ -134,7 +139,10 @@ def run_point(case: str, fov: float, seeds: int, *, noise_deg: float = 1.0) -> d
         "wilson95": [lo, hi],
         "median_time_s": float(np.median(conv["convergence_time_s"][ok])) if k else None,
         "touched_rate": float(touched.mean()),
+        "failed_trials": [int(b) for b in np.flatnonzero(~ok)],
+        "touched_trials": [int(b) for b in np.flatnonzero(touched)],
         "wall_s": wall,
+        "load": os.getloadavg()[0],
     }
 
 
@@ -143,6 +151,7 @@ LABELS = {
     "law21": "law (21), camera facing in",
     "pursuit": "bearing pursuit, camera at pi/N",
     "avoid": "pursuit + collision avoidance, camera edge at pi/(4N)",
+    "avoid_arc": "pursuit + avoidance, error on the arc from the cut, edge at pi/(4N)",
 }
 
 
@@ -178,7 +187,7 @@ def plot(rows: list[dict], path: Path) -> None:
 
 
 def markdown(rows: list[dict]) -> str:
-    known = ("law17", "law21", "pursuit", "avoid")
+    known = tuple(LABELS)
     cases = [c for c in known if any(r["case"] == c for r in rows)]
     fovs = sorted({r["fov_deg"] for r in rows})
     head = [LABELS[c] for c in cases]

@@ -69,6 +69,7 @@ def test_pursuit_n_is_the_run_robot_count():
     [
         ("fov90", 6),
         ("fov90_avoid", 6),
+        ("fov270_avoid", 4),
         ("fov60", 4),
         ("fov180_complete", 6),
         ("fov180_law21", 4),
@@ -86,7 +87,15 @@ def test_shipped_camera_configs_converge_over_several_seeds(name, seeds):
 
 
 def test_every_camera_example_is_tested():
-    tested = {"fov90", "fov90_avoid", "fov60", "fov180_complete", "fov180_law21", "ring_markers"}
+    tested = {
+        "fov90",
+        "fov90_avoid",
+        "fov270_avoid",
+        "fov60",
+        "fov180_complete",
+        "fov180_law21",
+        "ring_markers",
+    }
     assert {p.stem for p in EXAMPLES.glob("*.toml")} == tested
 
 

@@ -57,6 +57,8 @@ def unsupported(problem) -> str | None:
         return "false detections (false_rate > 0) are not compiled"
     if type(law) not in LAWS:
         return f"law {type(law).__name__} (only eq. 17, eq. 21 and the bearing pursuit law)"
+    if getattr(law, "error", "wrap") != "wrap":
+        return f"law.error '{law.error}' (the compiled pursuit wraps the bearing error)"
     if type(problem.actuator) is not OmegaLimit:
         return f"actuator {type(problem.actuator).__name__} (only the omega limit)"
     if problem.integrator != "sampled":

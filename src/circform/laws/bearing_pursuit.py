@@ -20,6 +20,19 @@ the field of view holds ``pi/N`` and the cut is away from ``(0, pi)``), so the l
 those of cyclic pursuit on the directed ring, linearised in
 :mod:`circform.analysis.pursuit_theory`: stable for ``kappa`` above a threshold (``N = 5``,
 ``v = omega0 = 0.2``: between 0.05 and 0.1), fastest near ``kappa = 0.5``.
+
+**The error's branch cut** (``error``). ``"wrap"`` (the default) wraps ``beta* - pi/N`` to ``(-pi,
+pi]``: the short way round, whatever the camera sees. ``"arc"`` measures it on the arc on which
+the target is chosen, counter-clockwise from the cut: ``e = ((beta* - cut) mod 2 pi) + cut -
+pi/N`` (mirrored for ``omega0 < 0``), in ``[cut - pi/N, cut - pi/N + 2 pi)``. The two agree for
+``beta*`` from the cut to ``pi/N + pi``, so near the polygon (pursued robot at ``pi/N``) they are
+the same law with the same linearisation. They differ for a robot seen between ``pi/N - pi`` and
+the cut (behind-right, -144 to -90 deg for N = 5): "wrap" turns right, towards it, "arc" left, the
+long way round. With a limited lens whose blind sector holds the cut, "arc" always turns the
+pursued robot through the image towards ``pi/N``, never out through the image edge it is seen at;
+"wrap" turns a robot seen at the image's counter-clockwise edge beyond ``pi/N + pi`` out of view,
+and the search turn brings it back: the robot chatters at that edge, which can hold a whole group
+in a straight-moving, synchronised lock (docs/CAMERAS.md, "Why the wide lenses dipped").
 """
 
 from __future__ import annotations
@@ -36,6 +49,8 @@ from circform.laws.base import check_measurements
 from circform.registry import take_params
 from circform.sensing.base import Measurements
 
+ERRORS = ("wrap", "arc")
+
 
 @dataclass(frozen=True)
 class BearingPursuitLaw:
@@ -48,6 +63,8 @@ class BearingPursuitLaw:
         cut_deg: direction (body frame, degrees) from which the first robot counter-clockwise is
             pursued; mirrored for ``omega0 < 0``.
         omega_search: turn rate while nobody is seen, rad/s (None: ``omega0``).
+        error: ``"wrap"`` or ``"arc"``: where the bearing error has its branch cut (module
+            docstring).
     """
 
     omega0: float
@@ -55,6 +72,7 @@ class BearingPursuitLaw:
     n: int
     cut_deg: float = -90.0
     omega_search: float | None = None
+    error: str = "wrap"
     needs_range = False
 
     def __post_init__(self) -> None:
@@ -71,17 +89,19 @@ class BearingPursuitLaw:
         if self.omega_search is not None:
             search = require_finite("law.omega_search", self.omega_search)
             object.__setattr__(self, "omega_search", search)
+        if self.error not in ERRORS:
+            raise ConfigError("law.error", self.error, f"allowed: {', '.join(ERRORS)}")
 
     @classmethod
     def from_config(cls, params: dict[str, Any], ctx: Any) -> BearingPursuitLaw:
         """``[law] kind = "bearing_pursuit"``: ``omega0``, ``kappa``, ``cut_deg``,
-        ``omega_search``; ``n`` is the run's ``robots.n`` (given explicitly only without a run
-        config, e.g. by a ROS controller, or equal to it)."""
+        ``omega_search``, ``error``; ``n`` is the run's ``robots.n`` (given explicitly only
+        without a run config, e.g. by a ROS controller, or equal to it)."""
         p = take_params(
             params,
             "law",
             "bearing_pursuit",
-            ("omega0", "kappa", "cut_deg", "omega_search", "n"),
+            ("omega0", "kappa", "cut_deg", "omega_search", "error", "n"),
             required=("omega0", "kappa"),
         )
         n_run = getattr(ctx, "n", None)
@@ -121,8 +141,18 @@ class BearingPursuitLaw:
         if bearing.shape[-1] == 0:
             return np.full(bearing.shape[:-1], self.search_rate)
         target, seen = self.pursued(bearing, valid)
-        steer = self.omega0 + self.kappa * wrap(target - self.target_bearing)
+        steer = self.omega0 + self.kappa * self.bearing_error(target)
         return np.where(seen, steer, self.search_rate)
+
+    def bearing_error(self, target: np.ndarray) -> np.ndarray:
+        """The pursued bearing's error from ``sgn(omega0) pi/N``, with the branch cut that
+        ``error`` names (module docstring)."""
+        if self.error == "wrap":
+            return wrap(target - self.target_bearing)
+        s = math.copysign(1.0, self.omega0)
+        cut = math.radians(self.cut_deg)
+        arc = np.mod(s * np.asarray(target) - cut, 2 * math.pi) + cut
+        return s * arc - self.target_bearing
 
     @property
     def search_rate(self) -> float:
@@ -139,4 +169,5 @@ class BearingPursuitLaw:
             "n": self.n,
             "cut_deg": self.cut_deg,
             "omega_search": self.omega_search,
+            "error": self.error,
         }

@@ -49,7 +49,7 @@ class PursuitAvoidanceLaw:
     """Bearing pursuit plus a one-sided repulsive turn (module docstring).
 
     Attributes:
-        omega0, kappa, n, cut_deg, omega_search: the bearing pursuit law's
+        omega0, kappa, n, cut_deg, omega_search, error: the bearing pursuit law's
             (:class:`~circform.laws.bearing_pursuit.BearingPursuitLaw`).
         safety_m: safety distance ``d_s`` (metres) inside which a seen robot repels.
         kappa_c: avoidance gain (rad m / s).
@@ -65,11 +65,12 @@ class PursuitAvoidanceLaw:
     split_deg: float = -5.0
     cut_deg: float = -90.0
     omega_search: float | None = None
+    error: str = "wrap"
     needs_range = True
 
     def __post_init__(self) -> None:
         pursuit = BearingPursuitLaw(
-            self.omega0, self.kappa, self.n, self.cut_deg, self.omega_search
+            self.omega0, self.kappa, self.n, self.cut_deg, self.omega_search, self.error
         )
         object.__setattr__(self, "omega0", pursuit.omega0)
         object.__setattr__(self, "kappa", pursuit.kappa)
@@ -87,8 +88,9 @@ class PursuitAvoidanceLaw:
     @classmethod
     def from_config(cls, params: dict[str, Any], ctx: Any) -> PursuitAvoidanceLaw:
         """``[law] kind = "pursuit_avoidance"``: the pursuit keys (``omega0``, ``kappa``,
-        ``cut_deg``, ``omega_search``, ``n``) and ``safety_m``, ``kappa_c``, ``split_deg``."""
-        keys = ("omega0", "kappa", "cut_deg", "omega_search", "n")
+        ``cut_deg``, ``omega_search``, ``error``, ``n``) and ``safety_m``, ``kappa_c``,
+        ``split_deg``."""
+        keys = ("omega0", "kappa", "cut_deg", "omega_search", "error", "n")
         p = take_params(
             params,
             "law",
@@ -104,6 +106,7 @@ class PursuitAvoidanceLaw:
             base.n,
             cut_deg=base.cut_deg,
             omega_search=base.omega_search,
+            error=base.error,
             **extra,
         )
         if getattr(ctx, "section", None) is not None:
