@@ -14,7 +14,9 @@ from 180 deg. Detections are anonymous (the complete graph). Cases:
   from the marker's width (0.5 px width noise);
 - ``pursuit``: :class:`circform.laws.bearing_pursuit.BearingPursuitLaw`, kappa = 0.5, search turn
   1 rad/s, camera yawed by pi/N = 36 deg;
-- ``avoid``: :class:`circform.laws.pursuit_avoidance.PursuitAvoidanceLaw`, the same pursuit plus
+- ``avoid`` (bearing error wrapped, ``error = "wrap"``) and ``avoid_arc`` (the error on the arc
+  from the cut, ``error = "arc"``; docs/CAMERAS.md):
+  :class:`circform.laws.pursuit_avoidance.PursuitAvoidanceLaw`, the same pursuit plus
   the repulsive turn (safety distance 0.85 m, kappa_c = 10, monocular ranges with 0.5 px width
   noise); the camera's right edge at pi/(4N) = 9 deg (yaw = fov/2 + 9 deg, so that it sees the
   left, where robots circling counter-clockwise come from; pi/N stays 27 deg inside), for lenses
@@ -150,8 +152,8 @@ LABELS = {
     "law17": "law (17), camera facing in",
     "law21": "law (21), camera facing in",
     "pursuit": "bearing pursuit, camera at pi/N",
-    "avoid": "pursuit + collision avoidance, camera edge at pi/(4N)",
-    "avoid_arc": "pursuit + avoidance, error on the arc from the cut, edge at pi/(4N)",
+    "avoid": 'pursuit + collision avoidance, error "wrap", camera edge at pi/(4N)',
+    "avoid_arc": 'pursuit + collision avoidance, error "arc", camera edge at pi/(4N)',
 }
 
 
@@ -210,7 +212,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=200)
     ap.add_argument("--fov", default=",".join(str(f) for f in FOVS))
-    ap.add_argument("--cases", default="law17,law21,pursuit")
+    ap.add_argument("--cases", default="law17,law21,pursuit,avoid,avoid_arc")
     ap.add_argument("--noise-deg", type=float, default=1.0)
     ap.add_argument("--out", default="bench/results/camera_fov.json")
     ap.add_argument("--plot", default=None, help="write the figure here (e.g. docs/camera_fov.png)")

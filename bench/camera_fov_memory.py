@@ -185,7 +185,9 @@ def run_point(fov: float, seeds: int, memory_s: float, diagnose: bool) -> dict:
     xy = x[..., :2]
     d = np.linalg.norm(xy[:, :, :, None] - xy[:, :, None, :], axis=-1)
     d[..., np.arange(cf.N), np.arange(cf.N)] = np.inf
-    touched = d.min(axis=(1, 2, 3)) < 2 * cf.BODY
+    close = d.min(axis=(2, 3)) < 2 * cf.BODY  # (B, T)
+    touched = close.any(axis=-1)
+    first_s = t[np.argmax(close, axis=-1)][touched]
     k, c = int(ok.sum()), int(touched.sum())
     row = {
         "fov_deg": fov,
@@ -199,6 +201,8 @@ def run_point(fov: float, seeds: int, memory_s: float, diagnose: bool) -> dict:
         "touched_rate": c / seeds,
         "touched_wilson95": list(wilson_interval(c, seeds)),
         "touched_trials": [int(b) for b in np.flatnonzero(touched)],
+        "first_contact_s": [float(f) for f in first_s],
+        "first_contact_within_10s": int((first_s <= 10.0).sum()),
         "wall_s": wall,
         "load": os.getloadavg()[0],
     }
@@ -225,7 +229,8 @@ def main() -> None:
             print(
                 f"fov={fov:5.0f} memory={memory:4.1f}s balanced={row['rate']:.3f} "
                 f"[{lo:.3f},{hi:.3f}] median={row['median_time_s']} contacts="
-                f"{row['touched_rate']:.3f} [{clo:.3f},{chi:.3f}] "
+                f"{row['touched_rate']:.3f} [{clo:.3f},{chi:.3f}] (first within 10 s: "
+                f"{row['first_contact_within_10s']}) "
                 f"{row.get('contact_kinds', '')} wall={row['wall_s']:.0f}s load={row['load']:.1f}",
                 flush=True,
             )
