@@ -102,22 +102,27 @@ def test_safety_distance_beyond_the_chord_breaks_the_equilibrium():
     assert eq.residual > 1e-3 and eq.verdict == "none"
 
 
-def _closest_approach(make_law, x0: np.ndarray, camera: CameraModel) -> float:
-    traj = simulate(
+def _run(make_law, x0: np.ndarray, camera: CameraModel, dt: float, t_final: float, every: int):
+    """A reference-path camera run of ``make_law`` on the complete graph."""
+    return simulate(
         x0,
         graph=complete(x0.shape[1]),
         law=make_law,
         v=V,
-        dt=0.05,
-        t_final=15.0,
+        dt=dt,
+        t_final=t_final,
         integrator="sampled",
-        control_dt=0.05,
+        control_dt=dt,
         omega_max=1.5,
         sensor=CameraSensor(camera),
-        record_every=1,
+        record_every=every,
         rng=np.random.default_rng(0),
         backend="numpy",
     )
+
+
+def _closest_approach(make_law, x0: np.ndarray, camera: CameraModel) -> float:
+    traj = _run(make_law, x0, camera, 0.05, 15.0, 1)
     xy = traj.x[..., :2]
     return float(np.linalg.norm(xy[:, :, 0] - xy[:, :, 1], axis=-1).min())
 
@@ -217,20 +222,8 @@ def test_wrapped_error_locks_at_the_wide_lens_and_the_arc_error_does_not():
     )
     out = {}
     for error in ("wrap", "arc"):
-        traj = simulate(
-            x0,
-            graph=complete(N),
-            law=law(safety_m=0.85, kappa_c=10.0, omega_search=1.0, error=error),
-            v=V,
-            dt=0.1,
-            t_final=200.0,
-            integrator="sampled",
-            control_dt=0.1,
-            omega_max=1.5,
-            sensor=CameraSensor(cam),
-            record_every=10,
-            backend="numpy",
-        )
+        safe = law(safety_m=0.85, kappa_c=10.0, omega_search=1.0, error=error)
+        traj = _run(safe, x0, cam, 0.1, 200.0, 10)
         conv = convergence(
             traj.t, traj.x, v=V, omega0=OMEGA0, criteria=ConvergenceCriteria(0.05, 0.1, 10.0)
         )
