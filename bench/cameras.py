@@ -10,13 +10,14 @@ omega0 = v = 0.2), sampled control at dt = 0.1 s, 2000 steps, |omega| <= 1.5. Ca
 - ``camera180``: a 180 deg omni camera facing into the circle, occlusion, pixel quantisation, no
   random draws (the issue's target: >= 25% of ``ideal``);
 - ``camera180_noisy``: the same with centroid noise, detection probability and 1 deg noise
-  (random numbers drawn by NumPy from the sensor's streams);
+  (counter-based random draws hashed in the kernel, :mod:`circform.fast.camera_draws`; the
+  issue asks >= 25% of ``ideal`` for every camera model);
 - ``pursuit90``: the bearing pursuit law with the 90 deg pinhole of ``fov90.toml`` (noisy);
-- ``avoid90``: ``examples/cameras/fov90_avoid.toml`` (pursuit with avoidance from monocular
-  ranges, 90 deg pinhole yawed 54 deg, width and bearing noise);
-- ``associate180``: law (17) on the *ring* with the 180 deg omni camera (noisy) and
-  ``identity = "associate"`` (Kalman tracks, joint assignment, held ambiguous matches);
-- ``identified180``: the same ring and camera with true identities (what association costs).
+- ``markers180``: ``camera180_noisy`` with colour-coded marker IDs (2% misreads) and false
+  detections (0.5 per image, at most 2);
+- ``avoid90``: ``examples/cameras/fov90_avoid.toml`` (pursuit with avoidance, monocular ranges);
+- ``associate180`` / ``identified180``: law (17) on the ring with the noisy 180 deg camera,
+  identities by Kalman association / the true ones (what association costs).
 
 Each case runs ``--warmup`` untimed runs (compilation, cache loads), then ``--repeat`` timed
 rounds in which every case runs once in turn (so that a change of the machine's load hits all
@@ -54,36 +55,49 @@ CLEAN = {"centroid_noise_px": 0.0, "detect_half_px": 0.0}
 
 
 def cases() -> dict:
-    """``name: (law, camera, backend[, sensor keywords, graph])`` (default: anonymous, complete)."""
+    """``name: (law, sensor, backend[, graph])`` (default graph: complete)."""
     law17 = BearingOnlyLaw(0.2, 0.08)
     omni = {"fov_deg": 180.0, "lens": "omni", "yaw_deg": 90.0}
-    associate = {"identity": "associate", "speed_mps": 0.2}
+    false = {"false_rate": 0.5, "max_false": 2}
     return {
         "ideal": (law17, None, "numba"),
-        "camera180": (law17, CameraModel(**omni, **CLEAN), "camera"),
-        "camera180_noisy": (law17, CameraModel(**omni, noise_deg=1.0), "camera"),
+        "camera180": (law17, CameraSensor(CameraModel(**omni, **CLEAN)), "camera"),
+        "camera180_noisy": (law17, CameraSensor(CameraModel(**omni, noise_deg=1.0)), "camera"),
         "pursuit90": (
             BearingPursuitLaw(0.2, 0.5, N, omega_search=1.0),
-            CameraModel(fov_deg=90.0, yaw_deg=36.0, noise_deg=1.0),
+            CameraSensor(CameraModel(fov_deg=90.0, yaw_deg=36.0, noise_deg=1.0)),
             "camera",
         ),
+        "markers180": (
+            law17,
+            CameraSensor(
+                CameraModel(**omni, noise_deg=1.0, **false), identity="marker", misid_rate=0.02
+            ),
+            "camera",
+        ),
+        # examples/cameras/fov90_avoid.toml: pursuit with avoidance from monocular ranges
         "avoid90": (
             PursuitAvoidanceLaw(0.2, 0.5, N, safety_m=0.85, kappa_c=10.0, omega_search=1.0),
-            CameraModel(fov_deg=90.0, yaw_deg=54.0, noise_deg=1.0),
+            CameraSensor(CameraModel(fov_deg=90.0, yaw_deg=54.0, noise_deg=1.0)),
             "camera",
         ),
-        "associate180": (law17, CameraModel(**omni, noise_deg=1.0), "camera", associate, ring(N)),
+        # the ring: Kalman association (tracks, joint assignment, held matches) vs true identities
+        "associate180": (
+            law17,
+            CameraSensor(CameraModel(**omni, noise_deg=1.0), identity="associate", speed_mps=0.2),
+            "camera",
+            ring(N),
+        ),
         "identified180": (
             law17,
-            CameraModel(**omni, noise_deg=1.0),
+            CameraSensor(CameraModel(**omni, noise_deg=1.0), identity="identified"),
             "camera",
-            {"identity": "identified"},
             ring(N),
         ),
     }
 
 
-def time_case(x0, law, camera, backend, sensor_kw=None, graph=None) -> tuple[float, float]:
+def time_case(x0, law, sensor, backend, graph=None) -> tuple[float, float]:
     """``(wall seconds, CPU seconds of this process)`` of one run."""
     started, cpu = time.perf_counter(), time.process_time()
     simulate(
@@ -96,7 +110,7 @@ def time_case(x0, law, camera, backend, sensor_kw=None, graph=None) -> tuple[flo
         integrator="sampled",
         control_dt=DT,
         omega_max=1.5,
-        sensor=None if camera is None else CameraSensor(camera, **(sensor_kw or {})),
+        sensor=sensor,
         record_every=STEPS,
         rng=np.random.default_rng(1),
         backend=backend,

@@ -108,6 +108,8 @@ def law_unsupported(law: Any) -> str | None:
         return f"law {type(law).__name__} ({declared}; see circform.laws.registry)"
     if CAMERA_LAWS[name].needs_range != bool(law.needs_range):
         return f"law {type(law).__name__} (needs_range disagrees with variant {name!r})"
+    if getattr(law, "error", "wrap") != "wrap":  # the pursuit variants wrap the bearing error
+        return f"law.error '{law.error}' (the compiled pursuit wraps the bearing error)"
     return None
 
 

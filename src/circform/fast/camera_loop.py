@@ -1,22 +1,22 @@
 """Compiled twin of the camera sensor fused with the laws that declare a camera variant.
 
 :func:`run_camera` runs ``simulate`` problems whose sensor is a
-:class:`~circform.sensing.camera.CameraSensor` (identity ``anonymous`` on the complete graph,
-``identified`` on any graph: the law sums the detections of the robot's neighbour slots, or
-``associate`` with the Kalman associator on any graph of up to ``MAX_PERMUTATION_SIZE`` robots:
-:mod:`~circform.fast.camera_associate` turns detections into tracks first; no false
-detections), whose law's registration declares a camera variant (``camera=`` in
-:mod:`circform.laws.registry`: laws (17), (21), bearing pursuit and pursuit with avoidance,
-:mod:`circform.fast.camera_laws`), with the ``|omega| <= omega_max`` limit, the kinematic plant
-and the sampled integrator. Anything else returns None (the reference path runs it;
-:func:`unsupported` says why).
+:class:`~circform.sensing.camera.CameraSensor` (identity ``anonymous`` or ``marker`` with its
+misreads on the complete graph, false detections too; ``identified`` on any graph: the law sums
+the detections of the robot's neighbour slots; ``associate`` with the Kalman associator on any
+graph of up to ``MAX_PERMUTATION_SIZE`` robots, without false detections:
+:mod:`~circform.fast.camera_associate` turns detections into tracks first), whose law's
+registration declares a camera variant (``camera=`` in :mod:`circform.laws.registry`: laws (17),
+(21), bearing pursuit and pursuit with avoidance, :mod:`circform.fast.camera_laws`), with the
+``|omega| <= omega_max`` limit, the kinematic plant and the sampled integrator. Anything else
+returns None (the reference path runs it; :func:`unsupported` says why).
 
-Random numbers: the camera's draws (detection, centroid, width and bearing noise) are made by
-NumPy from the sensor's own child streams, in blocks of evaluations, exactly the numbers the
-reference draws one evaluation at a time (a block of ``m`` draws of shape ``s`` from a Generator
-equals ``m`` successive draws of ``s``, and ``normal(0, s)`` is ``s`` times ``standard_normal``;
-tested), into buffers reused from block to block, and handed to the kernel. So the compiled run
-equals the reference run to round-off, noise included.
+Random numbers: the camera's draws (detection, centroid, width and bearing noise, false
+detections, marker misreads) are
+counter-based (:mod:`~circform.fast.camera_draws`): each is a hash of the sensor's stream key, the
+evaluation, the trial, the observer and the target, which the kernel computes in the lanes, in
+parallel, and the reference computes with NumPy over whole arrays, to the same bits (tested). So
+the compiled run equals the reference run to round-off, noise included, in one parallel launch.
 
 The kernel (:mod:`~circform.fast.camera_lanes`) runs ``LANES`` trials side by side in SIMD lanes,
 chunks of them in parallel.
@@ -37,7 +37,14 @@ from circform.fast.camera_associate import (
     chunk_tracks,
     permutations,
 )
-from circform.fast.camera_lanes import camera_chunks, chunk_steps
+from circform.fast.camera_draws import poisson_thresholds
+from circform.fast.camera_lanes import (
+    ANONYMOUS,
+    IDENTIFIED,
+    MARKER_IDS,
+    camera_chunks,
+    chunk_steps,
+)
 from circform.fast.camera_laws import camera_law, law_unsupported
 from circform.fast.kernels_lanes import LANES
 from circform.sensing.camera import CameraSensor
@@ -45,8 +52,12 @@ from circform.sensing.camera_association import MAX_PERMUTATION_SIZE
 from circform.sensing.visibility import BOUNDARY_TOL
 from circform.trajectory import Trajectory
 
-BLOCK_EVALUATIONS = 16
-"""Evaluations per block of pre-drawn noise (memory: up to 4 streams x 16 x B N^2 doubles)."""
+IDENTITY_CODES = {
+    "anonymous": ANONYMOUS,
+    "identified": IDENTIFIED,
+    "marker": MARKER_IDS,
+    "associate": IDENTIFIED,  # detections by robot, then tracks (camera_associate)
+}
 
 
 def unsupported(problem) -> str | None:
@@ -56,8 +67,10 @@ def unsupported(problem) -> str | None:
         return f"sensor {type(s).__name__} (only CameraSensor)"
     if not getattr(problem.plant, "stateless_kinematic", False):
         return f"plant {type(problem.plant).__name__} (only the kinematic unicycle)"
-    if s.identity not in ("anonymous", "identified", "associate"):
-        return f"identity '{s.identity}' (marker reads are not compiled)"
+    if s.identity not in IDENTITY_CODES:
+        return f"identity '{s.identity}'"
+    if s.identity == "marker" and problem.graph.kind != "complete":
+        return f"graph '{problem.graph.kind}' with marker IDs (only the complete graph)"
     if s.identity == "associate":
         if s.association != "kalman":
             return f"association '{s.association}' (only 'kalman' is compiled)"
@@ -66,8 +79,8 @@ def unsupported(problem) -> str | None:
                 f"association of {problem.graph.n} robots (compiled up to "
                 f"{MAX_PERMUTATION_SIZE}: the reference then solves by SciPy)"
             )
-    if s.camera.false_rate != 0:
-        return "false detections (false_rate > 0) are not compiled"
+        if s.camera.false_rate != 0:
+            return "false detections with association (false_rate > 0) are not compiled"
     reason = law_unsupported(law)
     if reason is not None:
         return reason
@@ -104,7 +117,6 @@ def run_camera(problem) -> Trajectory | None:
     x0 = np.ascontiguousarray(p.x0, dtype=np.float64)
     batch, n = x0.shape[0], x0.shape[1]
     sensor.reset(x0, p.graph, p.rng, with_range=law.needs_range)
-    det_rng, cen_rng, noise_rng, width_rng, _, _ = sensor.noise_streams()
     record = p.record_steps()
     rec_slot = np.full(p.n_steps + 1, -1, dtype=np.int64)
     rec_slot[record] = np.arange(len(record))
@@ -135,58 +147,27 @@ def run_camera(problem) -> Trajectory | None:
         cam.centroid_noise_px, cam.width_noise_px, math.radians(cam.noise_deg),
         _exact_inverse(cam.quantum_px),
     ]  # fmt: skip
+    params += _identity_params(sensor)
     camp = np.array(params, dtype=np.float64)
     lawp, kind = camera_law(law)
     adj = neighbour_counts(p.graph.neighbor_table(), n)
     assoc = _association(sensor, batch, states.shape[0])
+    pose, trk, cov = assoc[1:4]
     ce = p.control_every
-    n_eval = p.n_steps // ce + 1
-    streams = (det_rng, cen_rng, width_rng, noise_rng)
-    used = (flags[1], flags[2], flags[3], flags[4])
-    # without random draws the whole run is one parallel launch (each launch is a barrier)
-    block = BLOCK_EVALUATIONS if any(used) else n_eval
-    parallel = threads_allowed()
-    shape = (min(block, n_eval), batch, n, n)
-    buffers = [np.empty(shape if on else (1, 1, 1, 1)) for on in used]
-    e0 = 0
-    while e0 < n_eval:
-        m = min(block, n_eval - e0)
-        for k, (rng, on) in enumerate(zip(streams, used, strict=True)):
-            if on:
-                out = buffers[k][:m]
-                if k == 0:
-                    rng.random(out=out)
-                else:
-                    rng.standard_normal(out=out)
-        k0 = e0 * ce
-        k1 = min(p.n_steps + 1, (e0 + m) * ce)
-        common = (
-            camp, flags, kind, lawp, adj, float(p.v), float(p.dt), *buffers, rec_slot, rec_x,
-            rec_om, rec_vis, rec_saw,
-        )  # fmt: skip
-        pose, trk, cov = assoc[1:4]
-        if parallel:
-            camera_chunks(states, hold, nvis, batch, k0, k1, ce, e0, *common, *assoc)
-        else:  # a forked worker: Numba's threads do not survive fork; the same kernel, serially
-            for ch in range(states.shape[0]):
-                chunk_steps(
-                    states[ch],
-                    hold[ch],
-                    nvis[ch],
-                    ch * LANES,
-                    batch,
-                    k0,
-                    k1,
-                    ce,
-                    e0,
-                    *common,
-                    assoc[0],
-                    pose[ch],
-                    trk[ch],
-                    cov[ch],
-                    *assoc[4:],
-                )
-        e0 += m
+    keys = sensor.draw_keys()
+    common = (
+        camp, flags, kind, lawp, adj, float(p.v), float(p.dt), keys, rec_slot, rec_x, rec_om,
+        rec_vis, rec_saw,
+    )  # fmt: skip
+    k1 = p.n_steps + 1  # the draws are hashed in the kernel: one launch for the whole run
+    if threads_allowed():
+        camera_chunks(states, hold, nvis, batch, 0, k1, ce, *common, *assoc)
+    else:  # a forked worker: Numba's threads do not survive fork; the same kernel, serially
+        for ch in range(states.shape[0]):
+            chunk_steps(
+                states[ch], hold[ch], nvis[ch], ch * LANES, batch, 0, k1, ce, *common, assoc[0],
+                pose[ch], trk[ch], cov[ch], *assoc[4:],
+            )  # fmt: skip
     return Trajectory(
         t=record * p.dt,
         x=rec_x,
@@ -198,6 +179,14 @@ def run_camera(problem) -> Trajectory | None:
         status="ok",
         wall_time_s=time.perf_counter() - started,
     )
+
+
+def _identity_params(sensor: CameraSensor) -> list[float]:
+    """``cam[CAM_FALSE:]``: ``[F, identity code, misid_rate, P(X <= 0 .. F-1)]``."""
+    cam = sensor.camera
+    n_false = int(cam.max_false) if cam.false_rate > 0 else 0
+    thresholds = poisson_thresholds(cam.false_rate, n_false)
+    return [float(n_false), float(IDENTITY_CODES[sensor.identity]), sensor.misid_rate, *thresholds]
 
 
 def _exact_inverse(q: float) -> float:
@@ -231,7 +220,7 @@ def _seen_slots(sensor, table: np.ndarray, n_visible: np.ndarray, saw: np.ndarra
 
 def neighbour_counts(table: np.ndarray, n: int) -> np.ndarray:
     """``(N, N)``: how many neighbour slots of robot ``i`` (rows of ``table``, ``-1`` padding)
-    hold robot ``j`` (a slot listed twice, as the ring of two robots does, counts twice)."""
+    hold robot ``j`` (a slot listed twice counts twice)."""
     counts = np.zeros((n, n))
     rows = np.repeat(np.arange(n), table.shape[1])
     cols = table.reshape(-1)
