@@ -204,10 +204,13 @@ def test_outputs_never_replace_a_device_or_fifo(run_dir, config, device, tmp_pat
 LONG = CONFIG.replace("t_final = 1.0", "t_final = 100000.0").replace("dt = 0.1", "dt = 0.01")
 
 
-@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP])
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT])
 def test_sigterm_mid_run_leaves_the_folder_as_it_was(tmp_path, signum):
     """SIGTERM/SIGHUP unwind like Ctrl-C: the staging folder goes, earlier results stay, exit
-    128 + signal. Triggered on an event (the staging folder exists), not on a timer."""
+    128 + signal. Triggered on an event (the staging folder exists), not on a timer. The signal
+    lands wherever the command is (often in the lazy import of numpy.random, whose Cython set-up
+    swallowed it, 1 run in 15-80): the recorded stop request still stops it
+    (tests/test_stop_signals.py makes each place deterministic)."""
     config = tmp_path / "long.toml"
     config.write_text(LONG)
     out = tmp_path / "out"

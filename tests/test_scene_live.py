@@ -314,5 +314,6 @@ def test_cli_live_stopped_mid_run_keeps_the_run_so_far(tmp_path, signum):
     assert f"live: {traj.status}; the run so far is in {out}" in stdout
     summary = json.loads((out / "summary.json").read_text())
     assert summary["converged"] is False and summary["steps"] == len(traj.t) - 1
+    assert summary["status"] == "interrupted" and summary["status_reason"] == traj.status
     check_poses(received, traj)  # the frames streamed are the saved run's samples
     assert received["/scene"][-1][0] == 1_000_000_000

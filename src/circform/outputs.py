@@ -30,6 +30,7 @@ from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
+from circform import stop
 from circform.errors import ConfigError
 from circform.jsonsafe import dumps_strict
 
@@ -160,7 +161,14 @@ class OutputDir:
     # -- finishing ---------------------------------------------------------------------------
 
     def commit(self, *, warn: bool = True) -> list[str]:
-        """Move every staged file into place, remove stale outputs; returns the removed names."""
+        """Move every staged file into place, remove stale outputs; returns the removed names.
+
+        A stop signal (:mod:`circform.stop`) does not cut it in half: it lands after the last
+        file is in place."""
+        with stop.deferred():
+            return self._commit(warn)
+
+    def _commit(self, warn: bool) -> list[str]:
         for name in self.written:
             staged = self.staging / name
             if not staged.is_file():
@@ -187,8 +195,10 @@ class OutputDir:
         return self.removed
 
     def abandon(self) -> None:
-        """Drop everything staged (the folder keeps its earlier results)."""
-        shutil.rmtree(self.staging, ignore_errors=True)
+        """Drop everything staged (the folder keeps its earlier results), whole even when a
+        second stop signal arrives meanwhile (:func:`circform.stop.deferred`)."""
+        with stop.deferred():
+            shutil.rmtree(self.staging, ignore_errors=True)
 
 
 def _is_relative(name: str) -> bool:

@@ -19,6 +19,8 @@ from circform.graphs import Graph, graph_from_description
 from circform.laws import balanced_d0
 
 SUMMARY_KEYS = (
+    "status",
+    "status_reason",
     "n",
     "graph",
     "converged",
@@ -35,6 +37,41 @@ SUMMARY_KEYS = (
     "steps",
     "wall_time_s",
 )
+
+
+RUN_STATUSES = ("ok", "interrupted", "stopped early", "degraded")
+"""What ``summary.json``'s ``status`` says of a run; ``status_reason`` says why (null for ok):
+
+- ``ok``: the run ran to its end;
+- ``interrupted``: a stop signal (Ctrl-C, SIGTERM, SIGHUP) stopped it and what was computed so
+  far was written (a live run); the reason is the trajectory's ``interrupted at t = 12.3 s ...``;
+- ``stopped early``: it ended before ``t_final`` for another reason (a non-finite state, a ROS
+  node that died, a launcher whose parent ended); the reason is the trajectory's status
+  (``stopped: non-finite state at t = ...``);
+- ``degraded``: it ran to its end, but not as configured (ROS: robots stood still, stopped by a
+  safety timeout); the reason says what and how long.
+
+The first three mirror ``trajectory.npz``'s ``status`` (``"ok"`` or why the run stopped,
+:func:`run_status`); ``degraded`` is set by the writer that knows it (:func:`mark_degraded`)."""
+
+
+def run_status(status: str) -> str:
+    """The :data:`RUN_STATUSES` entry of a trajectory's ``status`` text."""
+    if status == "ok":
+        return "ok"
+    if status.startswith("interrupted"):
+        return "interrupted"
+    if status.startswith("degraded"):
+        return "degraded"
+    return "stopped early"
+
+
+def mark_degraded(summary: dict[str, Any], reason: str) -> dict[str, Any]:
+    """``summary`` of a run that ended but not as configured: ``status`` ``degraded`` with
+    ``reason``, unless it already says the run did not end (interrupted, stopped early)."""
+    if summary.get("status", "ok") == "ok":
+        summary["status"], summary["status_reason"] = "degraded", reason
+    return summary
 
 
 def graph_of(traj: Any) -> Graph:
@@ -83,6 +120,8 @@ def summarize_all(traj: Any, *, criteria: ConvergenceCriteria | None = None) -> 
         t_conv = conv["convergence_time_s"][b]
         out.append(
             {
+                "status": run_status(traj.status),
+                "status_reason": None if traj.status == "ok" else traj.status,
                 "n": traj.n,
                 "graph": graph.kind,
                 "converged": bool(conv["converged"][b]),

@@ -8,18 +8,15 @@ Each module named in :data:`SUBCOMMANDS` (under ``circform.cli``) defines
 from __future__ import annotations
 
 import argparse
-import contextlib
 import importlib
 import math
 import os
 import signal
 import sys
-import threading
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
-from circform import __version__
+from circform import __version__, stop
 from circform.errors import INT64_MAX, CircformError, ConfigError
 from circform.viz.backend import headless_backend
 
@@ -144,68 +141,44 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 2
     headless_backend()  # Agg when no display is set and MPLBACKEND chose none
-    try:
-        with terminate_as_interrupt():
+    with stop.handling():  # SIGINT/SIGTERM/SIGHUP: recorded and raised (circform.stop)
+        try:
             status = int(args.func(args) or 0)
-        _flush_stdout()  # a closed pipe shows here, not in the interpreter's exit
-        return status
-    except BrokenPipeError:
-        return closed_stdout()
-    except ConfigError as exc:
-        print(f"circform: error: {flag_error(exc, argv_list)}", file=sys.stderr)
+            stop.check()  # a stop whose exception was swallowed on the way is not lost here
+            _flush_stdout()  # a closed pipe shows here, not in the interpreter's exit
+            return status
+        except BrokenPipeError:
+            return closed_stdout()
+        except (KeyboardInterrupt, CircformError, ValueError, OSError, MemoryError) as exc:
+            with stop.deferred():  # a second signal does not cut the message
+                return _failed(exc, argv_list)
+
+
+def _failed(exc: BaseException, argv: Sequence[str]) -> int:
+    """Print one line for what stopped a command; its exit status. A stop signal received
+    wins over the error it caused on its way out (an I/O call cut by it)."""
+    signum = stop.requested()
+    if signum is None and isinstance(exc, KeyboardInterrupt):
+        signum = getattr(exc, "signum", signal.SIGINT)
+    if signum is not None:
+        print(f"circform: interrupted ({signal.Signals(signum).name})", file=sys.stderr)
+        return 128 + signum
+    if isinstance(exc, ConfigError):
+        print(f"circform: error: {flag_error(exc, argv)}", file=sys.stderr)
         return 2
-    except (CircformError, ValueError) as exc:
-        print(f"circform: error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:  # a file the command had to read or write
-        print(f"circform: error: {exc}", file=sys.stderr)
-        return 2
-    except MemoryError:
+    if isinstance(exc, MemoryError):
         print(
             "circform: error: out of memory (see the size limits in docs/FILES.md)",
             file=sys.stderr,
         )
         return 1
-    except KeyboardInterrupt as exc:
-        signum = getattr(exc, "signum", signal.SIGINT)
-        print(f"circform: interrupted ({signal.Signals(signum).name})", file=sys.stderr)
-        return 128 + signum
+    print(f"circform: error: {exc}", file=sys.stderr)  # a user error or a file's OSError
+    return 2
 
 
-class Terminated(KeyboardInterrupt):
-    """SIGTERM or SIGHUP arrived: unwound like Ctrl-C, so every ``finally`` and ``except
-    BaseException`` runs (an output folder is left as it was, pool workers are stopped)."""
-
-    def __init__(self, signum: int) -> None:
-        super().__init__(signum)
-        self.signum = signum
-
-
-@contextlib.contextmanager
-def terminate_as_interrupt() -> Iterator[None]:
-    """While a command runs, SIGTERM and SIGHUP raise :class:`Terminated` in this process (not
-    in a forked worker, which dies as before). A handler a command sets itself wins."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    owner = os.getpid()
-
-    def handler(signum: int, frame: Any) -> None:
-        if os.getpid() != owner:  # a forked pool worker: the default action, as before
-            signal.signal(signum, signal.SIG_DFL)
-            os.kill(os.getpid(), signum)
-            return
-        raise Terminated(signum)
-
-    previous = {}
-    for sig in (signal.SIGTERM, signal.SIGHUP):
-        if signal.getsignal(sig) is signal.SIG_DFL:
-            previous[sig] = signal.signal(sig, handler)
-    try:
-        yield
-    finally:
-        for sig, old in previous.items():
-            signal.signal(sig, old)
+Terminated = stop.Terminated
+"""SIGTERM, SIGHUP or SIGINT arrived (:class:`circform.stop.Terminated`; kept here for code
+that imported it from the CLI)."""
 
 
 def _flush_stdout() -> None:

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from circform import stop
 from circform.dynamics import OmegaLimit
 from circform.fast.cache import ensure_fresh_cache
 from circform.fast.drive_parallel import run_parallel
@@ -181,7 +182,8 @@ def _run_chunks(chunks, graph, common, out, status) -> None:
 
 
 OBSERVE_SPAN_STEPS = 256
-"""With an observer, the kernel runs at most about this many steps per call (from one recorded
+"""With an observer, or in a CLI run (which checks for a stop request between spans,
+:mod:`circform.stop`), the kernel runs at most about this many steps per call (from one recorded
 control step to another); the observer sees each span's records when it ends."""
 
 
@@ -228,9 +230,9 @@ def run(
     oms = np.empty((batch, t_count, n))
     vis = np.zeros((batch, t_count, n), dtype=np.int32)
     kernel = _Kernel(graph, deg, prm, flags, p, split, progress)
-    if observer is None:
+    if observer is None and not stop.armed():
         coincident, failed = kernel.span(x0, p.n_steps, rec, (xs, oms, vis))
-    else:
+    else:  # watched, or a CLI run that must stop when asked: in spans (the same bits)
         coincident, failed, shown = _observed(kernel, x0, rec, (xs, oms, vis), observer)
     progress.update(batch)
     progress.close()
@@ -308,8 +310,9 @@ def span_bounds(rec: np.ndarray, control_every: int, max_steps: int) -> list[tup
     return bounds or [(0, 0)]
 
 
-def _observed(kernel: _Kernel, x0, rec, out, observer: Observer):
-    """The run in spans (:func:`span_bounds`), each span's records shown to ``observer``.
+def _observed(kernel: _Kernel, x0, rec, out, observer: Observer | None):
+    """The run in spans (:func:`span_bounds`), each span's records shown to ``observer`` (if
+    any); a stop requested (:mod:`circform.stop`) raises between two spans.
 
     A span starts from the recorded state its predecessor ended on and records that slot again
     (the same bits); the law's coincidences at that step, counted by both spans, are counted
@@ -320,6 +323,7 @@ def _observed(kernel: _Kernel, x0, rec, out, observer: Observer):
     shown = 0
     every = 1 if kernel.rk4 else kernel.control_every
     for s0, s1 in span_bounds(rec, every, OBSERVE_SPAN_STEPS):
+        stop.check()
         start = x0 if s0 == 0 else np.ascontiguousarray(xs[:, s0])
         size = s1 - s0 + 1
         buf = (
@@ -336,6 +340,8 @@ def _observed(kernel: _Kernel, x0, rec, out, observer: Observer):
         coincident += hits
         for whole, part in zip(out, buf, strict=True):
             whole[:, s0 + first : s1 + 1] = part[:, first:]
+        if observer is None:
+            continue
         for k in range(s0 + first, s1 + 1):
             observer(sample(k, rec[k] * kernel.prm[5], xs[:, k], oms[:, k], vis[:, k]))
             shown = k + 1

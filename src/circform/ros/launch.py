@@ -48,6 +48,7 @@ from typing import Any
 import numpy as np
 
 from circform.analysis.metrics import convergence
+from circform.analysis.summary import mark_degraded
 from circform.errors import ConfigError, StateError, require_positive
 from circform.io import write_json
 from circform.outputs import check_out_path
@@ -669,6 +670,14 @@ def standstill(t: np.ndarray, v: np.ndarray, v_nominal: float) -> dict[str, Any]
     }
 
 
+def degraded_reason(ros: dict[str, Any]) -> str:
+    """Why a complete run is degraded, for ``summary.json``'s ``status_reason``."""
+    why = [f"{name} {node['how']}" for name, node in ros["dead_nodes"].items()]
+    if ros["degraded"]:
+        why.insert(0, f"robots stood still up to {ros['max_stopped_s']:.3g} s (safety timeout)")
+    return "; ".join(why)
+
+
 def verdict(ros: dict[str, Any]) -> str:
     """``ok`` (complete, nobody stopped, no node died), ``degraded`` or ``failed``."""
     if ros["stopped_because"] not in FINISHED:
@@ -780,5 +789,7 @@ def write_summary(
         **standstill(t, speed, float(cfg.section("robots")["v"])),
     }
     summary["ros"]["verdict"] = verdict(summary["ros"])
+    if summary["ros"]["verdict"] == "degraded":  # summary.json's status (analysis.summary)
+        mark_degraded(summary, degraded_reason(summary["ros"]))
     write_json(out / "summary.json", summary)
     return summary

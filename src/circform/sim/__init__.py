@@ -19,6 +19,7 @@ from __future__ import annotations
 import inspect
 from typing import Any
 
+from circform import stop
 from circform.errors import ConfigError
 from circform.registry import Registry
 from circform.sim.observe import Observer, Sample, replay
@@ -127,13 +128,16 @@ def _run_on(name: str, problem: Problem, observer: Observer | None) -> Trajector
     """Backend ``name`` on ``problem``; the observer is passed to a backend registered with
     ``observe=True`` (and to the reference), else handed the samples after the run."""
     run = BACKENDS.resolve(name)
+    stop.check()  # a stop requested before (its exception lost on the way) starts no run
     if observer is None:
-        return run(problem)
-    if BACKENDS.meta(name).get("observe"):
-        return run(problem, observer=observer)
-    result = run(problem)
-    if result is not None:
-        replay(result, observer)
+        result = run(problem)
+    elif BACKENDS.meta(name).get("observe"):
+        result = run(problem, observer=observer)
+    else:
+        result = run(problem)
+        if result is not None:
+            replay(result, observer)
+    stop.check()  # nor is a run that ended while a stop was requested handed on as complete
     return result
 
 

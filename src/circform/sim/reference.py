@@ -19,6 +19,7 @@ import time
 
 import numpy as np
 
+from circform import stop
 from circform.angles import wrap
 from circform.dynamics import rk4_step, unicycle_rhs
 from circform.plants import CONTACT_DTYPE, no_contacts
@@ -71,6 +72,7 @@ def run_numpy(p: Problem, *, observer: Observer | None = None) -> Trajectory:
         return unicycle_rhs(state, om, v_act)
 
     for k in range(p.n_steps + 1):
+        stop.check()  # a CLI run asked to stop raises here, even if the signal's exception was lost
         t = k * p.dt
         if sampled and k % p.control_every == 0:
             if odometry_steps > 1 and not p.plant.stateless_kinematic:

@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
+from circform import stop
 from circform.errors import ConfigError, MissingExtraError
 
 try:
@@ -55,10 +56,12 @@ def dask_executor(address: str, *, workers: int | None = None) -> Executor:
         try:
             futures = {client.submit(fn, *task, pure=False): task for task in tasks}
             for future in distributed.as_completed(futures):
+                stop.check()
                 yield futures[future], future.result()
         finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
+            with stop.deferred():  # a second stop signal does not leave the cluster running
+                client.close()
+                if cluster is not None:
+                    cluster.close()
 
     return run

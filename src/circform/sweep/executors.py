@@ -13,6 +13,7 @@ from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any
 
+from circform import stop
 from circform.errors import ConfigError
 
 Task = tuple[Any, ...]
@@ -64,6 +65,10 @@ def die_with_parent(parent_pid: int) -> None:
 
 MAX_WORKERS_PER_CORE = 8
 
+STOP_POLL_S = 0.25
+"""Longest wait for a pool result between two looks at the stop request (:mod:`circform.stop`):
+a signal's exception can be lost, or land in another thread than the one waiting."""
+
 
 def check_worker_count(workers: int, field: str = "--workers") -> int:
     """Refuse more worker processes than :data:`MAX_WORKERS_PER_CORE` per core of this machine
@@ -90,6 +95,7 @@ def stop_workers(pool: ProcessPoolExecutor) -> None:
 def serial_executor(fn: Callable[..., Any], tasks: Sequence[Task]) -> Iterator[tuple[Task, Any]]:
     """Run the tasks one after the other in this process."""
     for task in tasks:
+        stop.check()
         yield task, fn(*task)
 
 
@@ -118,13 +124,15 @@ def process_executor(workers: int | None = None) -> Executor:
                 while pending_tasks and len(running) < 2 * workers:
                     task = pending_tasks.pop(0)
                     running[pool.submit(fn, *task)] = task
-                finished, _ = wait(running, return_when=FIRST_COMPLETED)
+                finished, _ = wait(running, timeout=STOP_POLL_S, return_when=FIRST_COMPLETED)
+                stop.check()  # a stop request is seen within STOP_POLL_S, not at the next result
                 for future in finished:
                     yield running.pop(future), future.result()
         except BaseException:
             # Ctrl-C, a failed task, or the consumer stopped: stop the workers now instead of
-            # waiting for the chunks they are running
-            stop_workers(pool)
+            # waiting for the chunks they are running (whole, even if a second signal comes)
+            with stop.deferred():
+                stop_workers(pool)
             raise
         pool.shutdown(wait=True)
 

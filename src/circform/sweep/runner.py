@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from circform import stop
 from circform.io import write_json
 from circform.outputs import check_out_path
 from circform.progress import Progress
@@ -135,6 +136,7 @@ def _run_locked(spec, spec_dict, types, out_dir, dask, workers, progress, plots,
             write_part(out_dir, chunk, rows, types)
             ran += chunk[2] - chunk[1]
             bar.update(ran)
+            stop.check()  # asked to stop: the parts written so far stay, the rest is not run
     bar.close()
     table_path = consolidate(out_dir, types, chunks)
     summary = summarize_table(read_table(table_path), spec)
