@@ -28,11 +28,9 @@ import signal
 import sys
 from pathlib import Path
 
-SIGNUM, MODE = int(sys.argv[2]), sys.argv[3]
-EVENTS = {name: int(k) for name, k in (item.split(":") for item in sys.argv[1].split(","))}
-assert sys.argv[4] == "--"
-ARGV = sys.argv[5:]
-counts = {name: {"n": 0, "fired": None} for name in EVENTS}
+SIGNUM, MODE = 0, "kill"
+EVENTS: dict[str, int] = {}
+counts: dict[str, dict] = {}
 
 
 def send(name: str) -> None:
@@ -57,76 +55,85 @@ def report() -> None:
         print(f"signal-child: {name} fired={c['fired']} last={c['n']}", file=sys.stderr)
 
 
-atexit.register(report)
+def run() -> int:
+    """Parse the arguments, patch the event in, run the command."""
+    global SIGNUM, MODE, EVENTS, counts
+    SIGNUM, MODE = int(sys.argv[2]), sys.argv[3]
+    EVENTS = {name: int(k) for name, k in (item.split(":") for item in sys.argv[1].split(","))}
+    assert sys.argv[4] == "--"
+    counts = {name: {"n": 0, "fired": None} for name in EVENTS}
+    atexit.register(report)
+
+    class _Proxy:
+        """A module seen through one replaced function (the rest is the module's own)."""
+
+        def __init__(self, module, name: str, fn) -> None:
+            self._module, self._name, self._fn = module, name, fn
+
+        def __getattr__(self, attr: str):
+            return self._fn if attr == self._name else getattr(self._module, attr)
+
+    if "step" in EVENTS:
+        import circform.sim.reference as reference
+
+        class _Progress:
+            def __init__(self, *args, **kwargs) -> None:
+                pass
+
+            def update(self, k: int) -> None:
+                tick("step")
+
+            def close(self) -> None:
+                pass
+
+        reference.Progress = _Progress
+    if "span" in EVENTS:
+        from circform.fast import backend
+
+        _span = backend._Kernel.span
+
+        def span(self, *args):
+            out = _span(self, *args)
+            tick("span")
+            return out
+
+        backend._Kernel.span = span
+    if "part" in EVENTS:
+        from circform.sweep import runner
+
+        _write_part = runner.write_part
+
+        def write_part(*args):
+            out = _write_part(*args)
+            tick("part")
+            return out
+
+        runner.write_part = write_part
+    if "rmtree" in EVENTS or "replace" in EVENTS:
+        from circform import outputs
+
+        _shutil, _os = outputs.shutil, outputs.os
+
+        def rmtree(path, *args, **kwargs):
+            if ".circform-staging-" in str(path) and Path(path).exists():
+                tick("rmtree")
+            return _shutil.rmtree(path, *args, **kwargs)
+
+        def replace(src, dst):
+            tick("replace")
+            return _os.replace(src, dst)
+
+        if "rmtree" in EVENTS:
+            outputs.shutil = _Proxy(_shutil, "rmtree", rmtree)
+        if "replace" in EVENTS:
+            outputs.os = _Proxy(_os, "replace", replace)
+    unknown = set(EVENTS) - {"step", "span", "part", "rmtree", "replace"}
+    assert not unknown, unknown
+
+    from circform.cli.main import main
+
+    return main(sys.argv[5:])
 
 
-class _Proxy:
-    """A module seen through one replaced function (the rest is the module's own)."""
-
-    def __init__(self, module, name: str, fn) -> None:
-        self._module, self._name, self._fn = module, name, fn
-
-    def __getattr__(self, attr: str):
-        return self._fn if attr == self._name else getattr(self._module, attr)
-
-
-if "step" in EVENTS:
-    import circform.sim.reference as reference
-
-    class _Progress:
-        def __init__(self, *args, **kwargs) -> None:
-            pass
-
-        def update(self, k: int) -> None:
-            tick("step")
-
-        def close(self) -> None:
-            pass
-
-    reference.Progress = _Progress
-if "span" in EVENTS:
-    from circform.fast import backend
-
-    _span = backend._Kernel.span
-
-    def span(self, *args):
-        out = _span(self, *args)
-        tick("span")
-        return out
-
-    backend._Kernel.span = span
-if "part" in EVENTS:
-    from circform.sweep import runner
-
-    _write_part = runner.write_part
-
-    def write_part(*args):
-        out = _write_part(*args)
-        tick("part")
-        return out
-
-    runner.write_part = write_part
-if "rmtree" in EVENTS or "replace" in EVENTS:
-    from circform import outputs
-
-    _shutil, _os = outputs.shutil, outputs.os
-
-    def rmtree(path, *args, **kwargs):
-        if ".circform-staging-" in str(path) and Path(path).exists():
-            tick("rmtree")
-        return _shutil.rmtree(path, *args, **kwargs)
-
-    def replace(src, dst):
-        tick("replace")
-        return _os.replace(src, dst)
-
-    if "rmtree" in EVENTS:
-        outputs.shutil = _Proxy(_shutil, "rmtree", rmtree)
-    if "replace" in EVENTS:
-        outputs.os = _Proxy(_os, "replace", replace)
-unknown = set(EVENTS) - {"step", "span", "part", "rmtree", "replace"}
-assert not unknown, unknown
-
-from circform.cli.main import main  # noqa: E402
-
-sys.exit(main(ARGV))
+if __name__ == "__main__":  # (a worker process Dask spawns imports this file: nothing runs)
+    sys.exit(run())

@@ -341,9 +341,18 @@ def test_a_signal_during_the_commit_lands_after_it(tmp_path, mode):
     assert summary["status"] == "ok" and summary["steps"] == 50
 
 
-@pytest.mark.parametrize("workers", ["1", "2"], ids=["in-process", "pool"])
-@pytest.mark.parametrize("mode", ["kill", "swallow"])
-def test_a_sweep_stops_after_the_part_it_was_writing(tmp_path, workers, mode):
+SWEEP_EXECUTORS = {
+    "in-process-kill": (["--workers", "1"], "kill"),
+    "in-process-swallow": (["--workers", "1"], "swallow"),
+    "pool-kill": (["--workers", "2"], "kill"),
+    "pool-swallow": (["--workers", "2"], "swallow"),
+    "dask-local-swallow": (["--dask", "local", "--workers", "2"], "swallow"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(SWEEP_EXECUTORS))
+def test_a_sweep_stops_after_the_part_it_was_writing(tmp_path, case):
+    executor, mode = SWEEP_EXECUTORS[case]
     import tomli_w
 
     spec = {
@@ -357,7 +366,7 @@ def test_a_sweep_stops_after_the_part_it_was_writing(tmp_path, workers, mode):
     path = tmp_path / "sweep.toml"
     path.write_text(tomli_w.dumps(spec))
     out = tmp_path / "out"
-    argv = ["sweep", str(path), "--out", str(out), "--workers", workers, "--no-plots", "--quiet"]
+    argv = ["sweep", str(path), "--out", str(out), *executor, "--no-plots", "--quiet"]
     rc, err = run_child("part:3", signal.SIGTERM, mode, argv)
     assert rc == 128 + signal.SIGTERM, err
     assert fired(err, "part") == (3, 3)  # no part written after the signal

@@ -19,7 +19,13 @@ try:
 except ImportError:  # pragma: no cover - exercised by the missing-extra test
     raise MissingExtraError("Dask sweeps", "sweep") from None
 
-from circform.sweep.executors import Executor, Task, check_worker_count, default_workers
+from circform.sweep.executors import (
+    STOP_POLL_S,
+    Executor,
+    Task,
+    check_worker_count,
+    default_workers,
+)
 
 CONNECT_TIMEOUT_S = 10.0
 """How long to wait for a scheduler given by address."""
@@ -54,10 +60,17 @@ def dask_executor(address: str, *, workers: int | None = None) -> Executor:
                     "--dask", address, f"cannot reach the scheduler ({exc})"
                 ) from None
         try:
-            futures = {client.submit(fn, *task, pure=False): task for task in tasks}
-            for future in distributed.as_completed(futures):
+            pending = {client.submit(fn, *task, pure=False): task for task in tasks}
+            while pending:  # as they complete, looking at the stop request between waits
+                try:
+                    done, _ = distributed.wait(
+                        list(pending), timeout=STOP_POLL_S, return_when="FIRST_COMPLETED"
+                    )
+                except TimeoutError:
+                    done = set()
                 stop.check()
-                yield futures[future], future.result()
+                for future in done:
+                    yield pending.pop(future), future.result()
         finally:
             with stop.deferred():  # a second stop signal does not leave the cluster running
                 client.close()

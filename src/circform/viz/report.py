@@ -190,8 +190,12 @@ def run_sections(run_dir: Path, options: VideoOptions) -> tuple[str, list[tuple[
     summary_html = table(items)
     if traj.batch > 1:
         shown = rows[:100]
+        per_run = ("status", "status_reason")  # one run's, the same for every trial
         summary_html += f"<h3>All {traj.batch} trials</h3>" + table(
-            [{"trial": b, **r} for b, r in enumerate(shown)]
+            [
+                {"trial": b, **{k: v for k, v in r.items() if k not in per_run}}
+                for b, r in enumerate(shown)
+            ]
         )
         if traj.batch > len(shown):
             summary_html += f'<p class="note">first {len(shown)} of {traj.batch} trials</p>'
