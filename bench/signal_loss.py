@@ -20,6 +20,12 @@ Both had received the signal early, while ``RunConfig.simulate_kwargs`` imported
 ``collections.abc.Sequence.register``, called by the module set-up of the Cython extension
 ``numpy.random._generator`` (Cython's typed-memoryview support code), which wraps that call in
 a bare ``try: ... except: pass``; the exception vanished and the run went on simulating.
+
+After (``circform.stop``: the request is recorded and the loops raise it): 200 rounds, 0 hung,
+1 not clean: a SIGINT that landed right after ``OutputDir.prepare`` made the staging folder,
+before the clean-up that removes it was in place, left that folder behind (exit 130 all the
+same). Since then the folder is made in a deferred section and the stop raised inside the
+clean-up (``tests/test_stop_signals.py``, ``staged`` event).
 """
 
 from __future__ import annotations

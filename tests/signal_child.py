@@ -8,6 +8,8 @@ one signal each (``step:3,rmtree:1``: a second signal while the first one unwind
 - ``step``: the reference loop finished simulated step K (its progress update);
 - ``span``: the compiled path finished its K-th span of steps;
 - ``part``: a sweep wrote its K-th part file;
+- ``staged``: an output folder's staging folder was just made (before the clean-up that removes
+  it on a stop is in place);
 - ``rmtree``: an output folder's staging folder is being removed (the clean-up of a stop);
 - ``replace``: the K-th file of an output folder is being moved into place (its commit).
 
@@ -109,6 +111,16 @@ def run() -> int:
             return out
 
         runner.write_part = write_part
+    if "staged" in EVENTS:  # prepare: the staging folder was just made
+        from circform.outputs import OutputDir
+
+        _read = OutputDir._read_manifest
+
+        def read_manifest(root):
+            tick("staged")
+            return _read(root)
+
+        OutputDir._read_manifest = staticmethod(read_manifest)
     if "rmtree" in EVENTS or "replace" in EVENTS:
         from circform import outputs
 
@@ -127,7 +139,7 @@ def run() -> int:
             outputs.shutil = _Proxy(_shutil, "rmtree", rmtree)
         if "replace" in EVENTS:
             outputs.os = _Proxy(_os, "replace", replace)
-    unknown = set(EVENTS) - {"step", "span", "part", "rmtree", "replace"}
+    unknown = set(EVENTS) - {"step", "span", "part", "staged", "rmtree", "replace"}
     assert not unknown, unknown
 
     from circform.cli.main import main

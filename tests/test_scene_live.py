@@ -128,10 +128,11 @@ def cli_live(*args: str):
             proc.wait()
 
 
-def assert_interrupted_cleanly(proc, stderr: str, port: int, children: list) -> None:
-    """Exit status 130 with the one line, the port closed, no process of the run left."""
-    assert proc.returncode == 130, stderr
-    assert "interrupted" in stderr
+def assert_interrupted_cleanly(proc, stderr: str, port: int, children: list, signum) -> None:
+    """Exit status 128 + signal with the one line, the port closed, no process of the run
+    left."""
+    assert proc.returncode == 128 + signum, stderr
+    assert f"interrupted ({signal.Signals(signum).name})" in stderr
     assert port_closed(port)
     assert not [c for c in children if c.is_running() and c.status() != psutil.STATUS_ZOMBIE]
 
@@ -173,7 +174,7 @@ def test_cli_live_ends_on_a_signal_while_waiting(tmp_path, signum):
         children = psutil.Process(proc.pid).children(recursive=True)
         proc.send_signal(signum)
         _, stderr = proc.communicate(timeout=30)
-    assert_interrupted_cleanly(proc, stderr, port, children)
+    assert_interrupted_cleanly(proc, stderr, port, children, signum)
 
 
 def test_stream_rate_limit_bounds_the_frames_sent():
@@ -296,7 +297,7 @@ def test_live_frames_arrive_while_the_run_goes(fixture):
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_cli_live_stopped_mid_run_keeps_the_run_so_far(tmp_path, signum):
     """Ctrl-C (SIGTERM) while the live run goes, sent once the client has the frame of t = 1 s:
-    exit 130, the server closed, no process left, and --out holds the run up to the last
+    exit 128 + signal, the server closed, no process left, and --out holds the run up to the last
     sample streamed, whose frames the client saw."""
     out = tmp_path / "run"
     args = (str(PAPER / "fig6.toml"), "--out", str(out), "--no-plots", "--quiet", "--set",
@@ -307,7 +308,7 @@ def test_cli_live_stopped_mid_run_keeps_the_run_so_far(tmp_path, signum):
         children = psutil.Process(proc.pid).children(recursive=True)
         proc.send_signal(signum)  # the event: frame t = 1 s arrived (the run is at 1..200 s)
         stdout, stderr = proc.communicate(timeout=CLIENT_TIMEOUT_S)
-    assert_interrupted_cleanly(proc, stderr, port, children)
+    assert_interrupted_cleanly(proc, stderr, port, children, signum)
     traj = Trajectory.load(out / "trajectory.npz")
     assert traj.status.startswith("interrupted at t = ")
     assert 1.0 <= traj.t[-1] < 200.0 and np.allclose(np.diff(traj.t), 0.1)

@@ -272,11 +272,12 @@ def run_child(events: str, signum: int, mode: str, argv: list[str]) -> tuple[int
     return proc.returncode, proc.stderr
 
 
-def fired(err: str, event: str) -> tuple[int, int]:
-    """``(count when the signal went, last count)`` of ``event`` from the child's report."""
+def fired(err: str, event: str) -> tuple[int | None, int]:
+    """``(count when the signal went (None: never), last count)`` of ``event`` from the
+    child's report."""
     line = next(x for x in err.splitlines() if x.startswith(f"signal-child: {event} "))
     first, last = (part.split("=")[1] for part in line.split()[2:4])
-    return int(first), int(last)
+    return (None if first == "None" else int(first)), int(last)
 
 
 def earlier_results(out: Path) -> None:
@@ -321,6 +322,21 @@ def test_a_second_signal_while_unwinding_leaves_the_folder_whole(tmp_path, signu
     assert rc == 128 + signum, err
     assert fired(err, "rmtree") == (1, 1)
     assert err.count("circform: interrupted") == 1
+    assert_left_as_it_was(out)
+
+
+@pytest.mark.parametrize("mode", ["kill", "swallow"])
+def test_a_signal_as_the_staging_folder_is_made_leaves_no_staging_folder(tmp_path, mode):
+    """Found by bench/signal_loss.py (1 round in 200): a SIGINT right after the staging
+    folder's mkdir, before the clean-up that removes it was in place, left it behind."""
+    config = tmp_path / "run.toml"
+    config.write_text(CONFIG.format(**DRIVERS["reference"][0]))
+    out = tmp_path / "out"
+    earlier_results(out)
+    rc, err = run_child("staged:1,step:1000", signal.SIGINT, mode, ["run", str(config),
+                        "--out", str(out), "--no-plots", "--quiet"])  # fmt: skip
+    assert rc == 128 + signal.SIGINT, err
+    assert fired(err, "staged") == (1, 1) and fired(err, "step")[1] == 0  # no step ran
     assert_left_as_it_was(out)
 
 

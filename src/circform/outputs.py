@@ -212,11 +212,17 @@ def output_dir(
 ) -> Iterator[OutputDir]:
     """``with output_dir(out) as d: ...``: prepared before the block, committed after it;
     an exception in the block (or Ctrl-C) leaves ``out`` as it was."""
-    target = OutputDir.prepare(out, field=field, names=names)
+    target = None
     try:
+        # a stop signal between creating the staging folder and this block's clean-up being
+        # in place is held back, then raised here: the staging folder goes too
+        with stop.deferred(raise_after=False):
+            target = OutputDir.prepare(out, field=field, names=names)
+        stop.check()
         yield target
     except BaseException:
-        target.abandon()
+        if target is not None:
+            target.abandon()
         raise
     target.commit()
 

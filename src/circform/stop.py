@@ -102,18 +102,19 @@ def check() -> None:
 
 
 @contextlib.contextmanager
-def deferred() -> Iterator[None]:
-    """A section a stop must not cut in half (moving results into place, removing a staging
-    folder): a stop signal inside is recorded, not raised. A stop that arrived during the
-    section is raised when it ends, unless the section runs while an exception is already being
-    handled (the clean-up of an interruption: that one goes on)."""
+def deferred(*, raise_after: bool = True) -> Iterator[None]:
+    """A section a stop must not cut in half (creating a staging folder, moving results into
+    place, removing it): a stop signal inside is recorded, not raised. A stop that arrived
+    during the section is raised when it ends, unless the section runs while an exception is
+    already being handled (the clean-up of an interruption: that one goes on), or
+    ``raise_after`` is False (the caller calls :func:`check` where it can clean up)."""
     before = _state.requested
     _state.deferring += 1
     try:
         yield
     finally:
         _state.deferring -= 1
-    if before is None and sys.exc_info()[0] is None:
+    if raise_after and before is None and sys.exc_info()[0] is None:
         check()
 
 

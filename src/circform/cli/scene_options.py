@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import math
-import signal
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -97,36 +96,27 @@ def check_scene_arguments(args: argparse.Namespace, cfg: Any) -> None:
                 raise CLIError(f"--{name}: got {value}; must be a finite number of seconds >= 0")
 
 
-def _raise_interrupt(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt
-
-
 @contextlib.contextmanager
 def live_server(args: argparse.Namespace) -> Iterator[Any]:
     """The ``--live`` view, started before the run so Foxglove can connect meanwhile (or None):
     a :class:`~circform.scene.live.LiveObserver` to hand the simulator, which streams each
     sample as it is computed. ``--wait`` holds the run until a client subscribes.
 
-    SIGTERM interrupts like Ctrl-C while it runs; the server stops on the way out.
+    SIGTERM and SIGHUP interrupt like Ctrl-C while it runs (the CLI's stop handling,
+    :mod:`circform.stop`); the server stops on the way out.
     """
     if not args.live:
         yield None
         return
     from circform.scene.live import LiveObserver, LiveServer
 
-    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
-    try:
-        with LiveServer(host=args.host, port=args.port) as server:
-            print(f"live: {server.url} (in Foxglove: Open connection, Foxglove WebSocket)")
+    with LiveServer(host=args.host, port=args.port) as server:
+        print(f"live: {server.url} (in Foxglove: Open connection, Foxglove WebSocket)")
+        sys.stdout.flush()
+        if args.wait > 0 and not server.wait_for_subscriber(args.wait):
+            print(f"live: no client subscribed within {args.wait:g} s; streaming anyway")
             sys.stdout.flush()
-            if args.wait > 0 and not server.wait_for_subscriber(args.wait):
-                print(f"live: no client subscribed within {args.wait:g} s; streaming anyway")
-                sys.stdout.flush()
-            yield LiveObserver(
-                server, trial=args.trial, speed=args.speed, max_rate_hz=args.max_rate
-            )
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+        yield LiveObserver(server, trial=args.trial, speed=args.speed, max_rate_hz=args.max_rate)
 
 
 def write_scene_outputs(args: argparse.Namespace, traj: Any, live: Any = None) -> None:
