@@ -155,7 +155,7 @@ def test_compiled_cli_run_checks_between_spans_and_keeps_the_bits(name, monkeypa
     calls = _count_spans(monkeypatch)
     plain = simulate(x0, backend="numba", **kw)
     assert len(calls) == 1  # a library call: one kernel call, as before
-    monkeypatch.setattr(fast_backend, "OBSERVE_SPAN_STEPS", 40)
+    monkeypatch.setattr(fast_backend, "STOP_SPAN_PAIRS", 2_000)
     with stop.handling():
         handled = simulate(x0, backend="numba", **kw)
     assert len(calls) > 2  # the CLI run went in spans ...
@@ -166,7 +166,7 @@ def test_compiled_parallel_driver_of_a_cli_run_keeps_the_bits(monkeypatch):
     x0, kw = kwargs_of("serial_swarm")
     plain = fast_backend.run(make_problem(x0, **kw), parallel=True)
     calls = _count_spans(monkeypatch)
-    monkeypatch.setattr(fast_backend, "OBSERVE_SPAN_STEPS", 40)
+    monkeypatch.setattr(fast_backend, "STOP_SPAN_PAIRS", 2_000)
     with stop.handling():
         handled = fast_backend.run(make_problem(x0, **kw), parallel=True)
     assert len(calls) > 2
@@ -175,7 +175,7 @@ def test_compiled_parallel_driver_of_a_cli_run_keeps_the_bits(monkeypatch):
 
 def test_compiled_path_raises_before_the_next_span(handling, monkeypatch):
     x0, kw = kwargs_of("rk4_ring_lanes")
-    monkeypatch.setattr(fast_backend, "OBSERVE_SPAN_STEPS", 40)
+    monkeypatch.setattr(fast_backend, "STOP_SPAN_PAIRS", 2_000)
     calls: list[int] = []
     span = fast_backend._Kernel.span
 
@@ -247,15 +247,30 @@ kappa = 0.1
 integrator = "sampled"
 dt = {dt}
 t_final = {t_final}
+record_every = {record_every}
 backend = "{backend}"
 """
 
 DRIVERS = {
-    # name: config fields, the event, the count at which the signal goes
-    "reference": (dict(n=4, dt=0.1, t_final=100.0, backend="numpy"), "step", 50),
-    "compiled-lanes": (dict(n=4, dt=0.01, t_final=100.0, backend="numba"), "span", 2),
-    "compiled-serial": (dict(n=16, dt=0.01, t_final=100.0, backend="numba"), "span", 2),
-    "compiled-parallel": (dict(n=512, dt=0.01, t_final=3.0, backend="numba"), "span", 1),
+    # name: config fields, the event, the count at which the signal goes. A compiled span of a
+    # CLI run is ~2^26 pair evaluations (fast.backend.STOP_SPAN_PAIRS): 131072 steps of 4
+    # robots in 32 lanes, 262144 of one 16-robot trial, 256 of 512 robots (parallel driver)
+    "reference": (dict(n=4, dt=0.1, t_final=100.0, backend="numpy", record_every=1), "step", 50),
+    "compiled-lanes": (
+        dict(n=4, dt=0.01, t_final=4000.0, backend="numba", record_every=10),
+        "span",
+        2,
+    ),
+    "compiled-serial": (
+        dict(n=16, dt=0.01, t_final=6000.0, backend="numba", record_every=10),
+        "span",
+        2,
+    ),
+    "compiled-parallel": (
+        dict(n=512, dt=0.01, t_final=3.0, backend="numba", record_every=1),
+        "span",
+        1,
+    ),
 }
 CASES_MID_RUN = [
     *[("reference", sig) for sig in SIGNALS],  # every signal through the handler

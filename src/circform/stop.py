@@ -18,8 +18,8 @@ except: pass``, and a KeyboardInterrupt raised there vanishes; the run then went
 call :func:`check` and raise the interruption themselves while a stop is requested:
 
 - the reference loop (:func:`circform.sim.reference.run_numpy`) at every step;
-- the compiled path (:mod:`circform.fast`) between spans of at most 256 steps (the spans of the
-  observer seam, :mod:`circform.sim.observe`: the same bits as one call);
+- the compiled path (:mod:`circform.fast`) between spans of about 2^26 pair evaluations (the
+  spans of the observer seam, :mod:`circform.sim.observe`: the same bits as one call);
 - sweeps between parts, and between the trials of a part run in this process;
 - :func:`circform.sim.run_problem` before and after any backend.
 

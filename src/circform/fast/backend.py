@@ -182,9 +182,15 @@ def _run_chunks(chunks, graph, common, out, status) -> None:
 
 
 OBSERVE_SPAN_STEPS = 256
-"""With an observer, or in a CLI run (which checks for a stop request between spans,
-:mod:`circform.stop`), the kernel runs at most about this many steps per call (from one recorded
+"""With an observer, the kernel runs at most about this many steps per call (from one recorded
 control step to another); the observer sees each span's records when it ends."""
+
+STOP_SPAN_PAIRS = 2**26
+"""In a CLI run (:mod:`circform.stop`: a stop request is looked at between spans) without an
+observer, a span holds about this many pair evaluations (~0.05 s of one core at 1-2 G pair
+terms/s), at least one recorded step: a stop lands within about that, and the spans' own cost
+(a kernel launch each, 50-100 ms on a machine loaded 10x over its cores) stays small. Spans of
+the observer's 256 steps made a one-trial, four-robot run 4x slower on such a machine."""
 
 
 def run(
@@ -233,7 +239,8 @@ def run(
     if observer is None and not stop.armed():
         coincident, failed = kernel.span(x0, p.n_steps, rec, (xs, oms, vis))
     else:  # watched, or a CLI run that must stop when asked: in spans (the same bits)
-        coincident, failed, shown = _observed(kernel, x0, rec, (xs, oms, vis), observer)
+        most = OBSERVE_SPAN_STEPS if observer is not None else kernel.stop_span_steps(batch)
+        coincident, failed, shown = _observed(kernel, x0, rec, (xs, oms, vis), observer, most)
     progress.update(batch)
     progress.close()
     if failed:
@@ -266,6 +273,15 @@ class _Kernel:
         self.control_every = p.control_every
         self.split, self.progress = split, progress
         self.n = p.x0.shape[1]
+
+    def stop_span_steps(self, batch: int) -> int:
+        """Steps of a span of about :data:`STOP_SPAN_PAIRS` pair evaluations (padding lanes
+        count: they are computed)."""
+        if self.n <= LANES_MAX_ROBOTS and not self.split:
+            batch = -(-batch // LANES) * LANES
+        evaluations = 4.0 if self.rk4 else 1.0 / self.control_every
+        per_step = batch * (float(self.deg.sum()) * evaluations + self.n)
+        return max(1, int(STOP_SPAN_PAIRS // max(per_step, 1.0)))
 
     def span(self, x0: np.ndarray, n_steps: int, rec: np.ndarray, out: tuple):
         """Run ``n_steps`` steps from ``x0`` ``(B, N, 3)``, recording steps ``rec`` into
@@ -310,9 +326,10 @@ def span_bounds(rec: np.ndarray, control_every: int, max_steps: int) -> list[tup
     return bounds or [(0, 0)]
 
 
-def _observed(kernel: _Kernel, x0, rec, out, observer: Observer | None):
-    """The run in spans (:func:`span_bounds`), each span's records shown to ``observer`` (if
-    any); a stop requested (:mod:`circform.stop`) raises between two spans.
+def _observed(kernel: _Kernel, x0, rec, out, observer: Observer | None, most: int):
+    """The run in spans of about ``most`` steps (:func:`span_bounds`), each span's records
+    shown to ``observer`` (if any); a stop requested (:mod:`circform.stop`) raises between two
+    spans.
 
     A span starts from the recorded state its predecessor ended on and records that slot again
     (the same bits); the law's coincidences at that step, counted by both spans, are counted
@@ -322,7 +339,7 @@ def _observed(kernel: _Kernel, x0, rec, out, observer: Observer | None):
     coincident = np.zeros(batch, dtype=np.int64)
     shown = 0
     every = 1 if kernel.rk4 else kernel.control_every
-    for s0, s1 in span_bounds(rec, every, OBSERVE_SPAN_STEPS):
+    for s0, s1 in span_bounds(rec, every, most):
         stop.check()
         start = x0 if s0 == 0 else np.ascontiguousarray(xs[:, s0])
         size = s1 - s0 + 1
