@@ -24,6 +24,7 @@ from circform import stop
 from circform.analysis.summary import RUN_STATUSES, mark_degraded, run_status
 from circform.fast import backend as fast_backend
 from circform.sim import make_problem, simulate
+from tests.test_hostile_cli import CONFIG as HOSTILE_CONFIG
 from tests.test_sim_observe import CASES, assert_same_bits, kwargs_of
 
 CHILD = Path(__file__).with_name("signal_child.py")
@@ -235,21 +236,13 @@ def test_summary_json_carries_the_trajectory_status(tmp_path, status, expected):
 
 # -- a real command, signalled on an event of its run -----------------------------------------
 
-CONFIG = """
-[robots]
-n = {n}
-v = 0.2
-[law]
-kind = "bearing_only"
-omega0 = 0.2
-kappa = 0.1
-[sim]
-integrator = "sampled"
-dt = {dt}
-t_final = {t_final}
-record_every = {record_every}
-backend = "{backend}"
-"""
+CONFIG = (
+    HOSTILE_CONFIG.replace("n = 4", "n = {n}")
+    .replace("dt = 0.1", "dt = {dt}")
+    .replace("t_final = 1.0", "t_final = {t_final}\nrecord_every = {record_every}")
+    .replace('backend = "numpy"', 'backend = "{backend}"')
+)  # the sampled law-(17) run of tests/test_hostile_cli.py, sized per driver
+
 
 DRIVERS = {
     # name: config fields, the event, the count at which the signal goes. A compiled span of a
