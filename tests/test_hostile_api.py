@@ -14,14 +14,17 @@ from circform import graphs
 from circform.analysis import metrics
 from circform.errors import CircformError, ConfigError, ConfigTypeError, StateError
 from circform.laws import BearingAvoidanceLaw, BearingOnlyLaw
+from circform.laws.base import BaseLaw
 from circform.laws.bearing_pursuit import BearingPursuitLaw
+from circform.laws.pursuit_avoidance import PursuitAvoidanceLaw
 from circform.rebuild import rebuild_models
-from circform.sensing import IdealSensor
+from circform.sensing import IdealSensor, Measurements
 
 LAWS = {
     "law17": BearingOnlyLaw(omega0=0.2, kappa=0.1),
     "law21": BearingAvoidanceLaw(omega0=0.2, kappa=0.1, kappa_s=0.1, d0=1.0),
     "pursuit": BearingPursuitLaw(omega0=0.2, kappa=0.5, n=4),
+    "pursuit_avoidance": PursuitAvoidanceLaw(omega0=0.2, kappa=0.5, n=4, safety_m=1.2),
 }
 BEARING = np.array([0.3, 1.2, -2.0])
 VALID = np.array([True, True, True])
@@ -72,20 +75,45 @@ def test_a_direct_law_call_ignores_what_invalid_slots_hold(name):
 def test_law21_refuses_bad_ranges_in_valid_slots(rng, shown):
     with pytest.raises(StateError, match=rf"^range: got {shown}"):
         LAWS["law21"].omega(BEARING, VALID, np.asarray(rng))
-    with pytest.raises(ConfigError, match=r"^range: got 'shape \(2,\)'"):
-        LAWS["law21"].omega(BEARING, VALID, np.array([1.0, 2.0]))
 
 
-def test_a_direct_call_equals_the_simulator_core():
-    """The checked call and the simulator's unchecked core give the same bits."""
+@pytest.mark.parametrize("name", LAWS)
+def test_a_direct_call_equals_the_simulator_core(name):
+    """The checked call, the simulator's ``law(meas)`` and the unchecked core: the same bits."""
     rng = np.random.default_rng(5)
     b = rng.uniform(-np.pi, np.pi, (4, 6, 5))
     v = rng.random((4, 6, 5)) < 0.7
     r = rng.uniform(0.2, 3.0, (4, 6, 5))
-    law = LAWS["law21"]
-    assert np.array_equal(law.omega(b, v, r), law._omega(b, v, r))
-    law = LAWS["law17"]
-    assert np.array_equal(law.omega(b, v), law._omega(b, v))
+    law = LAWS[name]
+    assert isinstance(law, BaseLaw)
+    core = law._omega(b, v, r)
+    assert core.shape == (4, 6) and np.all(np.isfinite(core))
+    assert np.array_equal(law.omega(b, v, r), core)
+    meas = Measurements(b, v, r if law.needs_range else None, np.zeros((6, 5), dtype=np.int64))
+    if law.needs_range:
+        assert np.array_equal(law(meas), core)
+    else:
+        assert np.array_equal(law.omega(b, v), core) and np.array_equal(law(meas), core)
+
+
+@pytest.mark.parametrize("name", [n for n in LAWS if LAWS[n].needs_range])
+def test_a_law_that_needs_ranges_refuses_none_and_a_wrong_shape(name):
+    with pytest.raises(ConfigError, match=r"^range: got None"):
+        LAWS[name].omega(BEARING, VALID)
+    with pytest.raises(ConfigError, match=r"^range: got 'shape \(2,\)'"):
+        LAWS[name].omega(BEARING, VALID, np.array([1.0, 2.0]))
+
+
+def test_pursuit_avoidance_takes_a_detection_without_a_usable_range_as_no_repulsion():
+    """A camera detection whose monocular range is missing (inf, NaN, <= 0) still steers the
+    pursuit but adds no repulsive turn: the rate equals the one with that robot far away."""
+    law = LAWS["pursuit_avoidance"]
+    near = law.omega(BEARING, VALID, np.array([1.0, 0.5, 2.0]))
+    far = law.omega(BEARING, VALID, np.array([1.0, 1e9, 2.0]))
+    assert near != far  # the robot at 0.5 m repels
+    for missing in (np.inf, np.nan, 0.0, -1.0):
+        w = law.omega(BEARING, VALID, np.array([1.0, missing, 2.0]))
+        assert np.isfinite(w) and w == far
 
 
 @pytest.mark.parametrize(

@@ -66,7 +66,7 @@ def test_repulsive_turn_in_closed_form(beta_deg, sign):
 
 
 def test_needs_ranges_and_checks_its_parameters():
-    with pytest.raises(ConfigError, match=r"measurements\.range"):
+    with pytest.raises(ConfigError, match=r"^range: got None; this law needs ranges"):
         law().omega(np.zeros((1, 2)), np.ones((1, 2), dtype=bool))
     for key, value in (("safety_m", 0.0), ("kappa_c", -1.0), ("split_deg", 120.0)):
         with pytest.raises(ConfigError, match=rf"law\.{key}"):

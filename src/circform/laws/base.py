@@ -3,6 +3,9 @@
 Each law is a small frozen dataclass. ``law(meas)`` maps :class:`~circform.sensing.Measurements`
 to ``omega`` of shape ``(B, N)``; ``law.omega(bearing, valid, range)`` is the same pure function on
 arrays with any leading axes, ``(..., K) -> (...)``, which the ROS controller calls for one robot.
+The shipped laws subclass :class:`BaseLaw`, which writes both once: ``omega`` checks the arrays
+(:func:`check_measurements`) and ``law(meas)`` does not (the simulator's sensors are trusted);
+both call the law's own unchecked ``_omega(bearing, valid, range)``, so they give the same bits.
 
 Sign convention (see README, "The bearing convention"): ``beta_ij`` is the direction from robot
 ``i`` to robot ``j`` in ``i``'s body frame, and the balancing term carries ``sgn(omega0)`` so that
@@ -11,7 +14,8 @@ clockwise circling balances too.
 
 from __future__ import annotations
 
-from typing import Any, Protocol
+from abc import ABC, abstractmethod
+from typing import Any, ClassVar, Protocol
 
 import numpy as np
 
@@ -42,6 +46,46 @@ class Law(Protocol):
     def describe(self) -> dict: ...
 
 
+class BaseLaw(ABC):
+    """The shell every shipped law shares: a checked ``omega`` and an unchecked ``law(meas)``.
+
+    A subclass (a frozen dataclass) sets ``needs_range`` and writes ``_omega(bearing, valid,
+    range)`` on arrays ``(..., K) -> (...)``. ``range_slots_checked = False`` lets a valid slot
+    carry no usable range (a camera detection whose monocular range is missing: ``inf``, NaN or
+    ``<= 0``), which the law's ``_omega`` must then handle itself; the array's type and shape are
+    still checked.
+    """
+
+    needs_range: ClassVar[bool] = False
+    range_slots_checked: ClassVar[bool] = True
+
+    def omega(
+        self, bearing: np.ndarray, valid: np.ndarray, range: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Turn rate (rad/s) ``(...)`` from ``(..., K)`` bearings, validity and ranges.
+
+        The arrays are checked (:func:`check_measurements`): a wrong type, shape or a non-finite
+        measurement in a valid slot is a circform error naming the array, never a NaN rate."""
+        bearing, valid, range = check_measurements(
+            bearing,
+            valid,
+            range,
+            needs_range=self.needs_range,
+            check_range_slots=self.range_slots_checked,
+        )
+        return self._omega(bearing, valid, range)
+
+    def __call__(self, meas: Measurements) -> np.ndarray:
+        """``(B, N)`` turn rates from the simulator's measurements (unchecked core)."""
+        return self._omega(meas.bearing, meas.valid, meas.range)
+
+    @abstractmethod
+    def _omega(
+        self, bearing: np.ndarray, valid: np.ndarray, range: np.ndarray | None = None
+    ) -> np.ndarray:
+        """The law on trusted arrays ``(..., K) -> (...)``; ``range`` unused without ranges."""
+
+
 def _real_array(field: str, value: Any) -> np.ndarray:
     """``value`` as a float array if it holds real numbers, else :class:`ConfigTypeError`."""
     try:
@@ -60,7 +104,12 @@ def _real_array(field: str, value: Any) -> np.ndarray:
 
 
 def check_measurements(
-    bearing: Any, valid: Any, range: Any = None, *, needs_range: bool = False
+    bearing: Any,
+    valid: Any,
+    range: Any = None,
+    *,
+    needs_range: bool = False,
+    check_range_slots: bool = True,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """The arrays of a direct ``law.omega(bearing, valid, range)`` call, checked.
 
@@ -69,7 +118,9 @@ def check_measurements(
     bearing and a finite range > 0 (what an invalid slot holds is ignored). A wrong type or shape
     is a :class:`ConfigTypeError` / :class:`ConfigError`, a NaN or infinite measurement in a
     valid slot a :class:`StateError` naming the array, the value and its index, never a NaN turn
-    rate. The simulator calls the laws' unchecked core (its sensors are trusted)."""
+    rate. ``check_range_slots=False`` checks only the range array's type and shape (for a law
+    that treats a valid slot without a usable range itself). The simulator calls the laws'
+    unchecked core (its sensors are trusted)."""
     bearing = _real_array("bearing", bearing)
     if valid is None or np.asarray(valid).dtype != bool:
         kind = None if valid is None else np.asarray(valid).dtype
@@ -85,6 +136,8 @@ def check_measurements(
     range = _real_array("range", range)
     if range.shape != bearing.shape:
         raise ConfigError("range", f"shape {range.shape}", f"must be bearing's {bearing.shape}")
+    if not check_range_slots:
+        return bearing, valid, range
     _finite_where("range", range, valid)
     bad = valid & ~(range > 0)
     if bad.any():

@@ -11,17 +11,16 @@ import numpy as np
 from circform.errors import ConfigError, ConfigTypeError, as_int, require_positive
 from circform.graphs import Graph
 from circform.laws.base import (
+    BaseLaw,
     balancing_term,
-    check_measurements,
     check_omega0,
     potential_gradient_norm,
 )
 from circform.registry import take_params
-from circform.sensing.base import Measurements
 
 
 @dataclass(frozen=True)
-class BearingAvoidanceLaw:
+class BearingAvoidanceLaw(BaseLaw):
     """Eq. (21): ``omega_i = omega0 + u_i + alpha_i`` with the spacing term (20)::
 
         u_i     = -sgn(omega0) kappa sum_j cos(beta_ij)                  (17)
@@ -73,16 +72,9 @@ class BearingAvoidanceLaw:
             raise ConfigError("law.d0", p["d0"], "expected metres > 0 or 'balanced'")
         return cls(**p)
 
-    def omega(
+    def _omega(
         self, bearing: np.ndarray, valid: np.ndarray, range: np.ndarray | None = None
     ) -> np.ndarray:
-        """Turn rate from ``(..., K)`` bearings, validity and ranges; returns ``(...)``.
-
-        The arrays are checked (:func:`~circform.laws.base.check_measurements`)."""
-        bearing, valid, range = check_measurements(bearing, valid, range, needs_range=True)
-        return self._omega(bearing, valid, range)
-
-    def _omega(self, bearing: np.ndarray, valid: np.ndarray, range: np.ndarray | None):
         if range is None:
             raise ConfigError("measurements.range", None, "the avoidance law (21) needs ranges")
         rho = np.where(valid, range, 1.0)
@@ -90,9 +82,6 @@ class BearingAvoidanceLaw:
         sin_b = np.where(valid, np.sin(bearing), 0.0)  # an invalid slot's bearing is ignored
         alpha = self.kappa_s * (mu * sin_b).sum(axis=-1)
         return self.omega0 + balancing_term(bearing, valid, self.omega0, self.kappa) + alpha
-
-    def __call__(self, meas: Measurements) -> np.ndarray:
-        return self._omega(meas.bearing, meas.valid, meas.range)
 
     def describe(self) -> dict:
         return {

@@ -9,16 +9,15 @@ import numpy as np
 
 from circform.errors import require_positive
 from circform.laws.base import (
+    BaseLaw,
     balancing_term,
-    check_measurements,
     check_omega0,
     law_from_signature,
 )
-from circform.sensing.base import Measurements
 
 
 @dataclass(frozen=True)
-class BearingOnlyLaw:
+class BearingOnlyLaw(BaseLaw):
     """Eq. (17): ``omega_i = omega0 - sgn(omega0) kappa sum_{j in N_i} cos(beta_ij)``.
 
     Attributes:
@@ -39,20 +38,10 @@ class BearingOnlyLaw:
         """``[law] kind = "bearing_only"``: ``omega0``, ``kappa``."""
         return law_from_signature(cls, params)
 
-    def omega(
+    def _omega(
         self, bearing: np.ndarray, valid: np.ndarray, range: np.ndarray | None = None
     ) -> np.ndarray:
-        """Turn rate from ``(..., K)`` bearings and validity; returns ``(...)``.
-
-        The arrays are checked (:func:`~circform.laws.base.check_measurements`)."""
-        bearing, valid, _ = check_measurements(bearing, valid)
-        return self._omega(bearing, valid)
-
-    def _omega(self, bearing: np.ndarray, valid: np.ndarray) -> np.ndarray:
         return self.omega0 + balancing_term(bearing, valid, self.omega0, self.kappa)
-
-    def __call__(self, meas: Measurements) -> np.ndarray:
-        return self._omega(meas.bearing, meas.valid)
 
     def describe(self) -> dict:
         return {"kind": "bearing_only", "omega0": self.omega0, "kappa": self.kappa}

@@ -32,13 +32,12 @@ import numpy as np
 
 from circform.angles import wrap
 from circform.errors import ConfigError, require_finite, require_positive
-from circform.laws.base import check_measurements
+from circform.laws.base import BaseLaw
 from circform.registry import take_params
-from circform.sensing.base import Measurements
 
 
 @dataclass(frozen=True)
-class BearingPursuitLaw:
+class BearingPursuitLaw(BaseLaw):
     """Anonymous bearing pursuit (module docstring).
 
     Attributes:
@@ -106,16 +105,10 @@ class BearingPursuitLaw:
         k = np.argmin(key, axis=-1)[..., None]
         return np.take_along_axis(bearing, k, -1)[..., 0], np.any(valid, axis=-1)
 
-    def omega(
+    def _omega(
         self, bearing: np.ndarray, valid: np.ndarray, range: np.ndarray | None = None
     ) -> np.ndarray:
-        """Turn rate from ``(..., K)`` bearings and validity (slot order is irrelevant).
-
-        The arrays are checked (:func:`~circform.laws.base.check_measurements`)."""
-        bearing, valid, _ = check_measurements(bearing, valid)
-        return self._omega(bearing, valid)
-
-    def _omega(self, bearing: np.ndarray, valid: np.ndarray) -> np.ndarray:
+        """Pursuit turn rate from ``(..., K)`` bearings and validity (slot order irrelevant)."""
         bearing = np.asarray(bearing, dtype=float)
         valid = np.asarray(valid, dtype=bool)
         if bearing.shape[-1] == 0:
@@ -127,9 +120,6 @@ class BearingPursuitLaw:
     @property
     def search_rate(self) -> float:
         return self.omega0 if self.omega_search is None else self.omega_search
-
-    def __call__(self, meas: Measurements) -> np.ndarray:
-        return self._omega(meas.bearing, meas.valid)
 
     def describe(self) -> dict:
         return {

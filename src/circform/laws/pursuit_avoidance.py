@@ -33,9 +33,9 @@ from typing import Any
 import numpy as np
 
 from circform.errors import ConfigError, require_finite, require_positive
+from circform.laws.base import BaseLaw
 from circform.laws.bearing_pursuit import BearingPursuitLaw
 from circform.registry import take_params
-from circform.sensing.base import Measurements
 
 
 def max_safety_distance(n: int, radius: float) -> float:
@@ -45,7 +45,7 @@ def max_safety_distance(n: int, radius: float) -> float:
 
 
 @dataclass(frozen=True)
-class PursuitAvoidanceLaw:
+class PursuitAvoidanceLaw(BaseLaw):
     """Bearing pursuit plus a one-sided repulsive turn (module docstring).
 
     Attributes:
@@ -66,6 +66,7 @@ class PursuitAvoidanceLaw:
     cut_deg: float = -90.0
     omega_search: float | None = None
     needs_range = True
+    range_slots_checked = False  # a detection without a usable range adds no repulsion
 
     def __post_init__(self) -> None:
         pursuit = BearingPursuitLaw(
@@ -138,7 +139,7 @@ class PursuitAvoidanceLaw:
         away = np.where(left, -s, s)
         return self.kappa_c * np.where(valid, phi * weight * away, 0.0).sum(axis=-1)
 
-    def omega(
+    def _omega(
         self, bearing: np.ndarray, valid: np.ndarray, range: np.ndarray | None = None
     ) -> np.ndarray:
         """Turn rate from ``(..., K)`` bearings, validity and (monocular) ranges."""
@@ -146,13 +147,10 @@ class PursuitAvoidanceLaw:
             raise ConfigError("measurements.range", None, "the pursuit avoidance law needs ranges")
         bearing = np.asarray(bearing, dtype=float)
         valid = np.asarray(valid, dtype=bool)
-        base = self.pursuit.omega(bearing, valid)
+        base = self.pursuit._omega(bearing, valid)
         if bearing.shape[-1] == 0:
             return base
         return base + self.avoidance(bearing, valid, range)
-
-    def __call__(self, meas: Measurements) -> np.ndarray:
-        return self.omega(meas.bearing, meas.valid, meas.range)
 
     def describe(self) -> dict:
         return {
