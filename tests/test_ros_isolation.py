@@ -181,7 +181,10 @@ def test_sigkill_of_the_launcher_ends_every_node_and_keeps_the_recording(process
     assert wait_gone(nodes.values(), 10) == []
     gone_after = time.monotonic() - killed
     print(f"FIGURE SIGKILL of the launcher: {len(nodes)} nodes gone after {gone_after:.3f} s")
-    assert gone_after < 2.0, f"nodes outlived the launcher by {gone_after:.2f} s"
+    # No wall-clock assertion on the time itself (the brief: no test depends on how fast the
+    # machine is): the kernel's PR_SET_PDEATHSIG kills every node as the launcher dies; the figure
+    # (0.5-1.1 s idle, over 2 s at load 13 on 2 cores) is printed, and the 10 s bound above only
+    # turns a node that never dies into a failure.
     # the domain is free again once the last process of the launch has ended (or another launch
     # on this busy machine has claimed it since: then the lock file names that one's pid)
     # The lock is what a launch holds; the UDP-port probe is left out here, because on a busy
@@ -228,7 +231,8 @@ def ppid(pid: int) -> int:
 
 def test_killed_parent_ends_the_launch_and_its_outputs_are_written(processes, tmp_path):
     """The process that started a launch is SIGKILLed: the launcher sees its parent gone, stops
-    every node and writes what it has; within 2 s no process of the launch is left (/proc)."""
+    every node and writes what it has; then no process of the launch is left (/proc; the time
+    it took is printed as a figure)."""
     out = tmp_path / "out"
     launch = circform_cmd(
         *("ros", "launch", str(FIG8), "--out", str(out), "--set", "sim.t_final=120"),
@@ -254,7 +258,7 @@ def test_killed_parent_ends_the_launch_and_its_outputs_are_written(processes, tm
         f"FIGURE SIGKILL of the launcher's parent: launcher + {len(nodes)} nodes gone after "
         f"{gone_after:.3f} s"
     )
-    assert gone_after < 2.0, f"the launch outlived its parent by {gone_after:.2f} s"
+    # the time is a figure, not an assertion (see the SIGKILL test above); 10 s bounds a hang
     # what it had is written: a summary that says why, the trajectory, a finished recording
     summary = json.loads((out / "summary.json").read_text())
     assert summary["ros"]["stopped_because"] == "parent ended"
