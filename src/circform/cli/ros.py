@@ -142,21 +142,25 @@ def handle(args: argparse.Namespace) -> int:
         **numbers,
     )
     opts.check()
-    s = launch(cfg, args.out, opts)
-    ros = s["ros"]
-    t_conv = s["convergence_time_s"]
-    lat = ros["command_latency_ms"]["mean"]
-    print(
-        f"{args.config}: stopped={ros['stopped_because']} converged={s['converged']} "
-        f"t_conv={'-' if t_conv is None else f'{t_conv:.1f} s'} "
-        f"|p|={s['final_order_parameter']:.2e} spread={s['final_center_spread_m']:.3f} m "
-        f"sim={ros['sim_time_s']:.1f} s wall={ros['wall_time_s']:.1f} s "
-        f"latency={'-' if lat is None else f'{lat:.2f} ms'} verdict={ros['verdict']} "
-        f"-> {args.out}"
-    )
-    for line in problems(ros):
-        print(f"circform ros launch: {line}", file=sys.stderr)
-    return 0 if ros["verdict"] == "ok" else 1
+
+    def report(s: dict) -> None:  # printed once the outputs are written, before the teardown
+        ros = s["ros"]
+        t_conv = s["convergence_time_s"]
+        lat = ros["command_latency_ms"]["mean"]
+        print(
+            f"{args.config}: stopped={ros['stopped_because']} converged={s['converged']} "
+            f"t_conv={'-' if t_conv is None else f'{t_conv:.1f} s'} "
+            f"|p|={s['final_order_parameter']:.2e} spread={s['final_center_spread_m']:.3f} m "
+            f"sim={ros['sim_time_s']:.1f} s wall={ros['wall_time_s']:.1f} s "
+            f"latency={'-' if lat is None else f'{lat:.2f} ms'} verdict={ros['verdict']} "
+            f"-> {args.out}",
+            flush=True,
+        )
+        for line in problems(ros):
+            print(f"circform ros launch: {line}", file=sys.stderr, flush=True)
+
+    s = launch(cfg, args.out, opts, on_written=report)
+    return 0 if s["ros"]["verdict"] == "ok" else 1
 
 
 NUMBER_OPTIONS = {

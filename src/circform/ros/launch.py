@@ -40,7 +40,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -370,8 +370,17 @@ def stop_children(children: list[Child], grace_s: float = STOP_GRACE_S) -> None:
             c.proc.wait()
 
 
-def launch(cfg: Any, out: Path, opts: LaunchOptions | None = None) -> dict[str, Any]:
-    """Run ``cfg`` on the ROS 2 stack; write the outputs into ``out``; return the summary."""
+def launch(
+    cfg: Any,
+    out: Path,
+    opts: LaunchOptions | None = None,
+    on_written: Callable[[dict[str, Any]], None] | None = None,
+) -> dict[str, Any]:
+    """Run ``cfg`` on the ROS 2 stack; write the outputs into ``out``; return the summary.
+
+    ``on_written(summary)`` is called as soon as the outputs are on disk, before the ROS
+    teardown, which is bounded and may end the process (parent gone, or a Fast DDS deadlock):
+    what it reports is not lost with it."""
     require_ros("circform ros launch")
     opts = opts or LaunchOptions()
     if cfg.section("init")["batch"] != 1:
@@ -381,7 +390,7 @@ def launch(cfg: Any, out: Path, opts: LaunchOptions | None = None) -> dict[str, 
     logs = out / "logs"
     logs.mkdir(parents=True, exist_ok=True)
     with hold_out_dir(out), launch_domain(opts) as claim:
-        return _launch(cfg, out, opts, claim)
+        return _launch(cfg, out, opts, claim, on_written)
 
 
 LAUNCH_OUTPUTS = (
@@ -427,7 +436,13 @@ def launch_domain(opts: LaunchOptions) -> DomainClaim:
     return DomainClaim(check_domain_id(domain, "--domain-id"), -1, None)
 
 
-def _launch(cfg: Any, out: Path, opts: LaunchOptions, claim: DomainClaim) -> dict[str, Any]:
+def _launch(
+    cfg: Any,
+    out: Path,
+    opts: LaunchOptions,
+    claim: DomainClaim,
+    on_written: Callable[[dict[str, Any]], None] | None,
+) -> dict[str, Any]:
     logs = out / "logs"
     env_ros = ros_environment(claim.domain_id, discovery=opts.discovery, log_dir=logs)
     os.environ.update(env_ros)
@@ -507,6 +522,8 @@ def _launch(cfg: Any, out: Path, opts: LaunchOptions, claim: DomainClaim) -> dic
                 summary = write_summary(
                     cfg, opts, record, out, reason, wall, children, t_end=decided_at
                 )
+                if on_written is not None:
+                    on_written(summary)
         finally:  # the ROS side last, once every output is written
             limit = PARENT_GONE_TEARDOWN_S if stop.parent_gone else TEARDOWN_S
             with bounded(limit, logs / "teardown.log"):
