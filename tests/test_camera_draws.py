@@ -57,6 +57,32 @@ def test_numba_lanes_equal_numpy_arrays_to_the_bit(flags):
         np.testing.assert_array_equal(ints, cd.integers_below(KEYS[1], evaluation, SHAPE, 3, 3))
 
 
+def _image_kernel(flags):
+    """The one-image functions called from a kernel with ``flags`` (their own flags must win)."""
+
+    def fill(key, evaluation, batch, u, z0, z1):
+        base = np.empty(batch, dtype=np.uint64)
+        cd.bases_lanes(key, evaluation, np.arange(batch), base)
+        cd.uniform_image(base, 2, u)
+        cd.normal_image(base, z0, z1)
+
+    return njit(fastmath=flags, error_model="numpy")(fill)
+
+
+@pytest.mark.parametrize("flags", [False, EXACT_MATH, FASTMATH], ids=["plain", "exact", "fast"])
+def test_image_kernels_equal_numpy_arrays_to_the_bit(flags):
+    """``(N, D, L)`` images: every pair ``j != i`` is the NumPy draw; the diagonal untouched."""
+    b, n, d = SHAPE
+    u, z0, z1 = (np.full((n, d, b), np.nan) for _ in range(3))
+    for evaluation in (0, 7, 2**31 + 5):
+        _image_kernel(flags)(KEYS[1], evaluation, b, u, z0, z1)
+        want = (cd.uniforms(KEYS[1], evaluation, SHAPE, 2), *cd.normals(KEYS[1], evaluation, SHAPE))
+        off = ~np.eye(n, d, dtype=bool)
+        for got, w in zip((u, z0, z1), want, strict=True):
+            np.testing.assert_array_equal(got.transpose(2, 0, 1)[:, off], w[:, off])
+            assert np.isnan(got[~off]).all()
+
+
 def test_log_and_turn_trig_within_a_few_ulp_of_libm():
     rng = np.random.default_rng(1)
     u = np.concatenate([rng.random(100_000), [1.0, 2.0**-52, 0.5, 0.75, math.sqrt(0.5)]])

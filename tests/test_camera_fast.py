@@ -14,9 +14,19 @@ import pytest
 from numba import njit
 
 from circform.errors import ConfigError
+from circform.fast.camera_lanes import marker_widths
 from circform.fast.camera_laws import CAMERA_LAWS, camera_law, law_unsupported
 from circform.fast.camera_loop import neighbour_counts, unsupported
-from circform.fast.trig import EXACT_MATH, asin_fast, atan2_fast, atan_fast, exp_array
+from circform.fast.trig import (
+    ASIN_SERIES_LIMIT,
+    EXACT_MATH,
+    asin_fast,
+    asin_series,
+    atan2_fast,
+    atan_fast,
+    exp_array,
+    exp_fast,
+)
 from circform.graphs import complete, directed_ring, from_edges, ring
 from circform.laws import BearingAvoidanceLaw, BearingOnlyLaw, balanced_d0
 from circform.laws.bearing_pursuit import BearingPursuitLaw
@@ -231,6 +241,50 @@ def test_vectorised_exp_within_one_ulp_of_numpy_and_clipped():
     big = np.array([800.0, -800.0, np.inf, -np.inf])
     _exp(big, np.empty(4, dtype=np.int64), out[:4])
     np.testing.assert_allclose(out[:4], np.exp([708.0, -708.0, 708.0, -708.0]), rtol=1e-15)
+
+
+@njit(fastmath=EXACT_MATH, error_model="numpy")
+def _scalar_series(x, out):
+    for k in range(x.shape[0]):
+        out[0, k] = asin_series(x[k])
+        out[1, k] = exp_fast(x[k] * 5600.0)
+
+
+def test_series_arcsine_and_scalar_exp_within_one_ulp_of_numpy():
+    x = np.random.default_rng(7).uniform(-ASIN_SERIES_LIMIT, ASIN_SERIES_LIMIT, 20_000)
+    x[:5] = [0.0, ASIN_SERIES_LIMIT, -ASIN_SERIES_LIMIT, 1e-300, 0.5**20]
+    out = np.empty((2, x.size))
+    _scalar_series(x, out)
+    for got, want in ((out[0], np.arcsin(x)), (out[1], np.exp(np.clip(x * 5600.0, -708, 708)))):
+        ulp = np.spacing(np.maximum(np.abs(want), 1e-300))
+        assert np.max(np.abs(got - want) / ulp) <= 1.0
+    assert out[0, 0] == 0.0 and out[1, 0] == 1.0
+
+
+@njit(fastmath=EXACT_MATH, error_model="numpy")
+def _widths(rho2, tan_a, f, pinhole, marker, wid, half):
+    for j in range(rho2.shape[0]):
+        marker_widths(j, rho2, tan_a, f, pinhole, marker, wid, half)
+
+
+@pytest.mark.parametrize("lens", ["pinhole", "omni"])
+def testmarker_widths_near_and_far_match_the_model(lens):
+    """Lanes with markers nearer than 4 diameters (beyond the series' range) take the general
+    arcsine, the others keep the series: every lane within 2 ulp of CameraModel's widths."""
+    cam = CameraModel(fov_deg=120.0, lens=lens)
+    rng = np.random.default_rng(11)
+    rho = np.exp(rng.uniform(np.log(0.01), np.log(30.0), (3, 32)))
+    rho[0, :] = 0.5  # a row entirely in the series' range
+    rho[1, 5], rho[1, 6], rho[2, :] = 0.2 + 1e-12, 0.01, 0.03  # 0.2 m: 1/8 at d = 0.05
+    angle = rng.uniform(-0.9, 0.9, rho.shape) * cam.fov / 2
+    wid, half = np.empty_like(rho), np.empty(32)
+    tan_a = np.tan(angle) if lens == "pinhole" else angle
+    _widths(rho * rho, tan_a, cam.focal_px, lens == "pinhole", cam.marker_diameter_m, wid, half)
+    want = cam.marker_width_px(angle, rho)
+    assert np.max(np.abs(wid - want) / np.spacing(want)) <= 4.0
+    assert (0.5 * cam.marker_diameter_m / rho > ASIN_SERIES_LIMIT).any(axis=1).tolist() == [
+        False, True, True,
+    ]  # fmt: skip
 
 
 class _UndeclaredLaw(BearingOnlyLaw):

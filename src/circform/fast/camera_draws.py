@@ -43,7 +43,7 @@ from numba import njit, types
 from numba.core import cgutils
 from numba.extending import intrinsic, overload, register_jitable
 
-from circform.fast.trig import taylor_sincos
+from circform.fast.trig import double_from_bits, taylor_sincos
 
 GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -90,14 +90,6 @@ def select(cond, a, b):
 
 
 @intrinsic
-def _bitcast_double(typingctx, bits):
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], ir.DoubleType())
-
-    return types.float64(types.uint64), codegen
-
-
-@intrinsic
 def _bitcast_bits(typingctx, x):
     def codegen(context, builder, signature, args):
         return builder.bitcast(args[0], ir.IntType(64))
@@ -127,7 +119,7 @@ def _ieee_sqrt_scalar(x):
 
 @overload(as_double, inline="always")
 def _as_double_scalar(bits):
-    return lambda bits: _bitcast_double(bits)
+    return lambda bits: double_from_bits(bits)
 
 
 @overload(as_bits, inline="always")
@@ -327,3 +319,36 @@ def below_lanes(base, observer, target, slot, m, out):
     offset = word_offset(draw_word(np.uint64(observer), np.uint64(target), np.uint64(slot)))
     for lane in range(out.shape[0]):
         out[lane] = np.int64(below(mix64(base[lane] + offset), np.uint64(m[lane])))
+
+
+# -- Numba form, one image: every (observer, target) pair of an evaluation in one call ---------
+@njit(**DRAW_OPTS)
+def uniform_image(base, slot, out):
+    """``out[i, j, lane]`` uniform on ``[0, 1)`` of draw ``(i, j, slot)`` for every observer ``i``
+    and target ``j != i`` of one image (``out (N, D, L)``, ``base (L,)`` of the stream)."""
+    observers, targets, lanes = out.shape
+    for i in range(observers):
+        for j in range(targets):
+            if j == i:
+                continue
+            offset = word_offset(draw_word(np.uint64(i), np.uint64(j), np.uint64(slot)))
+            for lane in range(lanes):
+                out[i, j, lane] = unit(mix64(base[lane] + offset))
+
+
+@njit(**DRAW_OPTS)
+def normal_image(base, z0, z1):
+    """``z0[i, j, lane], z1[i, j, lane]``: the Box-Muller pair of slots 0, 1 of ``(i, j)`` for
+    every observer ``i`` and target ``j != i`` of one image (``(N, D, L)``, ``base (L,)``)."""
+    observers, targets, lanes = z0.shape
+    for i in range(observers):
+        for j in range(targets):
+            if j == i:
+                continue
+            ii, jj = np.uint64(i), np.uint64(j)
+            off0 = word_offset(draw_word(ii, jj, np.uint64(0)))
+            off1 = word_offset(draw_word(ii, jj, np.uint64(1)))
+            for lane in range(lanes):
+                a, b = normal_pair(mix64(base[lane] + off0), mix64(base[lane] + off1))
+                z0[i, j, lane] = a
+                z1[i, j, lane] = b

@@ -17,12 +17,18 @@ vectorisation):
   pixel and width) and colour-coded markers (each detection's read code; robot ``j``'s slot takes
   the widest detection read as ``j``), in :func:`_false_detection`, :func:`_marker_reads` and
   :func:`_marker_slots`;
+- the marker's blob width ``2 asin(d / 2 rho) du/da`` by the arcsine's series where every lane
+  of the pair allows it (markers beyond four diameters), else by the general arcsine
+  (:func:`marker_widths`);
 - the law's ``cos`` and ``sin`` of the measured bearing by :func:`~circform.fast.trig.sincos`,
-  the detection probability's ``exp`` by :func:`~circform.fast.trig.exp_array`.
+  the detection probability's ``exp`` by :func:`~circform.fast.trig.exp_fast`, inlined.
 
 Random draws are hashed in the lanes (:mod:`~circform.fast.camera_draws`: counter-based, the
 same function the reference evaluates with NumPy) from the trial's own index (padding lanes take
-the last trial's and are never recorded), so a trial's numbers do not depend on its lane.
+the last trial's and are never recorded), so a trial's numbers do not depend on its lane. The
+detection uniforms and the pixel (and width) normals of an image are drawn for every pair in one
+call per stream (:func:`_image_draws`, ``(N, D, L)`` arrays), not pair by pair: no array views
+or calls (reference counting) in the per-pair loop.
 Laws sum their detections in index order (the reference sums them right to left in the image: the
 same set, so equal to round-off); the pursuit law's choice does not depend on the order (equal
 keys are equal bearings).
@@ -47,15 +53,18 @@ from circform.fast.camera_draws import (
     WIDTH,
     bases_lanes,
     below_lanes,
-    normal_lanes,
+    normal_image,
+    uniform_image,
     uniform_lanes,
 )
 from circform.fast.trig import (
+    ASIN_SERIES_LIMIT,
     EXACT_MATH,
     asin_fast,
+    asin_series,
     atan2_fast,
     atan_fast,
-    exp_array,
+    exp_fast,
     sincos,
     wrap_angle,
 )
@@ -111,22 +120,21 @@ def _evaluate(
     associate, pose, trk, cov, ap, perms, work = assoc
     det_rho, saw = work[7], scratch[23]
     cx, cy, ax, ay, dxs, dys, rho2, ang, tan_a, other, vis, rows, wid, tqs, bms, ends = scratch[:16]
-    bits, bases, draws = scratch[16], scratch[17], scratch[18]
+    bases, draws = scratch[17], scratch[18]
     ent, ent_v, read, m_lanes = scratch[19], scratch[20], scratch[21], scratch[22]
     n_false, ident, misid = int(cam[CAM_FALSE]), int(cam[CAM_FALSE + 1]), cam[CAM_FALSE + 2]
     thresholds = cam[CAM_FALSE + 3 : CAM_FALSE + 3 + n_false]
     n_det = n + n_false
     markers = ident == MARKER_IDS
     entries = n_det if ident == ANONYMOUS else n  # what the law sums over
-    u_det, z_pix, z_bear, z_wid, z_spare = draws[0], draws[1], draws[2], draws[3], draws[4]
-    sum_c, sum_s, best_key, best_b, cnt, uu, ex = (
+    u_det, z_spare = draws[0], draws[4]
+    sum_c, sum_s, best_key, best_b, cnt, uu = (
         rows[0],
         rows[1],
         rows[2],
         rows[3],
         rows[4],
         rows[5],
-        rows[6],
     )
     if detect:
         bases_lanes(keys[DETECTION], e, lane_b, bases[DETECTION])
@@ -138,6 +146,8 @@ def _evaluate(
         bases_lanes(keys[FALSE], e, lane_b, bases[FALSE])
     if markers:
         bases_lanes(keys[MARKER], e, lane_b, bases[MARKER])
+    u_img, zp_img, zb_img, zw_img, zs_img = scratch[24:29]
+    _image_draws(bases, detect, centroid or noise, widthn, u_img, zp_img, zb_img, zw_img, zs_img)
     for i in range(n):
         for lane in range(lanes):
             s, co = sincos(th[i, lane])
@@ -190,26 +200,13 @@ def _evaluate(
                     bases[FALSE], i, j - n, thresholds, width_px, half_px, u_det, z_spare, uu,
                     vis[j], wid[j],
                 )  # fmt: skip
-                if noise:
-                    normal_lanes(bases[PIXEL], i, j, z_spare, z_bear)
             if j < n and (detect or ranges or markers or associate):
-                for lane in range(lanes):
-                    ta = tan_a[j, lane]
-                    ppr = f * (1.0 + ta * ta) if pinhole else f
-                    r = math.sqrt(rho2[j, lane])
-                    wid[j, lane] = 2.0 * asin_fast(min(1.0, 0.5 * marker / r)) * ppr
-            if j < n and detect:  # P(w) = 1 / (1 + exp(-z)), z = (w - w_half) / slope, clipped
-                for lane in range(lanes):
-                    zz = min(max((wid[j, lane] - half_px) / slope, -700.0), 700.0)
-                    uu[lane] = -zz
-                exp_array(uu, bits, ex)
-                uniform_lanes(bases[DETECTION], i, j, 0, u_det)
-                for lane in range(lanes):
-                    vis[j, lane] = vis[j, lane] & (u_det[lane] < 1.0 / (1.0 + ex[lane]))
+                marker_widths(j, rho2, tan_a, f, pinhole, marker, wid, uu)
+            if j < n and detect:
+                _detections(i, j, half_px, slope, u_img, wid, vis)
             if j < n:
                 _marker_pixel(
-                    i, j, bases, centroid, noise, widthn, pinhole, c, f, sig_c, sig_w, tan_a, ang,
-                    uu, wid, z_pix, z_bear, z_wid, z_spare,
+                    i, j, pinhole, c, f, sig_c, widthn, sig_w, tan_a, ang, zp_img, zw_img, uu, wid
                 )  # fmt: skip
             if q_inv > 0:  # a power-of-two quantum: u / q is u * (1/q), exactly
                 for lane in range(lanes):
@@ -235,7 +232,7 @@ def _evaluate(
                     bms[j, lane] = wrap_angle(tqs[j, lane]) + yaw
             if noise:
                 for lane in range(lanes):
-                    bms[j, lane] = bms[j, lane] + sig_b * z_bear[lane]
+                    bms[j, lane] = bms[j, lane] + sig_b * zb_img[i, j, lane]
             for lane in range(lanes):
                 bms[j, lane] = wrap_angle(bms[j, lane])
         if markers:
@@ -307,26 +304,64 @@ def _evaluate(
             nvis[i, lane] = cnt[lane]
 
 
-@njit(**_OPTS)
-def _marker_pixel(
-    i, j, bases, centroid, noise, widthn, pinhole, c, f, sig_c, sig_w, tan_a, ang,
-    uu, wid, z_pix, z_bear, z_wid, z_spare,
-):  # fmt: skip
-    """Robot ``j``'s marker in ``i``'s image: its pixel ``uu`` with centroid noise, its width
-    noise, and the pair's bearing noise ``z_bear`` (streams ``pixel`` and ``width``)."""
-    lanes = uu.shape[0]
-    if centroid or noise:
-        normal_lanes(bases[PIXEL], i, j, z_pix, z_bear)
-    if widthn:
-        normal_lanes(bases[WIDTH], i, j, z_wid, z_spare)
+@njit(inline="always", **_OPTS)
+def _image_draws(bases, detect, pixel, width, u_img, zp_img, zb_img, zw_img, zs_img):
+    """The image's draws, every pair at once (``(N, D, L)``; :mod:`~circform.fast.camera_draws`):
+    the detection uniform (stream ``detection``), the centroid and bearing noise (``pixel``), the
+    width noise (``width``). Arrays of a stream not drawn keep their zeros."""
+    if detect:
+        uniform_image(bases[DETECTION], 0, u_img)
+    if pixel:
+        normal_image(bases[PIXEL], zp_img, zb_img)
+    if width:
+        normal_image(bases[WIDTH], zw_img, zs_img)
+
+
+@njit(inline="always", **_OPTS)
+def marker_widths(j, rho2, tan_a, f, pinhole, marker, wid, half):
+    """``wid[j]``: robot ``j``'s blob width in pixels, ``2 asin(d / 2 rho) du/da`` (pinhole
+    ``du/da = f (1 + tan^2 a)``, omni ``f``), as ``CameraModel.marker_width_px``. The arcsine by
+    its series (no division) where every lane allows it, else by :func:`asin_fast` (``half``:
+    scratch, the half angle's sine)."""
+    lanes = half.shape[0]
+    far = True
     for lane in range(lanes):
-        uu[lane] = c + f * tan_a[j, lane] if pinhole else c + ang[j, lane] * f
-    if centroid:
+        x = min(1.0, 0.5 * marker / math.sqrt(rho2[j, lane]))
+        half[lane] = x
+        far &= x <= ASIN_SERIES_LIMIT
+    for lane in range(lanes):
+        ta = tan_a[j, lane]
+        ppr = f * (1.0 + ta * ta) if pinhole else f
+        wid[j, lane] = 2.0 * asin_series(half[lane]) * ppr
+    if not far:  # a marker nearer than 4 diameters in some lane
         for lane in range(lanes):
-            uu[lane] = uu[lane] + sig_c * z_pix[lane]
+            ta = tan_a[j, lane]
+            ppr = f * (1.0 + ta * ta) if pinhole else f
+            x = half[lane]
+            w = 2.0 * asin_fast(x) * ppr
+            wid[j, lane] = w if x > ASIN_SERIES_LIMIT else wid[j, lane]
+
+
+@njit(inline="always", **_OPTS)
+def _detections(i, j, half_px, slope, u_img, wid, vis):
+    """Robot ``j``'s marker detected by ``i`` with ``P(w) = 1 / (1 + exp(-z))``,
+    ``z = (w - w_half) / slope`` clipped to ``+-700``, against the image's uniform."""
+    for lane in range(vis.shape[1]):
+        zz = min(max((wid[j, lane] - half_px) / slope, -700.0), 700.0)
+        p = 1.0 / (1.0 + exp_fast(-zz))
+        vis[j, lane] = vis[j, lane] & (u_img[i, j, lane] < p)
+
+
+@njit(inline="always", **_OPTS)
+def _marker_pixel(i, j, pinhole, c, f, sig_c, widthn, sig_w, tan_a, ang, zp_img, zw_img, uu, wid):
+    """Robot ``j``'s marker in ``i``'s image: its pixel ``uu`` with centroid noise, its width
+    with width noise where ranges need it (the image's normals; zeros for a noise that is off)."""
+    for lane in range(uu.shape[0]):
+        u = c + f * tan_a[j, lane] if pinhole else c + ang[j, lane] * f
+        uu[lane] = u + sig_c * zp_img[i, j, lane]
     if widthn:
-        for lane in range(lanes):
-            wid[j, lane] = wid[j, lane] + sig_w * z_wid[lane]
+        for lane in range(uu.shape[0]):
+            wid[j, lane] = wid[j, lane] + sig_w * zw_img[i, j, lane]
 
 
 @njit(**_OPTS)
@@ -438,6 +473,8 @@ def chunk_steps(
         np.empty((5, lanes)), np.empty((3, n, lanes)), np.empty((n, lanes), dtype=np.bool_),
         np.empty((d, lanes), dtype=np.int64), np.empty(lanes, dtype=np.int64),
         np.zeros((n, n, lanes), dtype=np.bool_),
+        np.zeros((n, d, lanes)), np.zeros((n, d, lanes)), np.zeros((n, d, lanes)),
+        np.zeros((n, d, lanes)), np.zeros((n, d, lanes)),
     )  # fmt: skip
     assoc = (associate, pose, trk, cov, ap, perms, associate_work(n, lanes))
     real = min(lanes, batch - b0)

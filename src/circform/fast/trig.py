@@ -12,8 +12,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
-from numba.extending import register_jitable
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic, register_jitable
 
 FASTMATH = {"contract", "reassoc", "nsz", "arcp"}
 """LLVM flags of the kernels: reassociation (vectorised sums) and FMA contraction; NaN and inf
@@ -171,6 +172,28 @@ def asin_fast(x: float) -> float:
     return atan2_fast(x, math.sqrt((1.0 - x) * (1.0 + x)))
 
 
+ASIN_SERIES_LIMIT = 0.125
+""":func:`asin_series` is accurate for ``|x| <= ASIN_SERIES_LIMIT``."""
+
+
+@njit(cache=True, fastmath=EXACT_MATH, inline="always")
+def asin_series(x: float) -> float:
+    """``asin(x)`` for ``|x| <= 1/8`` by its Taylor series to ``x^19`` (truncation below
+    ``1e-20`` relative): no division, no square root, no table (cheaper than
+    :func:`asin_fast`, which a lane loop takes only where some ``|x|`` is larger)."""
+    z = x * x
+    p = 12155.0 / 1245184.0
+    p = 6435.0 / 557056.0 + z * p
+    p = 143.0 / 10240.0 + z * p
+    p = 231.0 / 13312.0 + z * p
+    p = 63.0 / 2816.0 + z * p
+    p = 35.0 / 1152.0 + z * p
+    p = 5.0 / 112.0 + z * p
+    p = 3.0 / 40.0 + z * p
+    p = 1.0 / 6.0 + z * p
+    return x + x * (z * p)
+
+
 _LOG2E = 1.4426950408889634
 _LN2_HI = 6.93147180369123816490e-01
 _LN2_LO = 1.90821492927058770002e-10
@@ -178,34 +201,58 @@ EXP_LIMIT = 708.0
 """:func:`exp_array` clips its argument to ``[-EXP_LIMIT, EXP_LIMIT]`` (normal results)."""
 
 
+@register_jitable(inline="always")
+def exp_reduced(x):
+    """``(e, k)`` with ``exp(clip(x, -708, 708)) = e 2^k``: ``x = k ln 2 + r`` (Cody-Waite,
+    two-part ``ln 2``), ``|r| <= ln(2)/2``, ``e = exp(r)`` by its Taylor series to ``r^13``
+    (truncation below ``5e-18`` relative); ``k`` is within the normal range after the clip."""
+    xx = min(max(x, -EXP_LIMIT), EXP_LIMIT)
+    k = math.floor(xx * _LOG2E + 0.5)
+    r = (xx - k * _LN2_HI) - k * _LN2_LO
+    p = 1.0 / 6227020800.0
+    p = 1.0 / 479001600.0 + r * p
+    p = 1.0 / 39916800.0 + r * p
+    p = 1.0 / 3628800.0 + r * p
+    p = 1.0 / 362880.0 + r * p
+    p = 1.0 / 40320.0 + r * p
+    p = 1.0 / 5040.0 + r * p
+    p = 1.0 / 720.0 + r * p
+    p = 1.0 / 120.0 + r * p
+    p = 1.0 / 24.0 + r * p
+    p = 1.0 / 6.0 + r * p
+    p = 0.5 + r * p
+    p = 1.0 + r * p
+    return 1.0 + r * p, k
+
+
+@intrinsic
+def double_from_bits(typingctx, bits):
+    """The double whose IEEE bits are the 64-bit integer ``bits`` (a bitcast; compiled code)."""
+    if not isinstance(bits, types.Integer) or bits.bitwidth != 64:
+        return None
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.DoubleType())
+
+    return types.float64(bits), codegen
+
+
+@register_jitable(inline="always")
+def exp_fast(x):
+    """``exp(clip(x, -708, 708))`` to about one ulp, a scalar for lane loops (see
+    :func:`exp_reduced`; ``2^k`` built in the exponent bits of a double)."""
+    e, k = exp_reduced(x)
+    return e * double_from_bits((np.int64(k) + 1023) << 52)
+
+
 @njit(cache=True, fastmath=EXACT_MATH)
 def exp_array(x: np.ndarray, bits: np.ndarray, out: np.ndarray) -> None:
     """``out[:] = exp(clip(x, -708, 708))`` to about one ulp, vectorised (``bits``: int64 scratch
-    of the same length).
-
-    ``x = k ln 2 + r`` (Cody-Waite, two-part ``ln 2``), ``|r| <= ln(2)/2``; ``exp(r)`` by its
-    Taylor series to ``r^13`` (truncation below ``5e-18`` relative); ``2^k`` built in the
-    exponent bits of a double (``k`` is within the normal range after the clip).
-    """
+    of the same length; :func:`exp_reduced`)."""
     scale = bits.view(np.float64)
     for i in range(x.shape[0]):
-        xx = min(max(x[i], -EXP_LIMIT), EXP_LIMIT)
-        k = math.floor(xx * _LOG2E + 0.5)
-        r = (xx - k * _LN2_HI) - k * _LN2_LO
-        p = 1.0 / 6227020800.0
-        p = 1.0 / 479001600.0 + r * p
-        p = 1.0 / 39916800.0 + r * p
-        p = 1.0 / 3628800.0 + r * p
-        p = 1.0 / 362880.0 + r * p
-        p = 1.0 / 40320.0 + r * p
-        p = 1.0 / 5040.0 + r * p
-        p = 1.0 / 720.0 + r * p
-        p = 1.0 / 120.0 + r * p
-        p = 1.0 / 24.0 + r * p
-        p = 1.0 / 6.0 + r * p
-        p = 0.5 + r * p
-        p = 1.0 + r * p
-        out[i] = 1.0 + r * p
+        e, k = exp_reduced(x[i])
+        out[i] = e
         bits[i] = (np.int64(k) + 1023) << 52
     for i in range(x.shape[0]):
         out[i] = out[i] * scale[i]
