@@ -9,9 +9,11 @@ omega0 = v = 0.2), sampled control at dt = 0.1 s, 2000 steps, |omega| <= 1.5. Ca
 - ``ideal``: the ideal sensor on backend ``numba`` (today's fast path);
 - ``camera180``: a 180 deg omni camera facing into the circle, occlusion, pixel quantisation, no
   random draws (the issue's target: >= 25% of ``ideal``);
-- ``camera180_noisy``: the same with centroid noise, detection probability and 1 deg noise
-  (counter-based random draws hashed in the kernel, :mod:`circform.fast.camera_draws`; the
-  issue asks >= 25% of ``ideal`` for every camera model);
+- ``camera180_noisy``: **the issue's case**, the realistic camera: ``CameraModel``'s defaults
+  (0.5 px centroid noise, whole-pixel quantisation, the detection probability falling with the
+  marker's size, half at 1 px, slope 0.25 px) with occlusion and the 180 deg lens, plus 1 deg
+  bearing noise (counter-based random draws hashed in the kernel,
+  :mod:`circform.fast.camera_draws`; the issue asks >= 25% of ``ideal`` for every camera model);
 - ``pursuit90``: the bearing pursuit law with the 90 deg pinhole of ``fov90.toml`` (noisy);
 - ``markers180``: ``camera180_noisy`` with colour-coded marker IDs (2% misreads) and false
   detections (0.5 per image, at most 2);
@@ -23,7 +25,8 @@ Each case runs ``--warmup`` untimed runs (compilation, cache loads), then ``--re
 rounds in which every case runs once in turn (so that a change of the machine's load hits all
 cases alike). One line per case: trials/s min / median / max over the rounds (wall clock), the
 ratio of medians to ``ideal``, the same per CPU second of this process (less sensitive to a shared
-machine's load) and the load averages before and after (``bench/timing.py``).
+machine's load) and the load averages before and after (``bench/timing.py``). A last line
+gives the verdict for the issue's case (``ISSUE_CASE``): met or not, by either measure.
 """
 
 from __future__ import annotations
@@ -52,6 +55,9 @@ N = 5
 STEPS = 2000
 DT = 0.1
 CLEAN = {"centroid_noise_px": 0.0, "detect_half_px": 0.0}
+ISSUE_CASE = "camera180_noisy"
+TARGET = 0.25
+"""The issue's target: the realistic camera at >= 25% of the ideal path's throughput."""
 
 
 def cases() -> dict:
@@ -128,6 +134,9 @@ def main() -> None:
     x0 = random_initial_states(np.random.default_rng(0), args.batch, N, arena=3.0)
     table = cases()
     names = args.cases.split(",")
+    unknown = sorted(set(names) - set(table))
+    if unknown:
+        ap.error(f"--cases: unknown {', '.join(unknown)}; allowed: {', '.join(table)}")
     if "ideal" not in names:
         names.insert(0, "ideal")
     print(f"B={args.batch} N={N} steps={STEPS}; {load()}", flush=True)
@@ -146,15 +155,25 @@ def main() -> None:
             loads[name].append(load_average()[0])
     ideal_rate = args.batch / statistics.median(walls["ideal"])
     ideal_cpu = args.batch / statistics.median(cpus["ideal"])
+    ratios = {}
     for name in names:
         timing = Timing(tuple(walls[name]), args.warmup, loads[name][0], loads[name][-1])
         rate = args.batch / timing.median
         cpu_rate = args.batch / statistics.median(cpus[name])
         rates = [args.batch / w for w in walls[name]]
+        ratios[name] = (rate / ideal_rate, cpu_rate / ideal_cpu)
         print(
             f"{name:16s} trials/s min/median/max {spread(rates, '.0f')} "
             f"({rate / ideal_rate:.0%} of ideal); per CPU second {cpu_rate:.0f} "
             f"({cpu_rate / ideal_cpu:.0%}); wall {timing.describe()}",
+            flush=True,
+        )
+    if ISSUE_CASE in ratios:
+        wall, cpu = ratios[ISSUE_CASE]
+        verdict = "met" if min(wall, cpu) >= TARGET else "NOT met"
+        print(
+            f"issue's case {ISSUE_CASE}: {wall:.0%} of ideal by the wall clock, {cpu:.0%} per CPU "
+            f"second; target {TARGET:.0%}: {verdict}",
             flush=True,
         )
     print(f"done; {load()}", flush=True)
