@@ -16,8 +16,11 @@ Faults are triggered on events: what the recording holds, what `/clock` says.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import pty
+import select
 import signal
 import socket
 import subprocess
@@ -273,31 +276,85 @@ def test_killed_parent_ends_the_launch_and_its_outputs_are_written(processes, tm
     assert "stopped=parent ended" in stdout.read_text()
 
 
-def test_only_an_interactive_shell_parent_is_not_watched():
-    """The launcher watches its parent unless that is an interactive shell on a terminal."""
-    import pty
+def test_only_an_interactive_shell_parent_is_not_watched(tmp_path):
+    """The launcher watches its parent unless that is an interactive shell on a terminal.
 
+    Each shell is asked only once it has shown, on its own output, that it runs (an interactive
+    one has executed a line typed at it; a script has printed its first line): a process seen in
+    /proc while it is still executing ``bash`` has the new name but no command line yet (the
+    kernel sets ``comm`` before the new program's arguments: 26 of 300 tight polls at load 5),
+    and one waits for that event, not for a time. The time bounds (60 s) only turn a shell that
+    never starts into a failure."""
     from circform.ros.lifeline import parent_is_interactive_shell
 
-    pid, fd = pty.fork()  # a shell on a terminal of its own, as a user types at
-    if pid == 0:
-        os.execvp("bash", ["bash", "--norc", "--noprofile", "-i"])
+    typed = "echo circform-$((6 * 7))\n"  # its output, circform-42, is not the echo of the line
+    with _on_terminal(["bash", "--norc", "--noprofile", "-i"], typed, b"circform-42") as pid:
+        assert parent_is_interactive_shell(pid)  # a user's shell
+    script = tmp_path / "script.sh"
+    script.write_text("echo circform-ready\nread line\n")
+    scripts = (["bash", "-c", "echo circform-ready; read line"], ["bash", str(script)])
+    for argv in scripts:  # on a terminal too: what runs a script is not interactive
+        with _on_terminal(argv, "", b"circform-ready") as pid:
+            assert _comm(pid) == "bash" and not parent_is_interactive_shell(pid), argv
+    # an interactive shell without a terminal (a session of its own: no controlling tty)
+    shell = subprocess.Popen(
+        ["bash", "--norc", "--noprofile", "-i"],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
     try:
-        assert wait_for(lambda: ppid(pid) == os.getpid() and _comm(pid) == "bash", 10)
-        assert parent_is_interactive_shell(pid)
+        shell.stdin.write(typed.encode())
+        shell.stdin.flush()
+        assert _read_until(shell.stdout.fileno(), b"circform-42", 60)
+        assert _comm(shell.pid) == "bash" and not parent_is_interactive_shell(shell.pid)
+    finally:
+        shell.kill()
+        shell.wait()
+    assert not parent_is_interactive_shell(os.getpid())  # pytest
+    assert not parent_is_interactive_shell(2**22 + 1)  # no such process
+
+
+@contextlib.contextmanager
+def _on_terminal(argv: list[str], typed: str, ready: bytes):
+    """``argv`` on a terminal of its own (a pty, as a user's shell), its pid once it has written
+    ``ready`` (after ``typed`` was typed at it); killed and reaped on the way out."""
+    pid, fd = pty.fork()
+    if pid == 0:  # pragma: no cover - the child
+        try:
+            os.execvp(argv[0], argv)
+        finally:
+            os._exit(127)
+    try:
+        if typed:
+            os.write(fd, typed.encode())
+        assert _read_until(fd, ready, 60), f"{argv} never wrote {ready!r}"
+        assert ppid(pid) == os.getpid()
+        yield pid
     finally:
         os.kill(pid, signal.SIGKILL)
         os.waitpid(pid, 0)
         os.close(fd)
-    script = subprocess.Popen(["bash", "-c", "sleep 30"])  # a script, no terminal
-    try:
-        assert wait_for(lambda: _comm(script.pid) in ("bash", "sleep"), 10)
-        assert not parent_is_interactive_shell(script.pid)
-    finally:
-        script.kill()
-        script.wait()
-    assert not parent_is_interactive_shell(os.getpid())  # pytest
-    assert not parent_is_interactive_shell(2**22 + 1)  # no such process
+
+
+def _read_until(fd: int, marker: bytes, timeout: float) -> bool:
+    """Read ``fd`` until ``marker`` has been read (True), it closed or ``timeout`` wall seconds
+    passed (False: only a hang)."""
+    seen = b""
+    deadline = time.monotonic() + timeout
+    while marker not in seen:
+        ready, _, _ = select.select([fd], [], [], max(0.0, deadline - time.monotonic()))
+        if not ready:
+            return False
+        try:
+            chunk = os.read(fd, 4096)
+        except OSError:  # EIO: the terminal's other side closed
+            return False
+        if not chunk:
+            return False
+        seen += chunk
+    return True
 
 
 def _comm(pid: int) -> str:
