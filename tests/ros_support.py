@@ -30,6 +30,11 @@ from circform.ros.messages import stamp_seconds
 
 ROOT = Path(__file__).resolve().parents[1]
 
+HANG_S = 300.0
+"""Wall seconds that only turn a hang into a failure (a process that never starts, a message
+that never comes): generous, since a loaded machine (load 18 on 2 cores) is 10-20 times slower
+than an idle one, and never what decides a verdict."""
+
 
 def isolated_env(log_dir: Path) -> tuple[dict[str, str], DomainClaim]:
     """A child environment in a freshly claimed domain, localhost discovery, its own log folder.

@@ -204,27 +204,42 @@ def test_outputs_never_replace_a_device_or_fifo(run_dir, config, device, tmp_pat
 LONG = CONFIG.replace("t_final = 1.0", "t_final = 100000.0").replace("dt = 0.1", "dt = 0.01")
 
 
+HANG_S = 300.0
+"""Wall seconds that only turn a hang into a failure: a loaded machine (load 18 on 2 cores) is
+10-20 times slower than an idle one, and the run asked to stop has 10^7 steps to go (hours), so
+a lost stop is a hang whatever the machine's speed."""
+
+
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT])
 def test_sigterm_mid_run_leaves_the_folder_as_it_was(tmp_path, signum):
     """SIGTERM/SIGHUP unwind like Ctrl-C: the staging folder goes, earlier results stay, exit
     128 + signal. Triggered on an event (the staging folder exists), not on a timer. The signal
     lands wherever the command is (often in the lazy import of numpy.random, whose Cython set-up
     swallowed it, 1 run in 15-80): the recorded stop request still stops it
-    (tests/test_stop_signals.py makes each place deterministic)."""
+    (tests/test_stop_signals.py makes each place deterministic). Waits are hang bounds only
+    (the run was 60 s once at load 18); a run still going then has its stacks shown."""
     config = tmp_path / "long.toml"
     config.write_text(LONG)
     out = tmp_path / "out"
     out.mkdir()
     (out / "summary.json").write_text('{"earlier": true}')
     cmd = [sys.executable, "-m", "circform.cli.main", "run", str(config), "--out", str(out)]
-    proc = subprocess.Popen([*cmd, "--no-plots", "--quiet"], stderr=subprocess.PIPE, text=True)
+    env = {**os.environ, "PYTHONFAULTHANDLER": "1"}  # SIGABRT shows where a hung run is
+    proc = subprocess.Popen(
+        [*cmd, "--no-plots", "--quiet"], stderr=subprocess.PIPE, text=True, env=env
+    )
     try:
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + HANG_S
         while not any(p.name.startswith(".circform-staging") for p in out.iterdir()):
             assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
-            time.sleep(0.05)
+            time.sleep(0.05)  # polling a folder: nothing to wait on
         proc.send_signal(signum)
-        _, err = proc.communicate(timeout=60)
+        try:
+            _, err = proc.communicate(timeout=HANG_S)
+        except subprocess.TimeoutExpired:
+            proc.send_signal(signal.SIGABRT)
+            _, err = proc.communicate(timeout=HANG_S)
+            pytest.fail(f"not stopped {HANG_S} s after {signal.Signals(signum).name}:\n{err}")
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -241,7 +256,7 @@ def test_stdout_closed_before_start_is_not_a_traceback(tmp_path):
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
-        timeout=120,
+        timeout=HANG_S,
         preexec_fn=lambda: os.close(1),  # fd 1 closed: Python's sys.stdout is None
     )
     assert "Traceback" not in proc.stderr and proc.returncode == 0, proc.stderr

@@ -24,6 +24,7 @@ from circform.ros.launch import LaunchOptions, node_parameters, start_child, wri
 from circform.ros.messages import stamp_seconds
 from circform.trajectory import Trajectory
 from tests.ros_support import (  # noqa: F401
+    HANG_S,
     ROOT,
     Observer,
     is_gone,
@@ -42,6 +43,9 @@ FIG8 = ROOT / "examples" / "paper" / "fig8.toml"
 ROBOTS = [f"robot{i}" for i in range(5)]
 STALE = 0.5
 PERIOD = 0.1
+LOCKSTEP_S = 3.0
+"""Wall seconds the fleet simulator waits for every controller's answer to a step: long enough
+that a controller on a loaded machine is waited for (simulated time does not outrun it)."""
 
 
 class CommandObserver(Observer):
@@ -53,7 +57,7 @@ class CommandObserver(Observer):
         super().__init__(domain_id)
         self.cmds = {r: [] for r in ROBOTS}  # (sim time received, v, omega)
         self.tracked = {r: [] for r in ROBOTS}  # stamps
-        self.acks = {r: [] for r in ROBOTS}  # cmd_vel_stamped: what each answered
+        self.acks = {r: [] for r in ROBOTS}  # cmd_vel_stamped: (stamp, v) of what each answered
         for r in ROBOTS:
             self.node.create_subscription(
                 Twist,
@@ -70,7 +74,9 @@ class CommandObserver(Observer):
             self.node.create_subscription(
                 TwistStamped,
                 f"/{r}/cmd_vel_stamped",
-                lambda m, r=r: self.acks[r].append(stamp_seconds(m.header.stamp)),
+                lambda m, r=r: self.acks[r].append(
+                    (stamp_seconds(m.header.stamp), m.twist.linear.x)
+                ),
                 100,
             )
 
@@ -87,8 +93,18 @@ def observer(ros_env):
 def test_stale_measurements_stop_every_robot_and_fresh_ones_resume(
     ros_env, processes, observer, tmp_path
 ):
+    """The tracker stops: each controller stops at its first control tick after its last
+    measurement has grown older than the stale timeout, and keeps stopping; the tracker comes
+    back: each drives again.
+
+    The times are read from each controller's own answers (``cmd_vel_stamped``: a command is
+    stamped with the measurement it answers, a stop with the controller's clock), not from what
+    this test saw in a wall-clock window: under load the observer took the tracker's last
+    measurement later than 0.3 s (``0.5 < 0.1``: a stop 0.1 s after a measurement it had not
+    seen). Lock-step waits up to LOCKSTEP_S wall seconds for every answer, so simulated time
+    does not run ahead of a slow controller (the 5 steps before the stop wait that long)."""
     cfg = RunConfig.from_toml(FIG8)
-    opts = LaunchOptions(stale_timeout=STALE, lockstep_timeout=0.2, real_time_factor=4.0)
+    opts = LaunchOptions(stale_timeout=STALE, lockstep_timeout=LOCKSTEP_S, real_time_factor=4.0)
     params = node_parameters(cfg, opts)
     params["circform_fleet_sim"].update(odom_subscribers=1, recorder_topic="")  # no recorder
     yaml = write_params_yaml(tmp_path / "params.yaml", params)
@@ -111,34 +127,32 @@ def test_stale_measurements_stop_every_robot_and_fresh_ones_resume(
             for r in ROBOTS
         )
 
-    assert observer.spin_until(driving(0.0), 60), "controllers never drove"
+    assert observer.spin_until(driving(0.0), HANG_S), "controllers never drove"
     # stop the tracking system
     tracker.proc.send_signal(signal.SIGINT)
-    tracker.proc.wait(timeout=10)
-    observer.spin_until(lambda: False, 0.3)  # what was in flight
-    last = {r: observer.tracked[r][-1] for r in ROBOTS}
+    tracker.proc.wait(timeout=HANG_S)
+
+    def stops(r: str) -> list[float]:
+        """Stamps of the stops robot r's controller sent since its last answered measurement."""
+        acks = observer.acks[r]
+        last_drive = max((i for i, (_, v) in enumerate(acks) if v > 0), default=-1)
+        return [t for t, v in acks[last_drive + 1 :] if v == 0.0]
 
     def stopped():
-        return all(
-            observer.cmds[r][-1][1:] == (0.0, 0.0) and observer.acks[r][-1] > last[r]
-            for r in ROBOTS
-        )
+        return all(observer.cmds[r][-1][1:] == (0.0, 0.0) and stops(r) for r in ROBOTS)
 
-    assert observer.spin_until(stopped, 30), "not every controller stopped"
+    assert observer.spin_until(stopped, HANG_S), "not every controller stopped"
     for r in ROBOTS:
-        # cmd_vel_stamped of a command has the stamp of the measurement it answers; of a stop, the
-        # controller's clock. The last answered measurement may be older than the last one the
-        # observer saw (the tracker died while sending), never newer.
-        used = max(t for t in observer.acks[r] if t <= last[r] + 1e-9)
-        first_stop = next(t for t in observer.acks[r] if t > last[r] + 1e-9)
+        # the last measurement the controller answered (it answers each one it takes at once)
+        used = max(t for t, v in observer.acks[r] if v > 0)
+        first_stop = stops(r)[0]
         # at the first control tick after the timeout (ticks every PERIOD; round-off)
-        assert last[r] - used <= PERIOD + 1e-9, r
-        assert STALE + 1e-6 < first_stop - used <= STALE + PERIOD + 1e-6, r
+        assert STALE + 1e-6 < first_stop - used <= STALE + PERIOD + 1e-6, (r, used, first_stop)
     for c in controllers:  # each logs why it stopped
-        assert wait_for(lambda c=c: "stopping: last measurement is" in c.log.read_text(), 10)
+        assert wait_for(lambda c=c: "stopping: last measurement is" in c.log.read_text(), HANG_S)
     # stops keep coming while the data is stale, once per control period
     t0 = observer.now()
-    observer.spin_until(lambda: observer.now() > t0 + 2.0, 30)
+    observer.spin_until(lambda: observer.now() > t0 + 2.0, HANG_S)
     for r in ROBOTS:
         late = [(v, w) for t, v, w in observer.cmds[r] if t > t0 + 0.2]
         assert len(late) >= 10 and all(c == (0.0, 0.0) for c in late), (
@@ -151,10 +165,10 @@ def test_stale_measurements_stop_every_robot_and_fresh_ones_resume(
     # the tracker comes back: every robot drives again
     restart = observer.now()
     tracker = start("circform_tracker", "tracker")
-    assert observer.spin_until(driving(restart), 60), "controllers did not resume"
+    assert observer.spin_until(driving(restart), HANG_S), "controllers did not resume"
     for c in controllers:
         assert wait_for(
-            lambda c=c: "resuming control" in c.log.read_text().split("stopping:")[-1], 10
+            lambda c=c: "resuming control" in c.log.read_text().split("stopping:")[-1], HANG_S
         )
     for r in ROBOTS:
         assert all(math.isfinite(w) and abs(w) <= 1.5 for _, _, w in observer.cmds[r])
