@@ -78,9 +78,9 @@ def kill_tree(proc: subprocess.Popen) -> None:
             p.kill()
         except psutil.NoSuchProcess:
             pass
-    psutil.wait_procs(family, timeout=10)
+    psutil.wait_procs(family, timeout=HANG_S)
     if proc.poll() is None:
-        proc.wait(timeout=10)
+        proc.wait(timeout=HANG_S)
 
 
 @pytest.fixture
@@ -98,7 +98,7 @@ def circform_cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "circform.cli.main", *args]
 
 
-def run_circform(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
+def run_circform(*args: str, timeout: float = HANG_S) -> subprocess.CompletedProcess:
     """``circform ARGS`` to completion, text output captured."""
     return subprocess.run(circform_cmd(*args), capture_output=True, text=True, timeout=timeout)
 
@@ -150,7 +150,7 @@ def launch_and_run(
     return stdout
 
 
-def launch_processes(out: Path, timeout: float = 90.0) -> dict:
+def launch_processes(out: Path, timeout: float = HANG_S) -> dict:
     """``processes.json`` of a launch writing into ``out`` once it lists the fleet simulator."""
 
     def ready() -> bool:
@@ -228,7 +228,7 @@ class Observer:
                 return True
         return False
 
-    def wait_clock(self, t_s: float, timeout: float = 120.0) -> float:
+    def wait_clock(self, t_s: float, timeout: float = HANG_S) -> float:
         """Spin until ``/clock`` has passed ``t_s`` seconds; return the clock seen."""
         assert self.spin_until(lambda: self.clock_s >= t_s, timeout), (
             f"/clock did not reach {t_s} s (last {self.clock_s} s) within {timeout} wall s"

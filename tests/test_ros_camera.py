@@ -183,12 +183,15 @@ def test_a_stalled_camera_node_holds_the_clock_and_the_run_is_unchanged(tmp_path
             os.kill(sim, signal.SIGSTOP)  # the clock stands still while the fault goes in
             try:
                 os.kill(camera, signal.SIGSTOP)
-                observer.spin_until(lambda: False, 0.2)  # the last /clock before the freeze
-                before = observer.clock_s
             finally:
                 os.kill(sim, signal.SIGCONT)
             try:
-                observer.spin_until(lambda: False, STALL_S)
+                # the first half of the stall: the simulator may take the step whose detections
+                # were out before the stop, and this observer takes what was in flight (it may
+                # lag: a clock read after a 0.2 s wall wait was the verdict once, too early)
+                observer.spin_until(lambda: False, STALL_S / 2)
+                before = observer.clock_s
+                observer.spin_until(lambda: False, STALL_S / 2)
                 during = observer.clock_s
             finally:
                 os.kill(camera, signal.SIGCONT)
@@ -209,8 +212,8 @@ def test_a_stalled_camera_node_holds_the_clock_and_the_run_is_unchanged(tmp_path
             observer.close()
         claim.release()
     assert sim_run.returncode == 0, sim_run.stderr
-    # at most the step whose detections were out before the stop was taken
-    assert during - before <= 0.1 + 1e-9, (before, during)
+    # the clock stood still through the second half of the stall (no step without the camera)
+    assert during == before and before >= 3.0, (before, during)
     ros_summary = json.loads((out / "summary.json").read_text())["ros"]
     assert ros_summary["lockstep_misses"] == 0 and ros_summary["measured_misses"] == 0
     assert ros_summary["verdict"] == "ok" and ros_summary["max_stopped_s"] == 0.0

@@ -35,6 +35,7 @@ from circform.ros.domain import busy_port, claim_domain, domain_ports, lock_dir
 from circform.ros.recording import recover, scan
 from circform.trajectory import Trajectory
 from tests.ros_support import (  # noqa: F401
+    HANG_S,
     ROOT,
     Observer,
     circform_cmd,
@@ -63,7 +64,7 @@ def run_reference(out, *sets: str) -> Trajectory:
         circform_cmd("run", str(FIG8), "--out", str(out), "--no-plots", "--quiet", *sets),
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=HANG_S,
     )
     assert done.returncode == 0, done.stderr
     return Trajectory.load(out / "trajectory.npz")
@@ -85,7 +86,7 @@ def test_two_launches_at_once_each_equal_the_solo_run(processes, tmp_path):
         processes.append(procs[name])
     domains = {}
     for name, proc in procs.items():
-        stdout, stderr = proc.communicate(timeout=300)
+        stdout, stderr = proc.communicate(timeout=HANG_S)
         assert proc.returncode == 0, stderr
         summary = json.loads((tmp_path / name / "summary.json").read_text())
         assert summary["ros"]["stopped_because"] == "t_final", name
@@ -131,7 +132,7 @@ def test_explicit_domain_with_a_foreign_participant_is_refused(tmp_path):
         domain = free.domain_id
     observer = Observer(domain)  # a ROS 2 participant that no launch started
     try:
-        assert wait_for(lambda: busy_port(domain) is not None, 10)
+        assert wait_for(lambda: busy_port(domain) is not None, HANG_S)
         out = str(tmp_path / "o")
         done = run_circform("ros", "launch", str(FIG8), "--out", out, "--domain-id", str(domain))
     finally:
@@ -173,20 +174,20 @@ def test_sigkill_of_the_launcher_ends_every_node_and_keeps_the_recording(process
     recording = out / "recording.mcap"
 
     # the event: the recording on disk holds /clock past 3 s of simulated time
-    assert wait_for(lambda: recorded_clock(recording) >= 3.0, 120), (
+    assert wait_for(lambda: recorded_clock(recording) >= 3.0, HANG_S), (
         "the recording never reached 3 s"
     )
     before = read_unfinished(recording)
     proc.send_signal(signal.SIGKILL)
     killed = time.monotonic()
-    proc.wait(timeout=10)
+    proc.wait(timeout=HANG_S)
     nodes = procs["nodes"]
-    assert wait_gone(nodes.values(), 10) == []
+    assert wait_gone(nodes.values(), HANG_S) == []
     gone_after = time.monotonic() - killed
     print(f"FIGURE SIGKILL of the launcher: {len(nodes)} nodes gone after {gone_after:.3f} s")
     # No wall-clock assertion on the time itself (the brief: no test depends on how fast the
     # machine is): the kernel's PR_SET_PDEATHSIG kills every node as the launcher dies; the figure
-    # (0.5-1.1 s idle, over 2 s at load 13 on 2 cores) is printed, and the 10 s bound above only
+    # (0.5-1.1 s idle, over 2 s at load 13 on 2 cores) is printed, and the HANG_S bound above only
     # turns a node that never dies into a failure.
     # the domain is free again once the last process of the launch has ended (or another launch
     # on this busy machine has claimed it since: then the lock file names that one's pid)
@@ -202,7 +203,7 @@ def test_sigkill_of_the_launcher_ends_every_node_and_keeps_the_recording(process
             holder = int((lock_dir() / f"domain-{procs['domain_id']}.lock").read_text())
             return holder not in ours
 
-    assert wait_for(released, 10), "the launch's domain lock outlived every process of the launch"
+    assert wait_for(released, HANG_S), "the domain lock outlived every process of the launch"
     # the file has no footer; it reads up to its last complete chunk, which holds all we saw
     extent = scan(recording)
     assert not extent.finished
@@ -250,18 +251,18 @@ def test_killed_parent_ends_the_launch_and_its_outputs_are_written(processes, tm
     launcher, nodes = procs["launcher"], procs["nodes"]
     assert ppid(launcher) == parent.pid
     # the event: the recording on disk holds the run past 3 s of simulated time
-    assert wait_for(lambda: recorded_clock(out / "recording.mcap") >= 3.0, 120)
+    assert wait_for(lambda: recorded_clock(out / "recording.mcap") >= 3.0, HANG_S)
     parent.kill()
     killed = time.monotonic()
-    parent.wait(timeout=10)
+    parent.wait(timeout=HANG_S)
     ours = [launcher, *nodes.values()]
-    assert wait_gone(ours, 10) == []
+    assert wait_gone(ours, HANG_S) == []
     gone_after = time.monotonic() - killed
     print(
         f"FIGURE SIGKILL of the launcher's parent: launcher + {len(nodes)} nodes gone after "
         f"{gone_after:.3f} s"
     )
-    # the time is a figure, not an assertion (see the SIGKILL test above); 10 s bounds a hang
+    # the time is a figure, not an assertion (see the SIGKILL test above); HANG_S bounds a hang
     # what it had is written: a summary that says why, the trajectory, a finished recording
     summary = json.loads((out / "summary.json").read_text())
     assert summary["ros"]["stopped_because"] == "parent ended"
@@ -283,8 +284,8 @@ def test_only_an_interactive_shell_parent_is_not_watched(tmp_path):
     one has executed a line typed at it; a script has printed its first line): a process seen in
     /proc while it is still executing ``bash`` has the new name but no command line yet (the
     kernel sets ``comm`` before the new program's arguments: 26 of 300 tight polls at load 5),
-    and one waits for that event, not for a time. The time bounds (60 s) only turn a shell that
-    never starts into a failure."""
+    and one waits for that event, not for a time. The time bounds (HANG_S) only turn a shell
+    that never starts into a failure."""
     from circform.ros.lifeline import parent_is_interactive_shell
 
     typed = "echo circform-$((6 * 7))\n"  # its output, circform-42, is not the echo of the line
@@ -307,7 +308,7 @@ def test_only_an_interactive_shell_parent_is_not_watched(tmp_path):
     try:
         shell.stdin.write(typed.encode())
         shell.stdin.flush()
-        assert _read_until(shell.stdout.fileno(), b"circform-42", 60)
+        assert _read_until(shell.stdout.fileno(), b"circform-42", HANG_S)
         assert _comm(shell.pid) == "bash" and not parent_is_interactive_shell(shell.pid)
     finally:
         shell.kill()
@@ -329,7 +330,7 @@ def _on_terminal(argv: list[str], typed: str, ready: bytes):
     try:
         if typed:
             os.write(fd, typed.encode())
-        assert _read_until(fd, ready, 60), f"{argv} never wrote {ready!r}"
+        assert _read_until(fd, ready, HANG_S), f"{argv} never wrote {ready!r}"
         assert ppid(pid) == os.getpid()
         yield pid
     finally:

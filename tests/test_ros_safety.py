@@ -215,12 +215,10 @@ def test_killed_controller_stops_its_robot_others_go_on(processes, launch_observ
     observer.wait_clock(t_fault)
     with frozen(pids["circform_fleet_sim"]):
         os.kill(pids["robot2_controller"], signal.SIGKILL)
-        assert wait_gone([pids["robot2_controller"]], 10) == []
-        observer.spin_until(lambda: False, 0.2)  # the last /clock before the freeze
-        t_frozen = observer.clock_s
+        assert wait_gone([pids["robot2_controller"]], HANG_S) == []
     observer.close()  # before the launch ends (Observer)
     try:
-        stdout, stderr = proc.communicate(timeout=180)
+        stdout, stderr = proc.communicate(timeout=HANG_S)
     finally:
         kill_tree(proc)
     assert proc.returncode == 1, stderr  # complete, but degraded
@@ -236,8 +234,11 @@ def test_killed_controller_stops_its_robot_others_go_on(processes, launch_observ
     # recorder, which may lag on a loaded machine, took the message)
     t_kill = max(stamp_seconds(m.header.stamp) for _, m in messages["/robot2/cmd_vel_stamped"])
     t_end = max(t for t, _ in messages["/robot0/cmd_vel"]) * 1e-9
-    # the clock stood still while it was killed
-    assert t_fault - 2 * PERIOD <= t_kill <= t_frozen + 1e-6
+    # it answered up to the fault (the kill came while the clock stood still; how far the
+    # clock had run past t_fault by then depends on how fast this test saw it: a figure, not a
+    # bound; the clock the observer had after a 0.2 s wall wait was one, too low under load)
+    assert t_fault - 2 * PERIOD <= t_kill
+    print(f"FIGURE killed controller: last answer at {t_kill:.1f} s (fault at {t_fault} s)")
     assert t_end >= t_final - 0.2
     # the robot without a controller stops (cmd_vel timeout of the fleet simulator, 0.5 s)
     odom = [(stamp_seconds(m.header.stamp), m) for _, m in messages["/robot2/odom"]]
@@ -283,7 +284,7 @@ def test_ctrl_c_stops_every_process_cleanly(processes, launch_observer, tmp_path
     observer.wait_clock(2.0)
     observer.close()  # before the launch ends (Observer)
     proc.send_signal(signal.SIGINT)
-    stdout, stderr = proc.communicate(timeout=60)
+    stdout, stderr = proc.communicate(timeout=HANG_S)
     assert proc.returncode == 1, stderr  # stopped before convergence: not a finished run
     assert "stopped=interrupted" in stdout
     summary = json.loads((out / "summary.json").read_text())
@@ -320,7 +321,7 @@ def test_real_mode_drives_robots_that_publish_odometry(ros_env, processes, tmp_p
         "--no-stop-on-convergence",
     )
     processes.append(proc)
-    stdout, stderr = proc.communicate(timeout=120)
+    stdout, stderr = proc.communicate(timeout=HANG_S)
     assert proc.returncode == 0, stderr
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary["ros"]["exit_codes"]) == {"circform_tracker"} | {
@@ -368,10 +369,10 @@ def test_dead_required_node_still_writes_the_run_and_names_the_node(node, proces
     pids = launch_processes(out)["nodes"]
     # the event: the recording on disk holds the run past 4 s of simulated time
     t_fault = 4.0
-    assert wait_for(lambda: recorded_clock(out / "recording.mcap") >= t_fault, 120)
+    assert wait_for(lambda: recorded_clock(out / "recording.mcap") >= t_fault, HANG_S)
     os.kill(pids[node], signal.SIGKILL)
     try:
-        stdout, stderr = proc.communicate(timeout=120)
+        stdout, stderr = proc.communicate(timeout=HANG_S)
     finally:
         kill_tree(proc)
     assert proc.returncode == 1, stderr
@@ -419,15 +420,14 @@ def test_hung_tracker_resumed_the_run_recovers_degraded_and_converges(
     observer.wait_clock(3.0)
     with frozen(pids["circform_fleet_sim"]):
         os.kill(pids["circform_tracker"], signal.SIGSTOP)
-        observer.spin_until(lambda: False, 0.2)  # the last /clock before the freeze
-        t_hang = observer.clock_s
+        t_seen = observer.clock_s  # at most the clock of the freeze (the observer may lag)
     try:
-        t_resume = observer.wait_clock(t_hang + hang_s)
+        t_resume = observer.wait_clock(t_seen + hang_s)
     finally:
         os.kill(pids["circform_tracker"], signal.SIGCONT)
     observer.close()  # before the launch ends (Observer)
     try:
-        stdout, stderr = proc.communicate(timeout=300)
+        stdout, stderr = proc.communicate(timeout=HANG_S)
     finally:
         kill_tree(proc)
     assert proc.returncode == 1, stderr  # complete and converged, but degraded
@@ -455,7 +455,12 @@ def test_hung_tracker_resumed_the_run_recovers_degraded_and_converges(
         ]
         # (the first standstill after it: on a loaded machine a late answer may have stopped a
         # robot briefly before; every standstill is counted, and equals the ground truth's)
-        last = max(stamp for _, stamp in tracked if stamp <= t_hang + 1e-6)
+        # the hang is the one gap of the tracker's stamps (it measures every step, else)
+        stamps = sorted({stamp for _, stamp in tracked})
+        gaps = np.diff(stamps)
+        assert np.sum(gaps > 1.0) == 1, (r, stamps)
+        last = stamps[int(np.argmax(gaps))]  # its last measurement before the hang
+        assert last >= t_seen - PERIOD - 1e-6, (r, last, t_seen)
         first = min(t for t in still if t > last + 1e-6)
         assert first > last + STALE - PERIOD - 1e-6, (r, last, first)
         # and all through the hang, once the stop came (within 1 s of simulated time)
