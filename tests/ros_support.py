@@ -35,6 +35,10 @@ HANG_S = 300.0
 that never comes): generous, since a loaded machine (load 18 on 2 cores) is 10-20 times slower
 than an idle one, and never what decides a verdict."""
 
+WALL_S = 600.0
+"""``--wall-timeout`` of a test's launch (the launcher's default): the launch gives up after that
+many wall seconds, so it too only bounds a hang; wait for such a launch WALL_S + HANG_S."""
+
 
 def isolated_env(log_dir: Path) -> tuple[dict[str, str], DomainClaim]:
     """A child environment in a freshly claimed domain, localhost discovery, its own log folder.

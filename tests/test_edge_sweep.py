@@ -193,8 +193,8 @@ def test_pool_workers_die_with_the_sweep(tmp_path, signum, executor):
         workers = _children(proc.pid)
         assert len(workers) >= 2
         os.kill(proc.pid, signum)
-        proc.wait(timeout=30)
-        _wait_for(lambda: not any(_alive(w) for w in workers), "the workers to exit", 60.0)
+        proc.wait(timeout=300)  # a hang guard, as in _wait_for
+        _wait_for(lambda: not any(_alive(w) for w in workers), "the workers to exit")
     finally:
         if proc.poll() is None:
             proc.kill()

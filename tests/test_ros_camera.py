@@ -18,7 +18,9 @@ from circform.ros.control import ControllerCore, make_settings
 from circform.ros.controller import PARAMETERS
 from circform.trajectory import Trajectory
 from tests.ros_support import (
+    HANG_S,
     ROOT,
+    WALL_S,
     Observer,
     circform_cmd,
     isolated_env,
@@ -124,10 +126,10 @@ def test_camera_launch_converges_as_circform_run_does(tmp_path):
         ros = start_launch(
             env,
             *(str(config), "--out", str(tmp_path / "ros"), "--lockstep-timeout", "5"),
-            *("--wall-timeout", "200"),
+            *("--wall-timeout", str(WALL_S)),
         )
         try:
-            _, stderr = ros.communicate(timeout=260)
+            _, stderr = ros.communicate(timeout=WALL_S + HANG_S)
         finally:
             kill_tree(ros)
         assert ros.returncode == 0, stderr
@@ -138,7 +140,7 @@ def test_camera_launch_converges_as_circform_run_does(tmp_path):
             env=env,
             capture_output=True,
             text=True,
-            timeout=120,
+            timeout=HANG_S,
         )
     finally:
         claim.release()
@@ -173,7 +175,7 @@ def test_a_stalled_camera_node_holds_the_clock_and_the_run_is_unchanged(tmp_path
         ros = start_launch(
             env,
             *(str(config), "--out", str(out), "--no-stop-on-convergence"),
-            *("--measurement-timeout", "60", "--wall-timeout", "200"),
+            *("--measurement-timeout", "60", "--wall-timeout", str(WALL_S)),
         )
         try:
             procs = launch_processes(out)
@@ -196,7 +198,7 @@ def test_a_stalled_camera_node_holds_the_clock_and_the_run_is_unchanged(tmp_path
             finally:
                 os.kill(camera, signal.SIGCONT)
             observer.close()  # before the launch ends (Observer)
-            _, stderr = ros.communicate(timeout=260)
+            _, stderr = ros.communicate(timeout=WALL_S + HANG_S)
         finally:
             kill_tree(ros)
         assert ros.returncode == 0, stderr
@@ -205,7 +207,7 @@ def test_a_stalled_camera_node_holds_the_clock_and_the_run_is_unchanged(tmp_path
             env=env,
             capture_output=True,
             text=True,
-            timeout=120,
+            timeout=HANG_S,
         )
     finally:
         if observer is not None:

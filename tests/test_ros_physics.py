@@ -23,7 +23,7 @@ pytest.importorskip("mujoco")
 
 from circform.ros.fleet_engine import FleetEngine  # noqa: E402
 from circform.trajectory import Trajectory  # noqa: E402
-from tests.ros_support import ROOT, launch_and_run, read_mcap  # noqa: E402
+from tests.ros_support import HANG_S, ROOT, WALL_S, launch_and_run, read_mcap  # noqa: E402
 
 FIG8 = ROOT / "examples" / "physics" / "fig8.toml"
 
@@ -75,7 +75,11 @@ def test_engine_stops_a_robot_whose_command_went_stale():
 def fig8(tmp_path_factory):
     out = tmp_path_factory.mktemp("fig8_mujoco")
     launch_and_run(
-        out, FIG8, "--lockstep-timeout", "20", "--wall-timeout", "300", timeout=360, run_timeout=180
+        out,
+        FIG8,
+        *("--lockstep-timeout", "20", "--wall-timeout", str(WALL_S)),
+        timeout=WALL_S + HANG_S,
+        run_timeout=HANG_S,
     )
     return out
 
@@ -133,9 +137,9 @@ def test_ros_launch_records_the_contacts_of_a_head_on_pair(tmp_path):
     launch_and_run(
         tmp_path,
         config,
-        *("--lockstep-timeout", "20", "--no-stop-on-convergence", "--wall-timeout", "300"),
-        timeout=360,
-        run_timeout=180,
+        *("--lockstep-timeout", "20", "--no-stop-on-convergence", "--wall-timeout", str(WALL_S)),
+        timeout=WALL_S + HANG_S,
+        run_timeout=HANG_S,
     )
     summary = json.loads((tmp_path / "ros" / "summary.json").read_text())
     reference = json.loads((tmp_path / "run" / "summary.json").read_text())

@@ -32,7 +32,9 @@ from tests.scene_support import angle_error, yaw  # noqa: E402
 
 PAPER = Path(__file__).resolve().parents[1] / "examples" / "paper"
 SUBPROTOCOL = "foxglove.sdk.v1"  # what foxglove-sdk 0.30 accepts (foxglove.websocket.v1: HTTP 400)
-CLIENT_TIMEOUT_S = 60.0
+CLIENT_TIMEOUT_S = 300.0
+"""Wall seconds that only bound a hang (a client, a live run): a loaded machine is 10-20 times
+slower than an idle one; no verdict depends on it."""
 
 
 def message_class(channel: dict):
@@ -173,7 +175,7 @@ def test_cli_live_ends_on_a_signal_while_waiting(tmp_path, signum):
     with cli_live(*args) as (proc, url, port):
         children = psutil.Process(proc.pid).children(recursive=True)
         proc.send_signal(signum)
-        _, stderr = proc.communicate(timeout=30)
+        _, stderr = proc.communicate(timeout=CLIENT_TIMEOUT_S)
     assert_interrupted_cleanly(proc, stderr, port, children, signum)
 
 

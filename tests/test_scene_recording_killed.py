@@ -22,6 +22,7 @@ from circform.ros import topic  # noqa: E402
 from circform.ros.messages import pose_xyt  # noqa: E402
 from circform.ros.recording import read_messages, scan  # noqa: E402
 from tests.ros_support import (  # noqa: E402, F401
+    HANG_S,
     ROOT,
     launch_processes,
     processes,
@@ -83,11 +84,11 @@ def test_a_killed_recording_keeps_its_scene(processes, tmp_path):
     launch_processes(out)
     recording = out / "recording.mcap"
     # the event: the recording on disk holds scene frames past 3 s of simulated time
-    assert wait_for(lambda: scene_reached(recording) >= 3.0, 150, step=0.5), (
+    assert wait_for(lambda: scene_reached(recording) >= 3.0, HANG_S, step=0.5), (
         "the recording's scene never reached 3 s"
     )
     proc.send_signal(signal.SIGKILL)
-    proc.wait(timeout=30)
+    proc.wait(timeout=HANG_S)
     assert not scan(recording).finished  # killed: no footer
     killed = read_unfinished(recording)
     frames = check_scene_against_odometry(killed)

@@ -19,7 +19,7 @@ from circform.graphs import make_graph  # noqa: E402
 from circform.scene.model import SceneBuilder  # noqa: E402
 from circform.scene.ros import RosSceneWriter, scene_builder_for_config  # noqa: E402
 from circform.trajectory import Trajectory  # noqa: E402
-from tests.ros_support import ROOT, launch_and_run, read_mcap  # noqa: E402
+from tests.ros_support import HANG_S, ROOT, WALL_S, launch_and_run, read_mcap  # noqa: E402
 from tests.scene_support import analysis_metrics, angle_error, yaw  # noqa: E402
 
 FIG8 = ROOT / "examples" / "paper" / "fig8.toml"
@@ -30,8 +30,8 @@ def launched(tmp_path_factory):
     """Fig. 8 for 3 s of simulated time through the ROS nodes."""
     out = tmp_path_factory.mktemp("scene_ros")
     launch_and_run(
-        out, FIG8, "--set", "sim.t_final=3.0", "--lockstep-timeout", "5", "--wall-timeout", "120",
-        timeout=180,
+        out, FIG8, "--set", "sim.t_final=3.0", "--lockstep-timeout", "5",
+        "--wall-timeout", str(WALL_S), timeout=WALL_S + HANG_S,
     )  # fmt: skip
     return Trajectory.load(out / "ros" / "trajectory.npz"), read_mcap(
         out / "ros" / "recording.mcap"
