@@ -21,6 +21,7 @@ import pytest
 
 from circform.analysis.summary import SUMMARY_KEYS
 from circform.angles import wrap
+from circform.ros.params import TEARDOWN_HUNG_STATUS
 from circform.trajectory import Trajectory
 from tests.ros_support import ROOT, launch_and_run, read_mcap
 
@@ -82,7 +83,15 @@ def test_fig8_summary_reports_rates_and_latency(fig8):
     assert 0.0 < latency["mean"] <= latency["max"]
     assert ros["loop_latency_ms"]["mean"] > 0.0
     assert ros["stops"] == [0, 0, 0, 0, 0]
-    assert all(code == 0 for code in ros["exit_codes"].values()), ros["exit_codes"]
+    # every node exited by itself on the launcher's SIGINT: none was killed. A node whose ROS
+    # teardown hung in Fast DDS after its work was done ends itself with TEARDOWN_HUNG_STATUS,
+    # its stacks in its log, and is named under `shutdown` (tests/test_ros_shutdown.py)
+    hung = {name for name, node in ros["shutdown"].items() if node["forced"] == "teardown"}
+    assert set(ros["shutdown"]) == hung, ros["shutdown"]
+    for name, code in ros["exit_codes"].items():
+        assert code == (TEARDOWN_HUNG_STATUS if name in hung else 0), ros["exit_codes"]
+    for name in hung:
+        assert "most recent call first" in (out / "ros" / "logs" / f"{name}.log").read_text()
 
 
 def test_fig8_mcap_holds_every_robot_topic(fig8):

@@ -143,7 +143,7 @@ def handle(args: argparse.Namespace) -> int:
     )
     opts.check()
 
-    def report(s: dict) -> None:  # printed once the outputs are written, before the teardown
+    def report(s: dict) -> int:  # printed once the outputs are written, before the teardown
         ros = s["ros"]
         t_conv = s["convergence_time_s"]
         lat = ros["command_latency_ms"]["mean"]
@@ -158,9 +158,12 @@ def handle(args: argparse.Namespace) -> int:
         )
         for line in problems(ros):
             print(f"circform ros launch: {line}", file=sys.stderr, flush=True)
+        return status(s)
 
-    s = launch(cfg, args.out, opts, on_written=report)
-    return 0 if s["ros"]["verdict"] == "ok" else 1
+    def status(s: dict) -> int:  # also the exit status of a forced (hung) ROS teardown
+        return 0 if s["ros"]["verdict"] == "ok" else 1
+
+    return status(launch(cfg, args.out, opts, on_written=report))
 
 
 NUMBER_OPTIONS = {
@@ -215,6 +218,11 @@ def problems(ros: dict) -> list[str]:
             f"the measurements (tracker or camera) were not there within the measurement timeout "
             f"{ros['measured_misses']} time(s): the simulation went on without them"
         )
+    lines += [
+        f"note: node {name} needed a forced end after the run: {node['how']}; stacks in "
+        f"{node['stacks']}"
+        for name, node in ros.get("shutdown", {}).items()
+    ]
     if ros["degraded"]:
         still = ", ".join(f"robot{i} {s:.1f} s" for i, s in enumerate(ros["stopped_s"]) if s > 0)
         lines.append(f"degraded: robots stood still, stopped by a safety timeout: {still}")

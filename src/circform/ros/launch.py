@@ -58,11 +58,17 @@ from circform.ros.control import law_node_parameters
 from circform.ros.domain import DomainClaim, check_domain_id, claim_domain
 from circform.ros.lifeline import child_environment, detached, watch_parent
 from circform.ros.recorder import RECORDED_TOPIC
+from circform.ros.teardown import bounded_teardown, hang_if_asked
 from circform.ros.tracker import neighbor_names
 
 RMW = "rmw_fastrtps_cpp"
 STOP_GRACE_S = 5.0
-"""Seconds a child gets to exit after SIGINT before it is killed."""
+"""Seconds a child gets to exit after SIGINT; then it is asked for its stacks (SIGUSR1, written to
+its log) and, :data:`STACKS_WAIT_S` later, killed. A node's own teardown is bounded well within
+this (``params.NODE_TEARDOWN_S``), so a node is killed only when it hangs before its teardown."""
+
+STACKS_WAIT_S = 1.0
+"""Seconds between the stack request (SIGUSR1) to a child that outlived its grace and its kill."""
 
 STARTUP_TIMEOUT_S = 60.0
 """Wall seconds the nodes get to start and discover each other."""
@@ -258,6 +264,10 @@ class Child:
     log: Path
     required: bool
     stopped_by_launcher: bool = False
+    forced: str | None = None
+    """How the launcher's stop had to end it: ``"teardown"`` (its bounded ROS teardown hung: it
+    ended itself with ``TEARDOWN_HUNG_STATUS``), ``"killed"`` (still running after the grace:
+    stacks requested, then SIGKILL); None: it exited cleanly or was not stopped by the launcher."""
 
     @property
     def died(self) -> bool:
@@ -356,31 +366,78 @@ def start_child(
 
 
 def stop_children(children: list[Child], grace_s: float = STOP_GRACE_S) -> None:
-    """SIGINT every running child, wait up to ``grace_s``, then kill what is left."""
-    for c in children:
-        if c.proc.poll() is None:
-            c.stopped_by_launcher = True
-            c.proc.send_signal(signal.SIGINT)
+    """SIGINT every running child and wait up to ``grace_s``; a child still running then writes
+    its stacks to its log (SIGUSR1, :data:`STACKS_WAIT_S`) and is killed. With ``grace_s`` 0
+    (the launcher's parent has ended) every child is killed at once, without stacks.
+
+    Marks :attr:`Child.forced` for a child that needed it: ``killed``, or ``teardown`` when it
+    ended itself after a hung ROS teardown (``params.TEARDOWN_HUNG_STATUS``)."""
+    from circform.ros.params import STACKS_SIGNAL, TEARDOWN_HUNG_STATUS
+
+    stopping = [c for c in children if c.proc.poll() is None]
+    for c in stopping:
+        c.stopped_by_launcher = True
+        c.proc.send_signal(signal.SIGINT)
     deadline = time.monotonic() + grace_s
-    for c in children:
+    late = []
+    for c in stopping:
         try:
             c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
         except subprocess.TimeoutExpired:
+            late.append(c)
+    if grace_s > 0:
+        for c in late:
+            with contextlib.suppress(ProcessLookupError):
+                c.proc.send_signal(STACKS_SIGNAL)
+        stacks_deadline = time.monotonic() + STACKS_WAIT_S
+        for c in late:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                c.proc.wait(timeout=max(0.0, stacks_deadline - time.monotonic()))
+    for c in stopping:
+        if c.proc.poll() is None:
             c.proc.kill()
             c.proc.wait()
+            c.forced = "killed"
+        elif c.proc.returncode == TEARDOWN_HUNG_STATUS:
+            c.forced = "teardown"
+
+
+def shutdown_report(children: list[Child], grace_s: float = STOP_GRACE_S) -> dict[str, Any]:
+    """The nodes the launcher's stop had to force (:attr:`Child.forced`): exit status and what
+    happened, with where their stacks are. Empty for a launch whose nodes all exited cleanly."""
+    from circform.ros.params import NODE_TEARDOWN_S, TEARDOWN_HUNG_STATUS
+
+    how = {
+        "teardown": f"its ROS teardown did not finish within {NODE_TEARDOWN_S:g} s after its "
+        f"work was done (middleware hang): it wrote its stacks and ended with status "
+        f"{TEARDOWN_HUNG_STATUS}",
+        "killed": f"still running {grace_s:g} s after SIGINT: its stacks were requested "
+        f"(SIGUSR1), then it was killed",
+    }
+    return {
+        c.name: {
+            "exit_status": c.proc.returncode,
+            "forced": c.forced,
+            "how": how[c.forced],
+            "stacks": str(c.log),
+        }
+        for c in children
+        if c.forced is not None
+    }
 
 
 def launch(
     cfg: Any,
     out: Path,
     opts: LaunchOptions | None = None,
-    on_written: Callable[[dict[str, Any]], None] | None = None,
+    on_written: Callable[[dict[str, Any]], int | None] | None = None,
 ) -> dict[str, Any]:
     """Run ``cfg`` on the ROS 2 stack; write the outputs into ``out``; return the summary.
 
     ``on_written(summary)`` is called as soon as the outputs are on disk, before the ROS
-    teardown, which is bounded and may end the process (parent gone, or a Fast DDS deadlock):
-    what it reports is not lost with it."""
+    teardown, which is bounded (:data:`TEARDOWN_S`) and may end the process (parent gone, or a
+    Fast DDS deadlock): what it reports is not lost with it, and the exit status it returns (an
+    int; else 1) is the status of that forced end."""
     require_ros("circform ros launch")
     opts = opts or LaunchOptions()
     if cfg.section("init")["batch"] != 1:
@@ -441,7 +498,7 @@ def _launch(
     out: Path,
     opts: LaunchOptions,
     claim: DomainClaim,
-    on_written: Callable[[dict[str, Any]], None] | None,
+    on_written: Callable[[dict[str, Any]], int | None] | None,
 ) -> dict[str, Any]:
     logs = out / "logs"
     env_ros = ros_environment(claim.domain_id, discovery=opts.discovery, log_dir=logs)
@@ -472,12 +529,13 @@ def _launch(
     context = rclpy.Context()
     rclpy.init(args=[], context=context, signal_handler_options=SignalHandlerOptions.NO)
     children: list[Child] = []
-    recorder = None
+    recorder = executor = None
     stop = _StopRequest()
     stop_signals = (signal.SIGINT, signal.SIGTERM) + (() if detached() else (signal.SIGHUP,))
     previous = {sig: signal.signal(sig, stop) for sig in stop_signals}
     watch_parent(stop.parent_ended)  # the launch does not outlive what started it
     reason, decided_at = "interrupted", None
+    status = 1  # the exit status of a forced teardown, until on_written gives the run's own
     wall0 = time.monotonic()
     try:
         recorder, record = make_recorder(
@@ -513,6 +571,7 @@ def _launch(
         if recorder is not None and not stop.parent_gone:
             drain(executor, record)
         stop_children(children)
+        write_processes(out, claim.domain_id, children, final=True)
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         try:
@@ -523,53 +582,66 @@ def _launch(
                     cfg, opts, record, out, reason, wall, children, t_end=decided_at
                 )
                 if on_written is not None:
-                    on_written(summary)
+                    got = on_written(summary)
+                    status = got if isinstance(got, int) else status
         finally:  # the ROS side last, once every output is written
             limit = PARENT_GONE_TEARDOWN_S if stop.parent_gone else TEARDOWN_S
-            with bounded(limit, logs / "teardown.log"):
+            with bounded(limit, logs / "teardown.log", status):
+                hang_if_asked("launcher")
+                if executor is not None:
+                    executor.shutdown()
                 if recorder is not None:
                     recorder.destroy_node()
                 rclpy.try_shutdown(context=context)
+                context.destroy()  # and with it the DDS participant, within the bound
     return summary
 
 
-TEARDOWN_S = 10.0
-"""Wall seconds the launcher's own ROS teardown may take (destroying the recorder node, shutting
-down its context), once the outputs are written; past that the process ends (exit status 1,
-the stacks in ``logs/teardown.log``). Fast DDS can deadlock there: seen once, destroying a
-publisher after the nodes had been killed while the fleet simulator was stopped (SIGSTOP)."""
+TEARDOWN_S = 3.0
+"""Wall seconds the launcher's own ROS teardown may take (its executor, the recorder node, its
+context and DDS participant), once the outputs are written and the result line printed; past
+that the stacks go to ``logs/teardown.log`` and the process ends with the run's own exit status
+(what ``on_written`` returned: 0 for a good run), so that a middleware hang neither turns a good
+run into a failure nor makes it wait. Fast DDS can deadlock there (:mod:`circform.ros.teardown`):
+seen once, destroying a publisher after the nodes had been killed while the fleet simulator
+was stopped (SIGSTOP)."""
 
 PARENT_GONE_TEARDOWN_S = 1.0
 """:data:`TEARDOWN_S` when the launcher's parent has ended (the whole launch must be gone fast)."""
 
 
 @contextlib.contextmanager
-def bounded(limit_s: float, log: Path) -> Iterator[None]:
-    """End the process if the block takes longer than ``limit_s`` wall seconds, even if it hangs
-    in C code holding the GIL (:func:`faulthandler.dump_traceback_later`: a thread of its own
-    writes every stack to ``log``, then exits with status 1)."""
-    import faulthandler
-
+def bounded(limit_s: float, log: Path, status: int) -> Iterator[None]:
+    """End the process with ``status`` if the block takes longer than ``limit_s`` wall seconds,
+    even if it hangs in C code holding the GIL (:func:`circform.ros.teardown.bounded_teardown`:
+    every stack goes to ``log`` first, after a line saying what happened). ``log`` is removed
+    when the block finishes in time."""
     with open(log, "w") as fh:
-        faulthandler.dump_traceback_later(limit_s, exit=True, file=fh)
-        try:
+        fh.write(
+            f"circform ros launch (pid {os.getpid()}): the ROS teardown after the outputs were "
+            f"written did not finish within {limit_s:g} s; the stacks follow; the process ended "
+            f"with exit status {status} (the run's own)\n"
+        )
+        with bounded_teardown(limit_s, status, fh):
             yield
-        finally:
-            faulthandler.cancel_dump_traceback_later()
-    if log.stat().st_size == 0:
-        log.unlink()
+    log.unlink()
 
 
-def write_processes(out: Path, domain_id: int, children: list[Child]) -> None:
-    """``processes.json``: the launch's domain, the launcher's pid and every node's pid."""
-    write_json(
-        out / "processes.json",
-        {
-            "domain_id": domain_id,
-            "launcher": os.getpid(),
-            "nodes": {c.name: c.proc.pid for c in children},
-        },
-    )
+def write_processes(
+    out: Path, domain_id: int, children: list[Child], *, final: bool = False
+) -> None:
+    """``processes.json``: the launch's domain, the launcher's pid and every node's pid; once
+    every node has been stopped (``final``) also each node's exit status and ``shutdown``, the
+    nodes whose end had to be forced (:func:`shutdown_report`)."""
+    data: dict[str, Any] = {
+        "domain_id": domain_id,
+        "launcher": os.getpid(),
+        "nodes": {c.name: c.proc.pid for c in children},
+    }
+    if final:
+        data["exit_codes"] = {c.name: c.proc.returncode for c in children}
+        data["shutdown"] = shutdown_report(children)
+    write_json(out / "processes.json", data)
 
 
 def drain(executor: Any, record: Any, quiet_s: float = 0.3, limit_s: float = 10.0) -> None:
@@ -809,6 +881,7 @@ def write_summary(
         "measured_misses": int(record.fleet_stats[3]) if len(record.fleet_stats) > 3 else None,
         "exit_codes": {c.name: c.proc.returncode for c in children},
         "dead_nodes": dead_nodes(children),
+        "shutdown": shutdown_report(children),
         "domain_id": int(os.environ.get("ROS_DOMAIN_ID", "0")),
         **standstill(t, speed, float(cfg.section("robots")["v"])),
     }

@@ -222,9 +222,12 @@ def run_node(prog: str, make_node: Callable[[], Any], args: list[str] | None = N
     ``make_node`` is called after ``rclpy.init`` and must build the node (reading and validating
     its parameters); a node with a ``run()`` method runs its own loop instead of ``rclpy.spin``.
     Ctrl-C (SIGINT) or SIGTERM (rclpy's handlers) end the node cleanly with exit status 0. A node
-    started by the launcher dies with it (:func:`circform.ros.lifeline.die_with_parent`).
+    started by the launcher dies with it (:func:`circform.ros.lifeline.die_with_parent`). The
+    ROS teardown at the end is bounded (:data:`NODE_TEARDOWN_S`): a hung one leaves every
+    thread's stack on stderr and ends with :data:`TEARDOWN_HUNG_STATUS`.
     """
     from circform.ros.lifeline import die_with_parent
+    from circform.ros.teardown import bounded_teardown, hang_if_asked
 
     die_with_parent()
     dump_stacks_on(STACKS_SIGNAL)
@@ -277,7 +280,25 @@ def run_node(prog: str, make_node: Callable[[], Any], args: list[str] | None = N
             raise
         # shut down by a signal while publishing: a clean stop
     finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        # bounded: Fast DDS can deadlock here once the node's work is done (circform.ros.teardown)
+        with bounded_teardown(NODE_TEARDOWN_S, TEARDOWN_HUNG_STATUS, sys.stderr):
+            if node is not None:
+                hang_if_asked(node.get_name())
+                node.destroy_node()
+            rclpy.try_shutdown()
+            # the DDS participant goes with the context: here, within the bound, not at exit
+            rclpy.get_default_context().destroy()
     return 0
+
+
+NODE_TEARDOWN_S = 3.0
+"""Wall seconds a node's ROS teardown (``destroy_node``, ``try_shutdown``, destroying the context
+and with it the DDS participant) may take once its work
+is done and its last messages are published; past that every thread's stack goes to the node's
+log (stderr) and the process ends with :data:`TEARDOWN_HUNG_STATUS`. Within the launcher's
+``STOP_GRACE_S`` (5 s from its SIGINT), so that a hung teardown is reported, not SIGKILLed."""
+
+TEARDOWN_HUNG_STATUS = 3
+"""Exit status of a node whose ROS teardown did not finish within :data:`NODE_TEARDOWN_S` (a
+middleware hang after the node's work was done: not the robot's failure; the launcher lists
+the node under ``ros.shutdown`` of ``summary.json`` and in ``processes.json``)."""
