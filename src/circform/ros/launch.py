@@ -571,7 +571,8 @@ def _launch(
         if recorder is not None and not stop.parent_gone:
             drain(executor, record)
         stop_children(children)
-        write_processes(out, claim.domain_id, children, final=True)
+        if children:  # every node's exit status, and the ends that had to be forced
+            write_processes(out, claim.domain_id, children, final=True)
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         try:
