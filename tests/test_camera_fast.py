@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from numba import njit
 
+from circform.dynamics import DifferentialDrive
 from circform.errors import ConfigError
 from circform.fast.camera_laws import CAMERA_LAWS, camera_law, law_unsupported
 from circform.fast.camera_loop import neighbour_counts, unsupported
@@ -111,8 +112,9 @@ def test_noisy_trials_do_not_depend_on_the_batch_around_them():
 def test_camera_backend_refuses_what_it_does_not_compile():
     x0 = X0[:2]
     kw = dict(v=0.2, dt=0.1, t_final=1.0, integrator="sampled", backend="camera")
-    with pytest.raises(ConfigError, match="backend"):  # marker reads: not compiled
-        simulate(x0, graph=ring(N), law=LAWS["17"], sensor=CameraSensor(identity="marker"), **kw)
+    with pytest.raises(ConfigError, match="backend"):  # a law without a camera variant
+        simulate(x0, graph=ring(N), law=_UndeclaredLaw(0.2, 0.08),
+                 sensor=CameraSensor(identity="marker"), **kw)  # fmt: skip
     tracks = CameraSensor(identity="associate", association="greedy")  # not compiled
     with pytest.raises(ConfigError, match="backend"):
         simulate(x0, graph=complete(N), law=LAWS["17"], sensor=tracks, **kw)
@@ -186,7 +188,11 @@ def test_vectorised_inverse_trig_within_two_ulp_of_numpy():
 def test_unsupported_names_the_reason_and_auto_falls_back():
     kw = dict(v=0.2, dt=0.1, t_final=1.0, integrator="sampled")
     cases = {
-        "graph 'ring' with marker IDs": dict(graph=ring(N), sensor=CameraSensor(identity="marker")),
+        "actuator DifferentialDrive": dict(  # wheel limits change the speed too
+            graph=ring(N),
+            sensor=CameraSensor(identity="marker", misid_rate=0.1),
+            actuator=DifferentialDrive(0.1, 0.02, wheel_speed_max=12.0),
+        ),
         "association 'greedy'": dict(
             graph=ring(N), sensor=CameraSensor(identity="associate", association="greedy")
         ),
@@ -195,11 +201,11 @@ def test_unsupported_names_the_reason_and_auto_falls_back():
         ),
     }
     for reason, extra in cases.items():
-        extra = {"law": LAWS["17"], **extra}
-        problem = make_problem(X0[:2], **kw, **extra)
+        extra = {"law": LAWS["17"], **kw, **extra}
+        problem = make_problem(X0[:2], **extra)
         assert reason in unsupported(problem)
-        auto = simulate(X0[:2], backend="auto", **kw, **extra)
-        ref = simulate(X0[:2], backend="numpy", **kw, **extra)
+        auto = simulate(X0[:2], backend="auto", **extra)
+        ref = simulate(X0[:2], backend="numpy", **extra)
         np.testing.assert_array_equal(auto.x, ref.x)  # the reference ran
     ok = make_problem(X0[:2], law=LAWS["17"], graph=complete(N), sensor=CameraSensor(), **kw)
     assert unsupported(ok) is None
@@ -244,8 +250,8 @@ def test_law_variant_and_parameters_come_from_the_declaration():
         assert REGISTRY.meta(name)["camera"] in CAMERA_LAWS
     lawp, kind = camera_law(LAWS["avoid_cw"])
     assert kind == CAMERA_LAWS["pursuit_avoidance"].kind
-    # [omega0, kappa, kappa_s, d0, target, cut, search, sgn, 1/d_s, kappa_c, split]
-    want = [-0.2, 0.5, 0, 0, -np.pi / N, np.radians(-90), -0.2, -1.0, 1.0, 2.0, np.radians(10)]
+    # [omega0, kappa, kappa_s, d0, target, cut, search, sgn, 1/d_s, kappa_c, split, arc]
+    want = [-0.2, 0.5, 0, 0, -np.pi / N, np.radians(-90), -0.2, -1.0, 1.0, 2.0, np.radians(10), 0]
     np.testing.assert_array_equal(lawp, want)
     lawp, kind = camera_law(LAWS["21"])
     assert kind == CAMERA_LAWS["balancing_spacing"].kind

@@ -238,7 +238,7 @@ def test_wrapped_error_locks_at_the_wide_lens_and_the_arc_error_does_not():
     assert (traj.n_visible[:, -50:] > 0).all()
 
 
-def test_compiled_camera_path_refuses_the_arc_error_and_auto_runs_the_reference():
+def test_compiled_camera_path_runs_the_arc_error_and_auto_picks_it():
     from circform.fast.camera_loop import unsupported
     from circform.sim import make_problem, random_initial_states
 
@@ -246,8 +246,9 @@ def test_compiled_camera_path_refuses_the_arc_error_and_auto_runs_the_reference(
     arc = BearingPursuitLaw(OMEGA0, 0.5, N, omega_search=1.0, error="arc")
     kw = dict(graph=complete(N), v=V, dt=0.1, t_final=5.0, integrator="sampled")
     kw["sensor"] = CameraSensor(CameraModel(fov_deg=270.0, lens="omni", yaw_deg=99.0))
-    assert "law.error 'arc'" in unsupported(make_problem(x0, law=arc, **kw))
-    assert unsupported(make_problem(x0, law=BearingPursuitLaw(OMEGA0, 0.5, N), **kw)) is None
+    assert unsupported(make_problem(x0, law=arc, **kw)) is None
     auto = simulate(x0, law=arc, backend="auto", rng=np.random.default_rng(1), **kw)
+    fast = simulate(x0, law=arc, backend="camera", rng=np.random.default_rng(1), **kw)
     ref = simulate(x0, law=arc, backend="numpy", rng=np.random.default_rng(1), **kw)
-    np.testing.assert_array_equal(auto.x, ref.x)
+    np.testing.assert_array_equal(auto.x, fast.x)  # "auto" ran the compiled path
+    np.testing.assert_allclose(fast.x, ref.x, rtol=0, atol=1e-9)

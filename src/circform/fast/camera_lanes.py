@@ -107,7 +107,7 @@ def _evaluate(
     pursuit = (law_kind == PURSUIT) | (law_kind == PURSUIT_AVOID)
     omega0, kappa, kappa_s, d0 = lawp[0], lawp[1], lawp[2], lawp[3]
     target, cut, search, sgn = lawp[4], lawp[5], lawp[6], lawp[7]
-    inv_safety, kappa_c, split = lawp[8], lawp[9], lawp[10]
+    inv_safety, kappa_c, split, arc = lawp[8], lawp[9], lawp[10], lawp[11] > 0
     associate, pose, trk, cov, ap, perms, work = assoc
     det_rho, saw = work[7], scratch[23]
     cx, cy, ax, ay, dxs, dys, rho2, ang, tan_a, other, vis, rows, wid, tqs, bms, ends = scratch[:16]
@@ -293,8 +293,9 @@ def _evaluate(
                         term = (1.0 / rr - d0 / (rr * rr)) * sb
                     sum_s[lane] += w_ij * term if vis[j, lane] else 0.0
         if pursuit:
+            _pursuit_error(best_b, target, cut, sgn, arc, uu)
             for lane in range(lanes):
-                steer = omega0 + kappa * wrap_angle(best_b[lane] - target)
+                steer = omega0 + kappa * uu[lane]
                 steer = steer if cnt[lane] > 0.0 else search
                 om[i, lane] = steer + kappa_c * sum_s[lane] if ranges else steer
         else:
@@ -305,6 +306,21 @@ def _evaluate(
             w = om[i, lane]
             om[i, lane] = min(max(w, -omax), omax) if limit else w
             nvis[i, lane] = cnt[lane]
+
+
+@njit(**_OPTS)
+def _pursuit_error(best_b, target, cut, sgn, arc, err):
+    """``err (L)``: the pursued bearing's error from ``target`` (``BearingPursuitLaw.
+    bearing_error``): wrapped to ``(-pi, pi]``, or (``arc``) on the arc counter-clockwise from
+    the cut, ``s (((s beta - cut) mod 2 pi) + cut) - target``. Python's float ``%`` is NumPy's
+    ``np.mod`` (``fmod``, then ``+ 2 pi`` if negative), so the arc is the reference's to the bit."""
+    lanes = err.shape[0]
+    if arc:
+        for lane in range(lanes):
+            err[lane] = sgn * (((sgn * best_b[lane] - cut) % _TWO_PI) + cut) - target
+    else:
+        for lane in range(lanes):
+            err[lane] = wrap_angle(best_b[lane] - target)
 
 
 @njit(**_OPTS)
@@ -489,7 +505,8 @@ def camera_chunks(
     sigma_bearing, 1/quantum if a power of two else 0, F, identity code, misid_rate,
     P(X <= 0 .. F-1)]`` (:data:`CAM_FALSE`);
     ``flags``: ``[occlusion, detect, centroid, width, noise, limit]``;
-    ``lawp``: ``[omega0, kappa, kappa_s, d0, target, cut, search, sgn, 1/d_s, kappa_c, split]``
+    ``lawp``: ``[omega0, kappa, kappa_s, d0, target, cut, search, sgn, 1/d_s, kappa_c, split,
+    arc]``
     (:data:`circform.fast.camera_laws.LAW_SLOTS`); ``adj (N, N)`` neighbour-slot counts;
     ``rec_saw (B, T, N, N)``: robot ``i`` saw robot ``j`` (identities applied); ``keys``: the
     sensor's stream keys (:mod:`~circform.fast.camera_draws`), hashed at evaluation

@@ -9,13 +9,18 @@ neighbour slots::
 
     balancing            omega0 - s kappa sum cos(beta)                                   (17)
     balancing_spacing    (17) + kappa_s sum (1/rho - d0/rho^2) sin(beta)                  (21)
-    pursuit              omega0 + kappa wrap(beta* - target)   (omega_search if none seen)
+    pursuit              omega0 + kappa e(beta*)               (omega_search if none seen)
     pursuit_avoidance    pursuit + kappa_c sum max(0, 1/rho - 1/d_s) (1 + cos beta)/2 g(beta)
 
 (``beta*`` the first seen bearing counter-clockwise from the cut, ``g = -s`` where
-``s beta >= split``, ``+s`` otherwise; :mod:`circform.laws.bearing_pursuit`,
-:mod:`circform.laws.pursuit_avoidance`.) A declared law must equal its reference run to
-round-off (tests/test_camera_fast.py).
+``s beta >= split``, ``+s`` otherwise; the bearing error ``e`` is ``wrap(beta* - target)`` for
+``error = "wrap"`` and ``s (((s beta* - cut) mod 2 pi) + cut) - target`` for ``error = "arc"``,
+slot ``arc`` 0 or 1; :mod:`circform.laws.bearing_pursuit`, :mod:`circform.laws.pursuit_avoidance`.)
+A declared law must equal its reference run to round-off (tests/test_camera_fast.py).
+
+A slot's ``convert`` may refuse a value it has no formula for (:class:`Choice` raises
+:class:`NotCompiled`): :func:`law_unsupported` then names the attribute, its value and what the
+kernel runs.
 """
 
 from __future__ import annotations
@@ -33,13 +38,30 @@ from circform.laws.registry import LAWS
 
 LAW_SLOTS = (
     "omega0", "kappa", "kappa_s", "d0", "target", "cut", "search", "sgn", "inv_safety",
-    "kappa_c", "split",
+    "kappa_c", "split", "arc",
 )  # fmt: skip
 """The kernel's law parameter vector ``lawp``, by slot (unused slots are 0)."""
 
 
+class NotCompiled(ValueError):
+    """A law attribute's value that the kernel has no formula for."""
+
+
 def _same(value: float) -> float:
     return float(value)
+
+
+@dataclass(frozen=True)
+class Choice:
+    """A string attribute as a slot: the index of its value in ``values`` (else
+    :class:`NotCompiled`)."""
+
+    values: tuple[str, ...]
+
+    def __call__(self, value: Any) -> float:
+        if value not in self.values:
+            raise NotCompiled(f"{value!r} (the compiled formula takes {', '.join(self.values)})")
+        return float(self.values.index(value))
 
 
 def _inverse(value: float) -> float:
@@ -53,7 +75,7 @@ class CameraVariant:
     (``params``: ``(slot, attribute, convert)``)."""
 
     kind: int
-    params: tuple[tuple[str, str, Callable[[float], float]], ...]
+    params: tuple[tuple[str, str, Callable[[Any], float]], ...]
     needs_range: bool
 
     def law_params(self, law: Any) -> np.ndarray:
@@ -72,6 +94,7 @@ _PURSUIT = (
     ("target", "target_bearing", _same),
     ("cut", "cut_deg", math.radians),
     ("search", "search_rate", _same),
+    ("arc", "error", Choice(("wrap", "arc"))),  # the bearing error's branch cut
 )
 CAMERA_LAWS = {
     "balancing": CameraVariant(LAW17, _BALANCING, needs_range=False),
@@ -108,8 +131,12 @@ def law_unsupported(law: Any) -> str | None:
         return f"law {type(law).__name__} ({declared}; see circform.laws.registry)"
     if CAMERA_LAWS[name].needs_range != bool(law.needs_range):
         return f"law {type(law).__name__} (needs_range disagrees with variant {name!r})"
-    if getattr(law, "error", "wrap") != "wrap":  # the pursuit variants wrap the bearing error
-        return f"law.error '{law.error}' (the compiled pursuit wraps the bearing error)"
+    variant = CAMERA_LAWS[name]
+    for _, attribute, convert in variant.params:
+        try:
+            convert(operator.attrgetter(attribute)(law))
+        except NotCompiled as refused:
+            return f"law.{attribute.rsplit('.', 1)[-1]} {refused}"
     return None
 
 

@@ -1,10 +1,11 @@
 """Compiled twin of the camera sensor fused with the laws that declare a camera variant.
 
 :func:`run_camera` runs ``simulate`` problems whose sensor is a
-:class:`~circform.sensing.camera.CameraSensor` (identity ``anonymous`` or ``marker`` with its
-misreads on the complete graph, false detections too; ``identified`` on any graph: the law sums
-the detections of the robot's neighbour slots; ``associate`` with the Kalman associator on any
-graph of up to ``MAX_PERMUTATION_SIZE`` robots, without false detections:
+:class:`~circform.sensing.camera.CameraSensor` (identity ``anonymous`` on the complete graph;
+``marker`` with its misreads and ``identified`` on any graph: the law sums the detections of the
+robot's neighbour slots, for markers those read as a neighbour's ID; false detections too;
+``associate`` with the Kalman associator on any graph of up to ``MAX_PERMUTATION_SIZE``
+robots, without false detections:
 :mod:`~circform.fast.camera_associate` turns detections into tracks first), whose law's
 registration declares a camera variant (``camera=`` in :mod:`circform.laws.registry`: laws (17),
 (21), bearing pursuit and pursuit with avoidance, :mod:`circform.fast.camera_laws`), with the
@@ -16,7 +17,9 @@ detections, marker misreads) are
 counter-based (:mod:`~circform.fast.camera_draws`): each is a hash of the sensor's stream key, the
 evaluation, the trial, the observer and the target, which the kernel computes in the lanes, in
 parallel, and the reference computes with NumPy over whole arrays, to the same bits (tested). So
-the compiled run equals the reference run to round-off, noise included, in one parallel launch.
+the compiled run equals the reference run to round-off, noise included, in one parallel launch
+(a CLI run: in spans sized by work, a stop request acted on between two, the same bits;
+:func:`camera_span_steps`).
 
 The kernel (:mod:`~circform.fast.camera_lanes`) runs ``LANES`` trials side by side in SIMD lanes,
 chunks of them in parallel.
@@ -29,7 +32,9 @@ import time
 
 import numpy as np
 
+from circform import stop
 from circform.dynamics import OmegaLimit
+from circform.fast import backend as fast_backend
 from circform.fast.backend import threads_allowed
 from circform.fast.cache import ensure_fresh_cache
 from circform.fast.camera_associate import (
@@ -47,6 +52,7 @@ from circform.fast.camera_lanes import (
 )
 from circform.fast.camera_laws import camera_law, law_unsupported
 from circform.fast.kernels_lanes import LANES
+from circform.plants.base import no_contacts
 from circform.sensing.camera import CameraSensor
 from circform.sensing.camera_association import MAX_PERMUTATION_SIZE
 from circform.sensing.visibility import BOUNDARY_TOL
@@ -69,8 +75,6 @@ def unsupported(problem) -> str | None:
         return f"plant {type(problem.plant).__name__} (only the kinematic unicycle)"
     if s.identity not in IDENTITY_CODES:
         return f"identity '{s.identity}'"
-    if s.identity == "marker" and problem.graph.kind != "complete":
-        return f"graph '{problem.graph.kind}' with marker IDs (only the complete graph)"
     if s.identity == "associate":
         if s.association != "kalman":
             return f"association '{s.association}' (only 'kalman' is compiled)"
@@ -152,22 +156,17 @@ def run_camera(problem) -> Trajectory | None:
     lawp, kind = camera_law(law)
     adj = neighbour_counts(p.graph.neighbor_table(), n)
     assoc = _association(sensor, batch, states.shape[0])
-    pose, trk, cov = assoc[1:4]
     ce = p.control_every
     keys = sensor.draw_keys()
     common = (
         camp, flags, kind, lawp, adj, float(p.v), float(p.dt), keys, rec_slot, rec_x, rec_om,
         rec_vis, rec_saw,
     )  # fmt: skip
-    k1 = p.n_steps + 1  # the draws are hashed in the kernel: one launch for the whole run
-    if threads_allowed():
-        camera_chunks(states, hold, nvis, batch, 0, k1, ce, *common, *assoc)
-    else:  # a forked worker: Numba's threads do not survive fork; the same kernel, serially
-        for ch in range(states.shape[0]):
-            chunk_steps(
-                states[ch], hold[ch], nvis[ch], ch * LANES, batch, 0, k1, ce, *common, assoc[0],
-                pose[ch], trk[ch], cov[ch], *assoc[4:],
-            )  # fmt: skip
+    k1 = p.n_steps + 1  # the draws are hashed in the kernel: one launch for the whole run ...
+    most = camera_span_steps(p, states.shape[0] * LANES) if stop.armed() else k1
+    for k0, k_end in step_spans(k1, ce, most):  # ... or, in a CLI run, spans (the same bits)
+        stop.check()  # a stop requested (its exception perhaps lost) ends the run here
+        _camera_span(states, hold, nvis, batch, k0, k_end, ce, common, assoc)
     return Trajectory(
         t=record * p.dt,
         x=rec_x,
@@ -178,7 +177,67 @@ def run_camera(problem) -> Trajectory | None:
         config=p.config,
         status="ok",
         wall_time_s=time.perf_counter() - started,
+        speed=np.full(rec_om.shape, float(p.v)),  # the omega limit applies v as commanded
+        contacts=no_contacts(),
     )
+
+
+CAMERA_PAIR_COST = 7.0
+"""The CPU cost of one observer-target pair of a camera image (projection, pixel model, draws,
+the law's terms), in ideal-kernel pair evaluations, the unit of
+:data:`~circform.fast.backend.STOP_SPAN_PAIRS` (measured, B = 2048, N = 5, 180 deg omni: 3.0
+noiseless, 6.5-7.1 with centroid noise, detection probability and 1 deg noise; ``python
+bench/camera_cases.py --spans``)."""
+CAMERA_OCCLUSION_COST = 0.25
+"""One occlusion test (observer, target, a third body) in the same unit (measured
+at N = 5: 0.6 a pair, 0.2 a test)."""
+CAMERA_ASSOCIATE_COST = 160.0
+"""The Kalman associator per observer-track pair (predict, gate, the joint assignment over the
+permutation table) in the same unit (measured at N = 5: 155)."""
+
+
+def camera_span_steps(problem, lanes_total: int) -> int:
+    """Steps of a span of a CLI camera run: about :data:`~circform.fast.backend.STOP_SPAN_PAIRS`
+    ideal pair evaluations of work (:data:`CAMERA_PAIR_COST` and the occlusion and association
+    costs per image, over every lane computed, padding included), a whole number of control
+    periods (a span starts where the law is evaluated), at least one."""
+    p = problem
+    n, cam = p.x0.shape[1], p.sensor.camera
+    detections = n + (int(cam.max_false) if cam.false_rate > 0 else 0)
+    pairs = n * (detections - 1) * CAMERA_PAIR_COST
+    if cam.occlusion and n > 2:
+        pairs += n * (n - 1) * (n - 2) * CAMERA_OCCLUSION_COST
+    if p.sensor.identity == "associate":
+        pairs += n * (n - 1) * CAMERA_ASSOCIATE_COST
+    per_step = lanes_total * (pairs / p.control_every + n)  # + the integration of each robot
+    periods = int(fast_backend.STOP_SPAN_PAIRS // max(per_step * p.control_every, 1.0))
+    return p.control_every * max(1, periods)
+
+
+def step_spans(k1: int, control_every: int, most: int) -> list[tuple[int, int]]:
+    """Step ranges ``[k0, k_end)`` covering ``0 .. k1 - 1``, each of at most ``most`` steps
+    (``most`` a whole number of control periods) and starting at a control step, so that each
+    span evaluates the law at its first step as one call would: the state, the held command,
+    the counts and the associator's tracks are carried in place between spans."""
+    if most >= k1:
+        return [(0, k1)]
+    if most % control_every:
+        raise ValueError(f"span of {most} steps is not a whole number of {control_every}")
+    return [(k0, min(k0 + most, k1)) for k0 in range(0, k1, most)]
+
+
+def _camera_span(states, hold, nvis, batch, k0, k1, ce, common, assoc) -> None:
+    """Steps ``k0 .. k1 - 1`` of every chunk, in place: in parallel, or (a forked worker, where
+    Numba's threads do not survive fork) the same kernel chunk by chunk."""
+    if threads_allowed():
+        camera_chunks(states, hold, nvis, batch, k0, k1, ce, *common, *assoc)
+        return
+    pose, trk, cov = assoc[1:4]
+    for ch in range(states.shape[0]):
+        chunk_steps(
+            states[ch], hold[ch], nvis[ch], ch * LANES, batch, k0, k1, ce, *common, assoc[0],
+            pose[ch], trk[ch], cov[ch], *assoc[4:],
+        )  # fmt: skip
 
 
 def _identity_params(sensor: CameraSensor) -> list[float]:
