@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import signal
 from dataclasses import replace
+from functools import partial
 
 import numpy as np
 import pytest
@@ -25,6 +26,7 @@ from circform.laws.pursuit_avoidance import PursuitAvoidanceLaw
 from circform.sensing.camera import CameraSensor
 from circform.sensing.camera_model import CameraModel
 from circform.sim import make_problem, random_initial_states, simulate
+from tests import test_camera_fast
 from tests.test_sim_observe import assert_same_bits
 
 N = 5
@@ -42,23 +44,7 @@ ARC = {
 }
 
 
-def run(law, cam, backend, *, x0, seed, graph=None, identity="anonymous", misid=0.0,
-        t_final=20.0, control_dt=0.1, **sensor_kw):  # fmt: skip
-    return simulate(
-        x0,
-        graph=complete(x0.shape[1]) if graph is None else graph,
-        law=law,
-        v=0.2,
-        dt=0.1,
-        t_final=t_final,
-        integrator="sampled",
-        control_dt=control_dt,
-        omega_max=1.5,
-        sensor=CameraSensor(cam, identity=identity, misid_rate=misid, **sensor_kw),
-        record_every=5,
-        rng=np.random.default_rng(seed),
-        backend=backend,
-    )
+run = partial(test_camera_fast.run, t_final=20.0)  # (law, cam, backend, x0=, seed=, ...)
 
 
 def starts(seed: int, batch: int = 6) -> np.ndarray:
