@@ -222,19 +222,7 @@ def _evaluate(
                 for lane in range(lanes):
                     u = uu[lane]
                     vis[j, lane] = vis[j, lane] & (u >= 0.0) & (u <= width_px)
-            for lane in range(lanes):
-                tqs[j, lane] = (uu[lane] - c) / f
-            if pinhole:
-                for lane in range(lanes):
-                    bms[j, lane] = wrap_angle(atan_fast(tqs[j, lane])) + yaw
-            else:
-                for lane in range(lanes):
-                    bms[j, lane] = wrap_angle(tqs[j, lane]) + yaw
-            if noise:
-                for lane in range(lanes):
-                    bms[j, lane] = bms[j, lane] + sig_b * zb_img[i, j, lane]
-            for lane in range(lanes):
-                bms[j, lane] = wrap_angle(bms[j, lane])
+            _measured_bearings(i, j, pinhole, c, f, yaw, sig_b, uu, zb_img, tqs, bms)
         if markers:
             _marker_reads(bases[MARKER], i, n, n_det, misid, u_det, m_lanes, read)
             _marker_slots(i, n, n_det, read, vis, bms, tqs, wid, ent, ent_v, z_spare)
@@ -364,8 +352,26 @@ def _detections(i, j, half_px, slope, u_img, wid, vis):
     ``z = (w - w_half) / slope`` clipped to ``+-700``, against the image's uniform."""
     for lane in range(vis.shape[1]):
         zz = min(max((wid[j, lane] - half_px) / slope, -700.0), 700.0)
-        p = 1.0 / (1.0 + exp_fast(-zz))
-        vis[j, lane] = vis[j, lane] & (u_img[i, j, lane] < p)
+        # u < 1 / (1 + e) without the reciprocal's division (both sides positive)
+        vis[j, lane] = vis[j, lane] & (u_img[i, j, lane] * (1.0 + exp_fast(-zz)) < 1.0)
+
+
+@njit(inline="always", **_OPTS)
+def _measured_bearings(i, j, pinhole, c, f, yaw, sig_b, uu, zb_img, tqs, bms):
+    """Detection ``j``'s measured angle ``tqs[j]`` (pinhole ``tan a``, omni ``a``) from its pixel
+    ``uu`` and its bearing ``bms[j] = wrap(a + yaw + sig_b z)``, ``z`` the image's bearing normal
+    (zero without noise). The angle needs no wrap of its own: ``|a| < pi/2`` pinhole,
+    ``-fov/2 <= a <= fov/2`` omni (``[-pi, pi)`` on a full circle)."""
+    if pinhole:
+        for lane in range(uu.shape[0]):
+            t = (uu[lane] - c) / f
+            tqs[j, lane] = t
+            bms[j, lane] = wrap_angle((atan_fast(t) + yaw) + sig_b * zb_img[i, j, lane])
+    else:
+        for lane in range(uu.shape[0]):
+            t = (uu[lane] - c) / f
+            tqs[j, lane] = t
+            bms[j, lane] = wrap_angle((t + yaw) + sig_b * zb_img[i, j, lane])
 
 
 @njit(inline="always", **_OPTS)
