@@ -54,6 +54,8 @@ from typing import Any
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+from tests.config_text import long_run_toml  # noqa: E402
 
 CLEAR, CORRECT, UNCLEAR, TRACEBACK, SILENT, LEAK, LOST = (
     "clear error",
@@ -2071,9 +2073,7 @@ def processes(tmp: Path) -> None:
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     cfg = tmp / "long.toml"
     cfg.write_text(
-        "[robots]\nn = 6\nv = 0.2\n[law]\nkind = 'bearing_only'\nomega0 = 0.2\nkappa = 0.1\n"
-        "[sim]\nintegrator = 'sampled'\ndt = 0.01\nt_final = 20000.0\nbackend = 'numpy'\n"
-        "[sensing]\nkind = 'bearing'\nnoise_deg = 1.0\n"
+        long_run_toml(n=6, t_final=20000.0, extra="[sensing]\nkind = 'bearing'\nnoise_deg = 1.0\n")
     )
     # pipes
     for name, argv in (

@@ -3,12 +3,13 @@
     nice -n 10 python bench/signal_loss.py --rounds 200 --log /tmp/signal_loss.log
     python bench/signal_loss.py --rounds 30 --backend numba
 
-Each round starts ``circform run LONG.toml --out DIR`` (a run of 10^7 steps: it never ends by
-itself), waits for its staging folder ``DIR/.circform-staging-<pid>`` (the event: the command
-is past its checks), waits 0-99 ms more (varied by round, so the signal lands at many places:
-the lazy imports, the set-up, the loop), sends SIGTERM, SIGHUP or SIGINT in turn and gives the
-process 10 s. A round is *lost* when the process is still running then (it is dumped and
-killed), or exits with another status than 128 + signal, or leaves ``DIR`` not as it was.
+Each round starts ``circform run LONG.toml --out DIR`` (a run of 10^7 steps that never ends by
+itself: ``long_run_toml`` of ``tests/config_text.py``), waits for its staging folder
+``DIR/.circform-staging-<pid>`` (the event: the command is past its checks), waits 0-99 ms more
+(varied by round, so the signal lands at many places: the lazy imports, the set-up, the loop),
+sends SIGTERM, SIGHUP or SIGINT in turn and gives the process 10 s. A round is *lost* when the
+process is still running then (it is dumped and killed), or exits with another status than 128 +
+signal, or leaves ``DIR`` not as it was.
 
 The child is instrumented: every :class:`circform.stop.Terminated` prints where it was raised,
 every unraisable exception is printed, and SIGUSR1 dumps every thread's stack (faulthandler),
@@ -38,20 +39,8 @@ import tempfile
 import time
 from pathlib import Path
 
-LONG = """
-[robots]
-n = 4
-v = 0.2
-[law]
-kind = "bearing_only"
-omega0 = 0.2
-kappa = 0.1
-[sim]
-integrator = "sampled"
-dt = 0.01
-t_final = 100000.0
-backend = "{backend}"
-"""
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from tests.config_text import long_run_toml  # noqa: E402
 
 CHILD = """
 import faulthandler, signal, sys, traceback
@@ -85,7 +74,7 @@ def one_round(r: int, backend: str, log) -> bool:
     sig = SIGNALS[r % len(SIGNALS)]
     with tempfile.TemporaryDirectory() as tmp:
         config = Path(tmp) / "long.toml"
-        config.write_text(LONG.format(backend=backend))
+        config.write_text(long_run_toml(backend))
         out = Path(tmp) / "out"
         out.mkdir()
         (out / "summary.json").write_text('{"earlier": true}')

@@ -10,19 +10,10 @@ from circform.cli.main import main
 from circform.config import RunConfig
 from circform.errors import ConfigError
 
+from .config_text import run_toml
 from .conftest import PAPER, ROOT
 
-MINIMAL = """
-[robots]
-n = 4
-v = 0.2
-[law]
-kind = "bearing_only"
-omega0 = 0.2
-kappa = 0.08
-[sim]
-t_final = 5.0
-"""
+MINIMAL = run_toml(kappa=0.08, integrator=None, dt=None, t_final=5.0, backend=None)
 
 
 def write(tmp_path, text, name="c.toml"):
