@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import subprocess
 import sys
@@ -13,30 +14,25 @@ pytest.importorskip("mujoco")
 
 from circform.analysis.contacts import contact_events  # noqa: E402
 from circform.config import RunConfig, run_config  # noqa: E402
+from circform.config_files import read_toml_file  # noqa: E402
 from circform.errors import ConfigError  # noqa: E402
 from circform.graphs import complete  # noqa: E402
 from circform.laws import BearingOnlyLaw  # noqa: E402
 from circform.plants import PLANTS  # noqa: E402
 from circform.plants import mujoco as mujoco_plant  # noqa: E402
 from circform.plants.mujoco import MujocoPlant  # noqa: E402
-from circform.plants.mujoco_model import MujocoSettings, RobotBody  # noqa: E402
+from circform.plants.mujoco_model import MujocoSettings, body_from_sections  # noqa: E402
 from circform.sim import simulate  # noqa: E402
 
 from .conftest import ROOT  # noqa: E402
 
 PHYSICS = ROOT / "examples" / "physics"
-GEOMETRY = dict(
-    length_m=0.135,
-    width_m=0.20,
-    height_m=0.222,
-    footprint_radius_m=0.121,
-    wheel_radius_m=0.05,
-    wheel_base_m=0.21,
-)
-SCARAB = RobotBody(mass_kg=8.0, **GEOMETRY)
+PROFILE = read_toml_file(ROOT / "examples" / "robots" / "scarab.toml")
+SCARAB = body_from_sections(PROFILE["body"], PROFILE["actuation"])
+"""The Scarab of the paper as its robot profile describes it (one source for its numbers)."""
 # 1% of the Scarab's mass, a flat body (it cannot tip), ample friction, no drive losses, stiff
 # servos and stiff contacts: the limit in which the robot is the kinematic unicycle
-LIGHT = RobotBody(mass_kg=0.08, wheel_mass_kg=0.002, **{**GEOMETRY, "height_m": 0.06})
+LIGHT = dataclasses.replace(SCARAB, mass_kg=0.08, wheel_mass_kg=0.002, height_m=0.06)
 IDEAL = MujocoSettings(
     timestep_s=0.002,
     contact_timeconst_s=0.004,
