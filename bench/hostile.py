@@ -199,6 +199,20 @@ def cli_case(
     classify_cli(group, name, rc, out.getvalue(), err.getvalue(), names, ok)
 
 
+def bad_values(command: str, base: list[str], rows: list[tuple]) -> list[tuple]:
+    """:func:`cli_case` rows ``(name, argv, names)`` for bad values of one command's flags: each
+    row ``(flag, value)`` (the error must name both) or ``(flag, value, names)``. The pair goes
+    after ``base``, so that it wins over a default given there (argparse keeps the last); a
+    value with a leading ``-`` goes as ``flag=value`` (argparse would take it for a flag)."""
+    cases = []
+    for flag, value, *names in rows:
+        pair = [f"{flag}={value}"] if value.startswith("-") else [flag, value]
+        cases.append(
+            (f"{command} {flag} {value}", [*base, *pair], names[0] if names else (flag, value))
+        )
+    return cases
+
+
 def classify_cli(group, name, rc, out, err, names, ok) -> None:
     if "Traceback (most recent call last)" in err:
         record(group, name, TRACEBACK, err.strip().splitlines()[-1])
@@ -879,223 +893,42 @@ def cli_args(tmp: Path) -> None:
         ["animate", str(traj), "--out", str(tmp / "a.txt"), "--quiet"],
         names=("a.txt",),
     )
+    ring = ["analyze", "ring"]
+    roa = ["analyze", "roa", "--n", "3", "--trials", "1"]
+    rob = ["robustness", str(cfg), "--out", str(tmp / "rb")]
+    sweep = ["sweep", str(REPO / "examples/sweeps/ring_roa_small.toml"), "--out", str(tmp / "sw")]
+    anim = ["animate", str(traj), "--out", str(tmp / "a.gif")]
+    rep = ["report", str(traj_dir), "--out", str(tmp / "rep")]
+    # fmt: off
     numbers = [
-        ("analyze ring --n 0", ["analyze", "ring", "--n", "0"], ("--n", "0")),
-        ("analyze ring --n 12..3", ["analyze", "ring", "--n", "12..3"], ("--n", "12..3")),
-        ("analyze ring --n a..b", ["analyze", "ring", "--n", "a..b"], ("--n", "a..b")),
-        ("analyze ring --n 3..99999999", ["analyze", "ring", "--n", "3..99999999"], ("--n",)),
-        ("analyze ring --n -3", ["analyze", "ring", "--n=-3"], ("--n", "-3")),
-        ("analyze ring --kappa nan", ["analyze", "ring", "--kappa", "nan"], ("--kappa", "nan")),
-        ("analyze ring --kappa inf", ["analyze", "ring", "--kappa", "inf"], ("--kappa", "inf")),
-        ("analyze ring --kappa -1", ["analyze", "ring", "--kappa=-1"], ("--kappa", "-1")),
-        ("analyze ring --kappa 0", ["analyze", "ring", "--kappa", "0"], ("--kappa", "0")),
-        ("analyze ring --v nan", ["analyze", "ring", "--v", "nan"], ("--v", "nan")),
-        ("analyze ring --v 0", ["analyze", "ring", "--v", "0"], ("--v", "0")),
-        ("analyze ring --omega0 0", ["analyze", "ring", "--omega0", "0"], ("--omega0", "0")),
-        ("analyze ring --omega0 inf", ["analyze", "ring", "--omega0", "inf"], ("--omega0", "inf")),
-        ("analyze ring --omega0 1e308", ["analyze", "ring", "--omega0", "1e308"], ("--omega0",)),
-        ("analyze ring --kappa abc", ["analyze", "ring", "--kappa", "abc"], ("--kappa", "abc")),
-        (
-            "analyze roa --trials 0",
-            ["analyze", "roa", "--trials", "0", "--n", "3"],
-            ("--trials", "0"),
-        ),
-        (
-            "analyze roa --trials -5",
-            ["analyze", "roa", "--trials=-5", "--n", "3"],
-            ("--trials", "-5"),
-        ),
-        (
-            "analyze roa --t-final nan",
-            ["analyze", "roa", "--t-final", "nan", "--n", "3", "--trials", "1"],
-            ("--t-final", "nan"),
-        ),
-        (
-            "analyze roa --t-final -1",
-            ["analyze", "roa", "--t-final=-1", "--n", "3", "--trials", "1"],
-            ("--t-final", "-1"),
-        ),
-        (
-            "analyze roa --t-final 1e12",
-            ["analyze", "roa", "--t-final", "1e12", "--n", "3", "--trials", "1"],
-            ("t_final",),
-        ),
-        (
-            "analyze roa --batch 0",
-            ["analyze", "roa", "--batch", "0", "--n", "3", "--trials", "1"],
-            ("--batch", "0"),
-        ),
-        (
-            "analyze roa --workers 0",
-            ["analyze", "roa", "--workers", "0", "--n", "3", "--trials", "1"],
-            ("--workers", "0"),
-        ),
-        (
-            "analyze roa --workers 10^6",
-            ["analyze", "roa", "--workers", "1000000", "--n", "3", "--trials", "1"],
-            ("--workers",),
-        ),
-        ("analyze roa --n 2", ["analyze", "roa", "--n", "2", "--trials", "1"], ("--n", "2")),
-        (
-            "analyze roa --seed -1",
-            ["analyze", "roa", "--seed=-1", "--n", "3", "--trials", "1"],
-            ("--seed", "-1"),
-        ),
-        (
-            "robustness --seeds 0",
-            ["robustness", str(cfg), "--seeds", "0", "--out", str(tmp / "rb")],
-            ("--seeds", "0"),
-        ),
-        (
-            "robustness --seeds -1",
-            ["robustness", str(cfg), "--seeds=-1", "--out", str(tmp / "rb")],
-            ("--seeds", "-1"),
-        ),
-        (
-            "robustness --t-final nan",
-            ["robustness", str(cfg), "--t-final", "nan", "--out", str(tmp / "rb")],
-            ("--t-final", "nan"),
-        ),
-        (
-            "robustness --t-final 0",
-            ["robustness", str(cfg), "--t-final", "0", "--out", str(tmp / "rb")],
-            ("--t-final", "0"),
-        ),
-        (
-            "robustness --order-tol nan",
-            ["robustness", str(cfg), "--order-tol", "nan", "--out", str(tmp / "rb")],
-            ("--order-tol", "nan"),
-        ),
-        (
-            "robustness --order-tol -1",
-            ["robustness", str(cfg), "--order-tol=-1", "--out", str(tmp / "rb")],
-            ("--order-tol", "-1"),
-        ),
-        (
-            "robustness --spread-tol inf",
-            ["robustness", str(cfg), "--spread-tol", "inf", "--out", str(tmp / "rb")],
-            ("--spread-tol", "inf"),
-        ),
-        (
-            "sweep --workers 0",
-            [
-                "sweep",
-                str(REPO / "examples/sweeps/ring_roa_small.toml"),
-                "--out",
-                str(tmp / "sw"),
-                "--workers",
-                "0",
-            ],
-            ("--workers", "0"),
-        ),
-        (
-            "sweep --workers -2",
-            [
-                "sweep",
-                str(REPO / "examples/sweeps/ring_roa_small.toml"),
-                "--out",
-                str(tmp / "sw"),
-                "--workers=-2",
-            ],
-            ("--workers", "-2"),
-        ),
-        (
-            "animate --fps 0",
-            ["animate", str(traj), "--out", str(tmp / "a.gif"), "--fps", "0"],
-            ("--fps", "0"),
-        ),
-        (
-            "animate --fps nan",
-            ["animate", str(traj), "--out", str(tmp / "a.gif"), "--fps", "nan"],
-            ("--fps", "nan"),
-        ),
-        (
-            "animate --fps inf",
-            ["animate", str(traj), "--out", str(tmp / "a.gif"), "--fps", "inf"],
-            ("--fps", "inf"),
-        ),
-        (
-            "animate --fps -5",
-            ["animate", str(traj), "--out", str(tmp / "a.gif"), "--fps=-5"],
-            ("--fps", "-5"),
-        ),
-        (
-            "animate --fps 1e9",
-            ["animate", str(traj), "--out", str(tmp / "a.gif"), "--fps", "1e9"],
-            ("--fps",),
-        ),
-        (
-            "animate --start > --end",
-            ["animate", str(traj), "--out", str(tmp / "a.gif"), "--start", "0.8", "--end", "0.2"],
-            ("--end",),
-        ),
-        (
-            "animate --start nan",
-            ["animate", str(traj), "--out", str(tmp / "a.gif"), "--start", "nan"],
-            ("--start", "nan"),
-        ),
-        (
-            "animate --end beyond run",
-            ["animate", str(traj), "--out", str(tmp / "a.gif"), "--end", "1e9"],
-            ("--end",),
-        ),
-        (
-            "animate --trial 5",
-            ["animate", str(traj), "--out", str(tmp / "a.gif"), "--trial", "5"],
-            ("--trial", "5"),
-        ),
-        (
-            "animate --trial -1",
-            ["animate", str(traj), "--out", str(tmp / "a.gif"), "--trial=-1"],
-            ("--trial", "-1"),
-        ),
-        (
-            "report --fps 0",
-            ["report", str(traj_dir), "--out", str(tmp / "rep"), "--fps", "0"],
-            ("--fps", "0"),
-        ),
-        (
-            "report --fps nan",
-            ["report", str(traj_dir), "--out", str(tmp / "rep"), "--fps", "nan"],
-            ("--fps", "nan"),
-        ),
-        (
-            "report --speed 0",
-            ["report", str(traj_dir), "--out", str(tmp / "rep"), "--speed", "0"],
-            ("--speed", "0"),
-        ),
-        (
-            "report --speed inf",
-            ["report", str(traj_dir), "--out", str(tmp / "rep"), "--speed", "inf"],
-            ("--speed", "inf"),
-        ),
-        (
-            "report --speed -1",
-            ["report", str(traj_dir), "--out", str(tmp / "rep"), "--speed=-1"],
-            ("--speed", "-1"),
-        ),
-        (
-            "report --size 0x0",
-            ["report", str(traj_dir), "--out", str(tmp / "rep"), "--size", "0x0"],
-            ("--size", "0x0"),
-        ),
-        (
-            "report --size abc",
-            ["report", str(traj_dir), "--out", str(tmp / "rep"), "--size", "abc"],
-            ("--size", "abc"),
-        ),
-        (
-            "report --size 99999x99999",
-            ["report", str(traj_dir), "--out", str(tmp / "rep"), "--size", "99999x99999"],
-            ("--size",),
-        ),
-        (
-            "report --size -5x10",
-            ["report", str(traj_dir), "--out", str(tmp / "rep"), "--size=-5x10"],
-            ("--size",),
-        ),
-        ("run --port 70000", ["run", str(cfg), "--live", "--port", "70000"], ("--port", "70000")),
-        ("run --port -1", ["run", str(cfg), "--live", "--port=-1"], ("--port", "-1")),
+        *bad_values("analyze ring", ring, [
+            ("--n", "0"), ("--n", "12..3"), ("--n", "a..b"), ("--n", "3..99999999", ("--n",)),
+            ("--n", "-3"), ("--kappa", "nan"), ("--kappa", "inf"), ("--kappa", "-1"),
+            ("--kappa", "0"), ("--kappa", "abc"), ("--v", "nan"), ("--v", "0"), ("--omega0", "0"),
+            ("--omega0", "inf"), ("--omega0", "1e308", ("--omega0",)),
+        ]),
+        *bad_values("analyze roa", roa, [
+            ("--trials", "0"), ("--trials", "-5"), ("--t-final", "nan"), ("--t-final", "-1"),
+            ("--t-final", "1e12", ("t_final",)), ("--batch", "0"), ("--workers", "0"),
+            ("--workers", "1000000", ("--workers",)), ("--n", "2"), ("--seed", "-1"),
+        ]),
+        *bad_values("robustness", rob, [
+            ("--seeds", "0"), ("--seeds", "-1"), ("--t-final", "nan"), ("--t-final", "0"),
+            ("--order-tol", "nan"), ("--order-tol", "-1"), ("--spread-tol", "inf"),
+        ]),
+        *bad_values("sweep", sweep, [("--workers", "0"), ("--workers", "-2")]),
+        *bad_values("animate", anim, [
+            ("--fps", "0"), ("--fps", "nan"), ("--fps", "inf"), ("--fps", "-5"),
+            ("--fps", "1e9", ("--fps",)), ("--start", "nan"), ("--end", "1e9", ("--end",)),
+            ("--trial", "5"), ("--trial", "-1"),
+        ]),
+        ("animate --start > --end", [*anim, "--start", "0.8", "--end", "0.2"], ("--end",)),
+        *bad_values("report", rep, [
+            ("--fps", "0"), ("--fps", "nan"), ("--speed", "0"), ("--speed", "inf"),
+            ("--speed", "-1"), ("--size", "0x0"), ("--size", "abc"),
+            ("--size", "99999x99999", ("--size",)), ("--size", "-5x10", ("--size",)),
+        ]),
+        *bad_values("run", ["run", str(cfg), "--live"], [("--port", "70000"), ("--port", "-1")]),
         (
             "run --animate .txt",
             ["run", str(cfg), "--animate", str(tmp / "v.txt"), "--quiet"],
@@ -1120,6 +953,7 @@ def cli_args(tmp: Path) -> None:
         ("unknown subcommand", ["frobnicate"], ("frobnicate",)),
         ("unknown flag", ["run", str(cfg), "--out", str(tmp / "o"), "--frob"], ("--frob",)),
     ]
+    # fmt: on
     for name, argv, names in numbers:
         cli_case(group, name, argv, names=names)
 
