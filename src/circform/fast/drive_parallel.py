@@ -20,16 +20,13 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from circform.dynamics import ARC_SMALL_TURN
 from circform.fast.kernels_complete import complete_reduce, tiles_parallel
 from circform.fast.kernels_sparse import BLOCK, ring_block, table_block
-from circform.fast.loops import COMPLETE, RING
-from circform.fast.trig import FASTMATH, sincos_array, wrap_array
-
-_OPTS = {"cache": True, "fastmath": FASTMATH, "error_model": "numpy"}
+from circform.fast.loops import COMPLETE, RING, arc_chord
+from circform.fast.trig import INLINED, KERNEL, sincos_array, wrap_array
 
 
-@njit(**_OPTS)
+@njit(**INLINED)
 def _law_and_update(
     lo, hi, s, c, sum_c, sum_s, base, nxt, acc, prm, flags, weight, step, final, om
 ):
@@ -77,7 +74,25 @@ def _law_and_update(
         wrap_array(th[lo:hi])
 
 
-@njit(parallel=True, **_OPTS)
+@njit(**INLINED)
+def _block_sums(px, py, th, table, ring, avoid, d0, lo, hi, co):
+    """Robots ``lo:hi`` of a neighbour table (``ring``: the ring's, by arithmetic): block-local
+    ``(s, c, sum_c, sum_s)``, the sine and cosine of their headings and their bearing sums, and
+    their coincident neighbours into ``co[lo:hi]``."""
+    m = hi - lo
+    s = np.empty(m)
+    c = np.empty(m)
+    sum_c = np.empty(m)
+    sum_s = np.empty(m)
+    sincos_array(th[lo:hi], s, c)
+    if ring:
+        ring_block(px, py, s, c, avoid, d0, lo, hi, sum_c, sum_s, co[lo:hi])
+    else:
+        table_block(px, py, s, c, table, avoid, d0, lo, hi, sum_c, sum_s, co[lo:hi])
+    return s, c, sum_c, sum_s
+
+
+@njit(parallel=True, **KERNEL)
 def _table_stage(state, base, nxt, acc, table, ring, prm, flags, weight, step, final, om, co, hits):
     """A whole stage on a neighbour table (``ring``: the ring's, by arithmetic), robot blocks in
     parallel (block-local scratch)."""
@@ -86,15 +101,7 @@ def _table_stage(state, base, nxt, acc, table, ring, prm, flags, weight, step, f
     for b in prange(-(-n // BLOCK)):
         lo = b * BLOCK
         hi = min(n, lo + BLOCK)
-        s = np.empty(hi - lo)
-        c = np.empty(hi - lo)
-        sum_c = np.empty(hi - lo)
-        sum_s = np.empty(hi - lo)
-        sincos_array(qt[lo:hi], s, c)
-        if ring:
-            ring_block(qx, qy, s, c, flags[0], prm[3], lo, hi, sum_c, sum_s, co[lo:hi])
-        else:
-            table_block(qx, qy, s, c, table, flags[0], prm[3], lo, hi, sum_c, sum_s, co[lo:hi])
+        s, c, sum_c, sum_s = _block_sums(qx, qy, qt, table, ring, flags[0], prm[3], lo, hi, co)
         _law_and_update(
             lo, hi, s, c, sum_c, sum_s, base, nxt, acc, prm, flags, weight, step, final, om
         )
@@ -104,7 +111,7 @@ def _table_stage(state, base, nxt, acc, table, ring, prm, flags, weight, step, f
         hits[b] = count
 
 
-@njit(parallel=True, **_OPTS)
+@njit(parallel=True, **KERNEL)
 def _sampled_step(base, nxt, table, ring, prm, flags, om, co, hits, bad) -> None:
     """A control update and the arc after it in one pass, robot blocks in parallel: ``om`` and
     ``co`` at ``base`` as :func:`_table_stage` with ``step == 0``, then ``nxt`` = the arc of
@@ -123,15 +130,7 @@ def _sampled_step(base, nxt, table, ring, prm, flags, om, co, hits, bad) -> None
         lo = b * BLOCK
         hi = min(n, lo + BLOCK)
         m = hi - lo
-        s = np.empty(m)
-        c = np.empty(m)
-        sum_c = np.empty(m)
-        sum_s = np.empty(m)
-        sincos_array(th[lo:hi], s, c)
-        if ring:
-            ring_block(px, py, s, c, flags[0], prm[3], lo, hi, sum_c, sum_s, co[lo:hi])
-        else:
-            table_block(px, py, s, c, table, flags[0], prm[3], lo, hi, sum_c, sum_s, co[lo:hi])
+        s, c, sum_c, sum_s = _block_sums(px, py, th, table, ring, flags[0], prm[3], lo, hi, co)
         _law_and_update(lo, hi, s, c, sum_c, sum_s, base, nxt, nxt, prm, flags, 0.0, 0.0, False, om)
         halves = np.empty(m)
         for r in range(m):
@@ -140,9 +139,7 @@ def _sampled_step(base, nxt, table, ring, prm, flags, om, co, hits, bad) -> None
         for r in range(m):
             i = lo + r
             a = om[i] * dt
-            half = 0.5 * a
-            factor = 1.0 - half * half / 6.0 if abs(a) < ARC_SMALL_TURN else sum_s[r] / half
-            chord = v * dt * factor
+            chord = arc_chord(a, sum_s[r], v, dt)
             ox[i] = px[i] + chord * (c[r] * sum_c[r] - s[r] * sum_s[r])
             oy[i] = py[i] + chord * (s[r] * sum_c[r] + c[r] * sum_s[r])
             ot[i] = th[i] + a
@@ -158,7 +155,7 @@ def _sampled_step(base, nxt, table, ring, prm, flags, om, co, hits, bad) -> None
         bad[b] = worse
 
 
-@njit(parallel=True, **_OPTS)
+@njit(parallel=True, **KERNEL)
 def _arc(px, py, th, om, v, dt) -> None:
     """:func:`circform.dynamics.arc_step` in place, robot blocks in parallel."""
     n = px.shape[0]
@@ -180,16 +177,14 @@ def _arc(px, py, th, om, v, dt) -> None:
         for r in range(m):
             i = lo + r
             a = om[i] * dt
-            half = 0.5 * a
-            factor = 1.0 - half * half / 6.0 if abs(a) < ARC_SMALL_TURN else half_sin[r] / half
-            chord = v * dt * factor
+            chord = arc_chord(a, half_sin[r], v, dt)
             px[i] = px[i] + chord * c[r]
             py[i] = py[i] + chord * s[r]
             th[i] = th[i] + a
         wrap_array(th[lo:hi])
 
 
-@njit(parallel=True, **_OPTS)
+@njit(parallel=True, **KERNEL)
 def _record(base, om, co, deg, x_out, om_out, vis_out) -> None:
     """One record: ``x_out (N, 3)`` the state, ``om_out`` the turn rates, ``vis_out`` the
     visible neighbours, robots in parallel (a record of a million robots is 40 MB of writes)."""
@@ -202,7 +197,7 @@ def _record(base, om, co, deg, x_out, om_out, vis_out) -> None:
         vis_out[i] = deg[i] - co[i]
 
 
-@njit(parallel=True, **_OPTS)
+@njit(parallel=True, **KERNEL)
 def _finite(px, py, th) -> bool:
     bad = 0
     for i in prange(px.shape[0]):

@@ -23,7 +23,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from circform.fast.trig import FASTMATH
+from circform.fast.trig import INLINED, KERNEL
 from circform.sensing import COINCIDENT_DISTANCE
 
 TILE = 256
@@ -32,7 +32,6 @@ MAX_BLOCKS = 32
 """At most this many tiles per side, so the buffers stay O(N)."""
 
 _EPS = COINCIDENT_DISTANCE
-_OPTS = {"cache": True, "fastmath": FASTMATH, "error_model": "numpy"}
 
 
 class TilePlan:
@@ -55,7 +54,7 @@ class TilePlan:
         return np.zeros((ntiles, 4, self.size)), np.zeros((ntiles, 2, self.size), dtype=np.int64)
 
 
-@njit(**_OPTS)
+@njit(**INLINED)
 def _tile(px, py, s, c, i0, i1, j0, j1, diag, avoid, d0, sums, counts) -> None:
     """Partial sums of one tile: rows ``i0:i1`` against columns ``j0:j1`` (``j > i`` if diag)."""
     sums[:, :] = 0.0
@@ -116,31 +115,32 @@ def _tile(px, py, s, c, i0, i1, j0, j1, diag, avoid, d0, sums, counts) -> None:
                     counts[1, j - j0] += 1
 
 
-@njit(**_OPTS)
+@njit(**INLINED)
+def _plan_tile(t, px, py, s, c, avoid, d0, size, ti, tj, sums, counts) -> None:
+    """:func:`_tile` ``t`` of a :class:`TilePlan`: rows of block ``ti[t]``, columns of ``tj[t]``,
+    into its own buffers ``sums[t]``, ``counts[t]``."""
+    n = px.shape[0]
+    i0 = ti[t] * size
+    j0 = tj[t] * size
+    _tile(
+        px, py, s, c, i0, min(n, i0 + size), j0, min(n, j0 + size), ti[t] == tj[t], avoid, d0,
+        sums[t], counts[t],
+    )  # fmt: skip
+
+
+@njit(**INLINED)
 def tiles_serial(px, py, s, c, avoid, d0, size, ti, tj, sums, counts) -> None:
-    n = px.shape[0]
     for t in range(ti.shape[0]):
-        i0 = ti[t] * size
-        j0 = tj[t] * size
-        _tile(
-            px, py, s, c, i0, min(n, i0 + size), j0, min(n, j0 + size), ti[t] == tj[t], avoid,
-            d0, sums[t], counts[t],
-        )  # fmt: skip
+        _plan_tile(t, px, py, s, c, avoid, d0, size, ti, tj, sums, counts)
 
 
-@njit(parallel=True, **_OPTS)
+@njit(parallel=True, **KERNEL)
 def tiles_parallel(px, py, s, c, avoid, d0, size, ti, tj, sums, counts) -> None:
-    n = px.shape[0]
     for t in prange(ti.shape[0]):
-        i0 = ti[t] * size
-        j0 = tj[t] * size
-        _tile(
-            px, py, s, c, i0, min(n, i0 + size), j0, min(n, j0 + size), ti[t] == tj[t], avoid,
-            d0, sums[t], counts[t],
-        )  # fmt: skip
+        _plan_tile(t, px, py, s, c, avoid, d0, size, ti, tj, sums, counts)
 
 
-@njit(**_OPTS)
+@njit(**INLINED)
 def complete_reduce(n, size, index, sums, counts, out_c, out_s, out_co) -> int:
     """Sum the tiles' partial sums robot by robot in a fixed tile order; returns the coincident
     slot count. ``out_c[i] = sum_j cos(beta_ij)``, ``out_s[i] = sum_j mu_ij sin(beta_ij)``,
@@ -174,7 +174,7 @@ def complete_reduce(n, size, index, sums, counts, out_c, out_s, out_co) -> int:
     return total
 
 
-@njit(**_OPTS)
+@njit(**INLINED)
 def complete_terms(
     px, py, s, c, avoid, d0, size, ti, tj, index, sums, counts, out_c, out_s, out_co
 ) -> int:

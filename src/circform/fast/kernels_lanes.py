@@ -16,7 +16,7 @@ import math
 
 from numba import njit
 
-from circform.fast.trig import FASTMATH
+from circform.fast.trig import INLINED
 from circform.sensing import COINCIDENT_DISTANCE
 
 LANES = 32
@@ -26,10 +26,9 @@ over the chunk: on W2 (N = 5) 16 lanes gave 5,600 trials/s per core, 32 gave 8,4
 9,600 (sampled), and 32 keeps a lone trial cheap."""
 
 _EPS = COINCIDENT_DISTANCE
-_OPTS = {"cache": True, "fastmath": FASTMATH, "error_model": "numpy"}
 
 
-@njit(**_OPTS)
+@njit(**INLINED)
 def lanes_terms(px, py, s, c, complete, table, avoid, d0, out_c, out_s, out_co) -> None:
     """``(N, L)`` version of :func:`~circform.fast.kernels_complete.complete_terms` and
     :func:`~circform.fast.kernels_sparse.table_terms`."""

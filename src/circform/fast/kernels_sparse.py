@@ -14,17 +14,16 @@ import math
 import numpy as np
 from numba import njit
 
-from circform.fast.trig import FASTMATH
+from circform.fast.trig import INLINED, KERNEL
 from circform.sensing import COINCIDENT_DISTANCE
 
 BLOCK = 4096
 """Robots per parallel work item."""
 
 _EPS = COINCIDENT_DISTANCE
-_OPTS = {"cache": True, "fastmath": FASTMATH, "error_model": "numpy"}
 
 
-@njit(**_OPTS)
+@njit(**INLINED)
 def table_block(px, py, s, c, table, avoid, d0, lo, hi, out_c, out_s, out_co) -> None:
     """Slot sums of robots ``lo:hi``; ``s, c, out_*`` are indexed from ``lo`` (block-local
     buffers or slices), ``px, py`` by robot."""
@@ -54,7 +53,7 @@ def table_block(px, py, s, c, table, avoid, d0, lo, hi, out_c, out_s, out_co) ->
             out_co[r] += close
 
 
-@njit(**_OPTS)
+@njit(**INLINED)
 def table_terms(px, py, s, c, table, avoid, d0, out_c, out_s, out_co) -> int:
     """Like :func:`circform.fast.kernels_complete.complete_terms` for a neighbour table."""
     n = px.shape[0]
@@ -65,7 +64,7 @@ def table_terms(px, py, s, c, table, avoid, d0, out_c, out_s, out_co) -> int:
     return total
 
 
-@njit(inline="always", **_OPTS)
+@njit(inline="always", **KERNEL)
 def _ring_edge(px, py, e, f, r, ex, ey, inv, close) -> None:
     """Offset, inverse distance (0: coincident) and coincidence of edge ``e -> f``, at ``r``."""
     dx = px[f] - px[e]
@@ -78,7 +77,7 @@ def _ring_edge(px, py, e, f, r, ex, ey, inv, close) -> None:
     close[r] = near
 
 
-@njit(inline="always", **_OPTS)
+@njit(inline="always", **KERNEL)
 def _ring_side(dx, dy, inv, cs, sn, avoid, d0) -> tuple[float, float]:
     """One occupied slot of :func:`table_block` from its offset and inverse distance."""
     qx = dx * inv
@@ -87,7 +86,7 @@ def _ring_side(dx, dy, inv, cs, sn, avoid, d0) -> tuple[float, float]:
     return cs * qx + sn * qy, term_s
 
 
-@njit(**_OPTS)
+@njit(**INLINED)
 def ring_block(px, py, s, c, avoid, d0, lo, hi, out_c, out_s, out_co) -> None:
     """:func:`table_block` of the ring's table ``[i + 1, i - 1] mod n`` (same terms, summed in
     the same order), with the neighbours found by arithmetic (no table is read, contiguous loads

@@ -29,18 +29,27 @@ from circform.dynamics import ARC_SMALL_TURN
 from circform.fast.kernels_complete import complete_terms
 from circform.fast.kernels_lanes import lanes_terms
 from circform.fast.kernels_sparse import table_terms
-from circform.fast.trig import FASTMATH, sincos_array, wrap_array
+from circform.fast.trig import INLINED, KERNEL, sincos_array, wrap_array
 
 COMPLETE = 0
 TABLE = 1
 RING = 2
 """A neighbour table that is the undirected ring's (the serial loop reads the table; the parallel
 driver finds the neighbours by arithmetic, :func:`~circform.fast.kernels_sparse.ring_block`)."""
-_OPTS = {"cache": True, "fastmath": FASTMATH, "error_model": "numpy"}
 _BLOCK = 8192
 
 
-@njit(**_OPTS)
+@njit(inline="always", **KERNEL)
+def arc_chord(a, sin_half, v, dt):
+    """Chord ``v dt sin(a/2) / (a/2)`` of the arc turned by ``a = omega dt`` (``sin_half``:
+    ``sin(a/2)``), by its series ``v dt (1 - (a/2)^2 / 6)`` for ``|a| < ARC_SMALL_TURN``, as
+    :func:`circform.dynamics.arc_step`."""
+    half = 0.5 * a
+    factor = 1.0 - half * half / 6.0 if abs(a) < ARC_SMALL_TURN else sin_half / half
+    return v * dt * factor
+
+
+@njit(**INLINED)
 def _evaluate(px, py, th, s, c, om, co, sum_c, sum_s, graph, lanes, prm, flags):
     """Saturated ``omega`` into ``om``, ``sin``/``cos`` of ``th`` into ``s``/``c``, coincident
     neighbours per robot and lane into ``co``; all flat ``(N * lanes,)``."""
@@ -75,14 +84,14 @@ def _evaluate(px, py, th, s, c, om, co, sum_c, sum_s, graph, lanes, prm, flags):
         om[q] = w
 
 
-@njit(**_OPTS)
+@njit(**INLINED)
 def _count(co, lanes, times, coincident) -> None:
     for i in range(co.shape[0] // lanes):
         for lane in range(lanes):
             coincident[lane] += times * co[i * lanes + lane]
 
 
-@njit(**_OPTS)
+@njit(**INLINED)
 def _all_finite(px, py, th) -> bool:
     ok = True
     for q in range(px.shape[0]):  # NaN compares false: vectorisable, no early exit
@@ -90,7 +99,7 @@ def _all_finite(px, py, th) -> bool:
     return ok
 
 
-@njit(**_OPTS)
+@njit(**INLINED)
 def run_chunk(x0, graph, deg, prm, flags, rk4, control_every, n_steps, rec, out):
     """Run ``L`` trials side by side from ``x0`` ``(N, L, 3)``.
 
@@ -127,36 +136,41 @@ def run_chunk(x0, graph, deg, prm, flags, rk4, control_every, n_steps, rec, out)
     slot = 0
     for k in range(n_steps + 1):
         is_rec = slot < rec.shape[0] and k == rec[slot]
-        if (rk4 and (is_rec or k < n_steps)) or (not rk4 and k % control_every == 0):
-            _evaluate(px, py, th, s, c, om, co, sum_c, sum_s, graph, lanes, prm, flags)
-            _count(co, lanes, 2 if (rk4 and is_rec and k < n_steps) else 1, coincident)
-        if is_rec:
-            for i in range(n):
-                for lane in range(recorded):
-                    q = i * lanes + lane
-                    xs[lane, slot, i, 0] = px[q]
-                    xs[lane, slot, i, 1] = py[q]
-                    xs[lane, slot, i, 2] = th[q]
-                    oms[lane, slot, i] = om[q]
-                    vis[lane, slot, i] = deg[i] - co[q]
-            slot += 1
-        if k == n_steps:
-            break
-        if rk4:
-            for q in range(m):
-                kx = v * c[q]
-                ky = v * s[q]
-                ax[q] = kx
-                ay[q] = ky
-                at[q] = om[q]
-                sx[q] = px[q] + h * kx
-                sy[q] = py[q] + h * ky
-                st[q] = th[q] + h * om[q]
-            for stage in range(3):
-                _evaluate(sx, sy, st, s, c, om, co, sum_c, sum_s, graph, lanes, prm, flags)
-                _count(co, lanes, 1, coincident)
-                step = h if stage == 0 else dt
-                weight = 2.0 if stage < 2 else 1.0
+        at_state = (rk4 and (is_rec or k < n_steps)) or (not rk4 and k % control_every == 0)
+        # stage 0: the law at the state (recorded); RK4 stages 1-3 at the stage states. One call
+        # site of _evaluate, so that its inlined body is compiled once (cold compile time)
+        for stage in range(4 if rk4 and k < n_steps else 1):
+            if stage > 0 or at_state:
+                qx = px if stage == 0 else sx
+                qy = py if stage == 0 else sy
+                qt = th if stage == 0 else st
+                _evaluate(qx, qy, qt, s, c, om, co, sum_c, sum_s, graph, lanes, prm, flags)
+                times = 2 if (stage == 0 and rk4 and is_rec and k < n_steps) else 1
+                _count(co, lanes, times, coincident)
+            if stage == 0:
+                if is_rec:
+                    for i in range(n):
+                        for lane in range(recorded):
+                            q = i * lanes + lane
+                            xs[lane, slot, i, 0] = px[q]
+                            xs[lane, slot, i, 1] = py[q]
+                            xs[lane, slot, i, 2] = th[q]
+                            oms[lane, slot, i] = om[q]
+                            vis[lane, slot, i] = deg[i] - co[q]
+                    slot += 1
+                if rk4 and k < n_steps:
+                    for q in range(m):
+                        kx = v * c[q]
+                        ky = v * s[q]
+                        ax[q] = kx
+                        ay[q] = ky
+                        at[q] = om[q]
+                        sx[q] = px[q] + h * kx
+                        sy[q] = py[q] + h * ky
+                        st[q] = th[q] + h * om[q]
+            else:
+                step = h if stage == 1 else dt
+                weight = 2.0 if stage < 3 else 1.0
                 for q in range(m):
                     kx = v * c[q]
                     ky = v * s[q]
@@ -166,6 +180,9 @@ def run_chunk(x0, graph, deg, prm, flags, rk4, control_every, n_steps, rec, out)
                     sx[q] = px[q] + step * kx
                     sy[q] = py[q] + step * ky
                     st[q] = th[q] + step * om[q]
+        if k == n_steps:
+            break
+        if rk4:
             sixth = dt / 6.0
             for q in range(m):
                 px[q] = px[q] + sixth * ax[q]
@@ -181,12 +198,7 @@ def run_chunk(x0, graph, deg, prm, flags, rk4, control_every, n_steps, rec, out)
             sincos_array(st, s, c)  # s, c of the chord heading
             for q in range(m):
                 a = om[q] * dt
-                half = 0.5 * a
-                if abs(a) < ARC_SMALL_TURN:
-                    factor = 1.0 - half * half / 6.0
-                else:
-                    factor = ax[q] / half
-                chord = v * dt * factor
+                chord = arc_chord(a, ax[q], v, dt)
                 px[q] = px[q] + chord * c[q]
                 py[q] = py[q] + chord * s[q]
                 th[q] = th[q] + a
@@ -196,7 +208,7 @@ def run_chunk(x0, graph, deg, prm, flags, rk4, control_every, n_steps, rec, out)
     return coincident, -1
 
 
-@njit(parallel=True, **_OPTS)
+@njit(parallel=True, **KERNEL)
 def run_chunks(x0s, graph, deg, prm, flags, rk4, control_every, n_steps, rec, out, status):
     """Chunks ``x0s (C, N, L, 3)`` in parallel, each by a serial :func:`run_chunk`.
 

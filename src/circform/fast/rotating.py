@@ -15,13 +15,11 @@ from circform.fast.cache import ensure_fresh_cache
 from circform.fast.kernels_complete import complete_terms
 from circform.fast.kernels_sparse import table_terms
 from circform.fast.loops import COMPLETE
-from circform.fast.trig import FASTMATH, sincos_array, wrap_array
+from circform.fast.trig import INLINED, KERNEL, sincos_array, wrap_array
 from circform.graphs import Graph
 
-_OPTS = {"cache": True, "fastmath": FASTMATH, "error_model": "numpy"}
 
-
-@njit(**_OPTS)
+@njit(**INLINED)
 def _u(psi, kappa, graph, zx, zy, vx, vy, sum_c, sum_s, co, u) -> None:
     kind, table, size, ti, tj, index, sums, counts = graph
     sincos_array(psi, zy, zx)
@@ -39,7 +37,7 @@ def _u(psi, kappa, graph, zx, zy, vx, vy, sum_c, sum_s, co, u) -> None:
         u[i] = -kappa * sum_c[i]
 
 
-@njit(**_OPTS)
+@njit(**INLINED)
 def _run_one(psi0, graph, kappa, dt, n_steps, rec, psis, us) -> None:
     n = psi0.shape[0]
     psi = psi0.copy()
@@ -55,29 +53,30 @@ def _run_one(psi0, graph, kappa, dt, n_steps, rec, psis, us) -> None:
     acc = np.empty(n)
     slot = 0
     for k in range(n_steps + 1):
-        _u(psi, kappa, graph, zx, zy, vx, vy, sum_c, sum_s, co, u)
-        if slot < rec.shape[0] and k == rec[slot]:
-            psis[slot] = psi
-            us[slot] = u
-            slot += 1
+        for s in range(4 if k < n_steps else 1):  # one call site of _u (compiled once)
+            _u(psi if s == 0 else stage, kappa, graph, zx, zy, vx, vy, sum_c, sum_s, co, u)
+            if s == 0:
+                if slot < rec.shape[0] and k == rec[slot]:
+                    psis[slot] = psi
+                    us[slot] = u
+                    slot += 1
+                for i in range(n):
+                    acc[i] = u[i]
+                    stage[i] = psi[i] + 0.5 * dt * u[i]
+            else:
+                step = 0.5 * dt if s == 1 else dt
+                weight = 2.0 if s < 3 else 1.0
+                for i in range(n):
+                    acc[i] += weight * u[i]
+                    stage[i] = psi[i] + step * u[i]
         if k == n_steps:
             break
-        for i in range(n):
-            acc[i] = u[i]
-            stage[i] = psi[i] + 0.5 * dt * u[i]
-        for s in range(3):
-            _u(stage, kappa, graph, zx, zy, vx, vy, sum_c, sum_s, co, u)
-            step = 0.5 * dt if s == 0 else dt
-            weight = 2.0 if s < 2 else 1.0
-            for i in range(n):
-                acc[i] += weight * u[i]
-                stage[i] = psi[i] + step * u[i]
         for i in range(n):
             psi[i] = psi[i] + dt / 6.0 * acc[i]
         wrap_array(psi)
 
 
-@njit(parallel=True, **_OPTS)
+@njit(parallel=True, **KERNEL)
 def _run_many(psi0, graph, kappa, dt, n_steps, rec, psis, us) -> None:
     kind, table, size, ti, tj, index, sums, counts = graph
     for b in prange(psi0.shape[0]):

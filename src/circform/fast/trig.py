@@ -23,6 +23,18 @@ EXACT_MATH = {"contract", "nsz", "arcp"}
 ``pi/2`` of the reduction back into one constant (and ``(a + pi) - pi`` into ``a``). The scalar
 helpers are inlined (so that loops vectorise) and take the flags of the function they are
 inlined into: call them only from functions with these flags, i.e. from this module."""
+KERNEL = {"cache": True, "fastmath": FASTMATH, "error_model": "numpy"}
+"""``njit`` options of a kernel that only Python calls (the entry points, parallel kernels)."""
+INLINED = {**KERNEL, "forceinline": True}
+"""``njit`` options of a kernel that other kernels call: LLVM inlines it into every caller, so
+that no call crosses from one compiled library into another and the bits of a run do not depend
+on what the process loaded before. Without it, a callee existed twice in a process (its own
+body, and the copy linked into and optimised again inside its caller) under one weak symbol; a
+call bound to whichever was loaded first (a fresh compile loads the callee's own body first, a
+cached caller brings its copy), and under ``reassoc``/``contract``/``arcp`` the two copies
+rounded differently: the same seed gave other bits after a cold compile than from the cache
+(``tests/test_cache_bits.py``; cost: ``bench/cache_bits.py``)."""
+_EXACT_INLINED = {"cache": True, "fastmath": EXACT_MATH, "forceinline": True}
 
 _TWO_OVER_PI = 0.6366197723675814
 _PIO2_1 = 1.570796325802803
@@ -72,7 +84,7 @@ def sincos(x: float) -> tuple[float, float]:
     return s, c
 
 
-@njit(cache=True, fastmath=EXACT_MATH)
+@njit(**_EXACT_INLINED)
 def sincos_array(theta: np.ndarray, s: np.ndarray, c: np.ndarray) -> None:
     """``s[:] = sin(theta)``, ``c[:] = cos(theta)`` over flat arrays (vectorised, then fix-up)."""
     n = theta.shape[0]
@@ -89,7 +101,7 @@ def sincos_array(theta: np.ndarray, s: np.ndarray, c: np.ndarray) -> None:
                 c[i] = math.cos(theta[i])
 
 
-@njit(cache=True, fastmath=EXACT_MATH)
+@njit(**_EXACT_INLINED)
 def sincos_scalar(x: float) -> tuple[float, float]:
     """:func:`sincos` with the libm fall-back for large or non-finite ``x``."""
     if abs(x) < REDUCTION_LIMIT:
@@ -116,7 +128,7 @@ def wrap_angle(a: float) -> float:
     return math.pi if w == -math.pi else w
 
 
-@njit(cache=True, fastmath=EXACT_MATH)
+@njit(**_EXACT_INLINED)
 def wrap_array(a: np.ndarray) -> None:
     """``a[:] = wrap(a)`` in place (see :func:`wrap_angle`)."""
     for i in range(a.shape[0]):
@@ -178,7 +190,7 @@ EXP_LIMIT = 708.0
 """:func:`exp_array` clips its argument to ``[-EXP_LIMIT, EXP_LIMIT]`` (normal results)."""
 
 
-@njit(cache=True, fastmath=EXACT_MATH)
+@njit(**_EXACT_INLINED)
 def exp_array(x: np.ndarray, bits: np.ndarray, out: np.ndarray) -> None:
     """``out[:] = exp(clip(x, -708, 708))`` to about one ulp, vectorised (``bits``: int64 scratch
     of the same length).
