@@ -18,7 +18,9 @@ from circform.ros.control import ControllerCore, make_settings
 from circform.ros.controller import PARAMETERS
 from circform.trajectory import Trajectory
 from tests.ros_support import (
+    HANG_S,
     ROOT,
+    WALL_S,
     Observer,
     circform_cmd,
     isolated_env,
@@ -124,10 +126,10 @@ def test_camera_launch_converges_as_circform_run_does(tmp_path):
         ros = start_launch(
             env,
             *(str(config), "--out", str(tmp_path / "ros"), "--lockstep-timeout", "5"),
-            *("--wall-timeout", "200"),
+            *("--wall-timeout", str(WALL_S)),
         )
         try:
-            _, stderr = ros.communicate(timeout=260)
+            _, stderr = ros.communicate(timeout=WALL_S + HANG_S)
         finally:
             kill_tree(ros)
         assert ros.returncode == 0, stderr
@@ -138,7 +140,7 @@ def test_camera_launch_converges_as_circform_run_does(tmp_path):
             env=env,
             capture_output=True,
             text=True,
-            timeout=120,
+            timeout=HANG_S,
         )
     finally:
         claim.release()
@@ -173,7 +175,7 @@ def test_a_stalled_camera_node_holds_the_clock_and_the_run_is_unchanged(tmp_path
         ros = start_launch(
             env,
             *(str(config), "--out", str(out), "--no-stop-on-convergence"),
-            *("--measurement-timeout", "60", "--wall-timeout", "200"),
+            *("--measurement-timeout", "60", "--wall-timeout", str(WALL_S)),
         )
         try:
             procs = launch_processes(out)
@@ -183,17 +185,20 @@ def test_a_stalled_camera_node_holds_the_clock_and_the_run_is_unchanged(tmp_path
             os.kill(sim, signal.SIGSTOP)  # the clock stands still while the fault goes in
             try:
                 os.kill(camera, signal.SIGSTOP)
-                observer.spin_until(lambda: False, 0.2)  # the last /clock before the freeze
-                before = observer.clock_s
             finally:
                 os.kill(sim, signal.SIGCONT)
             try:
-                observer.spin_until(lambda: False, STALL_S)
+                # the first half of the stall: the simulator may take the step whose detections
+                # were out before the stop, and this observer takes what was in flight (it may
+                # lag: a clock read after a 0.2 s wall wait was the verdict once, too early)
+                observer.spin_until(lambda: False, STALL_S / 2)
+                before = observer.clock_s
+                observer.spin_until(lambda: False, STALL_S / 2)
                 during = observer.clock_s
             finally:
                 os.kill(camera, signal.SIGCONT)
             observer.close()  # before the launch ends (Observer)
-            _, stderr = ros.communicate(timeout=260)
+            _, stderr = ros.communicate(timeout=WALL_S + HANG_S)
         finally:
             kill_tree(ros)
         assert ros.returncode == 0, stderr
@@ -202,15 +207,15 @@ def test_a_stalled_camera_node_holds_the_clock_and_the_run_is_unchanged(tmp_path
             env=env,
             capture_output=True,
             text=True,
-            timeout=120,
+            timeout=HANG_S,
         )
     finally:
         if observer is not None:
             observer.close()
         claim.release()
     assert sim_run.returncode == 0, sim_run.stderr
-    # at most the step whose detections were out before the stop was taken
-    assert during - before <= 0.1 + 1e-9, (before, during)
+    # the clock stood still through the second half of the stall (no step without the camera)
+    assert during == before and before >= 3.0, (before, during)
     ros_summary = json.loads((out / "summary.json").read_text())["ros"]
     assert ros_summary["lockstep_misses"] == 0 and ros_summary["measured_misses"] == 0
     assert ros_summary["verdict"] == "ok" and ros_summary["max_stopped_s"] == 0.0
