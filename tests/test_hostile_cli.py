@@ -18,10 +18,21 @@ import pytest
 
 from circform.cli.main import build_parser, main
 
-from .config_text import long_run_toml, run_toml
-
 REPO = Path(__file__).resolve().parents[1]
-CONFIG = run_toml(integrator="sampled", dt=0.1, t_final=1.0, backend="numpy")
+CONFIG = """
+[robots]
+n = 4
+v = 0.2
+[law]
+kind = "bearing_only"
+omega0 = 0.2
+kappa = 0.1
+[sim]
+integrator = "sampled"
+dt = 0.1
+t_final = 1.0
+backend = "numpy"
+"""
 
 
 def run_cli(argv: list[str], capsys) -> tuple[int, str]:
@@ -190,7 +201,7 @@ def test_outputs_never_replace_a_device_or_fifo(run_dir, config, device, tmp_pat
     assert fifo.is_fifo() and fifo_gif.is_fifo()
 
 
-LONG = long_run_toml("numpy")
+LONG = CONFIG.replace("t_final = 1.0", "t_final = 100000.0").replace("dt = 0.1", "dt = 0.01")
 
 
 HANG_S = 300.0
