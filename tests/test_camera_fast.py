@@ -113,11 +113,11 @@ def test_camera_backend_refuses_what_it_does_not_compile():
     kw = dict(v=0.2, dt=0.1, t_final=1.0, integrator="sampled", backend="camera")
     with pytest.raises(ConfigError, match="backend"):  # marker reads: not compiled
         simulate(x0, graph=ring(N), law=LAWS["17"], sensor=CameraSensor(identity="marker"), **kw)
-    tracks = CameraSensor(identity="associate", association="greedy")  # not compiled
+    undeclared = _UndeclaredLaw(0.2, 0.08)  # no camera variant: not compiled
     with pytest.raises(ConfigError, match="backend"):
-        simulate(x0, graph=complete(N), law=LAWS["17"], sensor=tracks, **kw)
+        simulate(x0, graph=complete(N), law=undeclared, sensor=CameraSensor(), **kw)
     # "auto" falls back to the reference for these, and picks the compiled path otherwise
-    auto = simulate(x0, graph=complete(N), law=LAWS["17"], sensor=tracks,
+    auto = simulate(x0, graph=complete(N), law=undeclared, sensor=CameraSensor(),
                     **{**kw, "backend": "auto"})  # fmt: skip
     assert auto.x.shape[0] == 2
 
@@ -187,9 +187,6 @@ def test_unsupported_names_the_reason_and_auto_falls_back():
     kw = dict(v=0.2, dt=0.1, t_final=1.0, integrator="sampled")
     cases = {
         "graph 'ring' with marker IDs": dict(graph=ring(N), sensor=CameraSensor(identity="marker")),
-        "association 'greedy'": dict(
-            graph=ring(N), sensor=CameraSensor(identity="associate", association="greedy")
-        ),
         "no camera variant declared": dict(
             graph=complete(N), sensor=CameraSensor(), law=_UndeclaredLaw(0.2, 0.08)
         ),
@@ -421,19 +418,6 @@ def test_association_batched_equals_looped_and_same_seed_same_bits():
     np.testing.assert_array_equal(first.x, again.x)
     np.testing.assert_array_equal(first.omega, again.omega)
     assert not np.array_equal(first.x, other.x)
-
-
-def test_association_not_compiled_names_the_reason():
-    kw = dict(v=0.2, dt=0.1, t_final=1.0, integrator="sampled", law=LAWS["17"])
-    greedy = make_problem(
-        X0[:2], graph=ring(N), sensor=CameraSensor(identity="associate", association="greedy"), **kw
-    )
-    assert "association 'greedy'" in unsupported(greedy)
-    x8 = random_initial_states(np.random.default_rng(2), 2, 8, arena=4.0)
-    big = make_problem(x8, graph=ring(8), sensor=CameraSensor(identity="associate"), **kw)
-    assert "association of 8 robots" in unsupported(big)
-    ok = make_problem(X0[:2], graph=ring(N), sensor=CameraSensor(identity="associate"), **kw)
-    assert unsupported(ok) is None
 
 
 FALSE = {"false_rate": 0.6, "max_false": 2}

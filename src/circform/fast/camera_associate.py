@@ -1,30 +1,48 @@
-"""Compiled association mode of the camera (``identity = "associate"``, ``association = "kalman"``).
+"""Compiled association mode of the camera (``identity = "associate"``, both associators).
 
-What :class:`~circform.sensing.camera_association.KalmanAssociator` does for the whole batch at
-once, done per trial and per observer inside the camera kernel (:mod:`~circform.fast.camera_lanes`
-calls :func:`associate_observer` for each robot's image, lane by lane), in the same order:
+What :class:`~circform.sensing.camera_association.KalmanAssociator` (``association =
+"kalman"``) and :class:`~circform.sensing.camera_association.Associator` (``"greedy"``) do for
+the whole batch at once, done per trial and per observer inside the camera kernel
+(:mod:`~circform.fast.camera_lanes` calls :func:`associate_observer` for each robot's image, lane
+by lane), in the same order. An image has ``D = N + F`` detection columns: robot ``j``'s marker
+in column ``j < N``, false detections (``camera.false_rate > 0``) in columns ``N .. N+F-1``.
+
+Kalman (:func:`kalman_observer`):
 
 1. dead-reckon the observer's odometry pose by the exact arc of its last command over the time
    since the last image; predict every track (constant velocity, white acceleration
    ``ACCEL_MPS2``), its covariance capped (``MAX_STD_M``, the speed);
 2. each detection as a position from its bearing and monocular range, with the covariance the
    camera model derives; per track-detection pair the Mahalanobis distance ``d^2`` and the cost
-   ``min(d^2 + ln(det S / det R), gate^2)`` (``gate^2`` when out of the gate or not a pair);
-3. the minimum-cost joint assignment by enumerating the permutations in the order
-   ``itertools.permutations`` yields them, summing each in row order and keeping the first
-   minimum: the reference's choice, ties included, whenever the costs are equal to the bit (at
-   an exact tie of two different cost vectors round-off may decide otherwise; such ties need
-   equal sums of different numbers and were not met in the tested seeds);
-4. a pair is kept when ``d < gate``; tracks whose assignment a swap would change by less than
-   ``ambiguity`` are held; the matched tracks get the Kalman update, every track the speed cap;
-5. the image's columns are rewritten from detections to tracks (column ``k``: the detection
-   track ``k`` took, seen only when matched), so the law then reads robot ``i``'s neighbour
-   slots exactly as with identified detections.
+   ``min(d^2 + ln(det S / det R), gate^2)`` (``gate^2`` when out of the gate or not a pair), in an
+   ``m x m`` matrix, ``m = max(N, D)``, padded as the reference pads it (a padding row costs 0,
+   a padding column ``gate^2``);
+3. the minimum-cost joint assignment (:mod:`~circform.fast.assignment`): for ``m <=
+   MAX_PERMUTATION_SIZE`` the first minimum over the permutations in ``itertools.permutations``
+   order (the reference's enumeration), beyond by the shortest augmenting path with SciPy's tie
+   rules (the reference's ``linear_sum_assignment``); the same choice, ties included, whenever the
+   costs are equal to the bit (an exact tie of two different cost vectors can round either way;
+   such ties need equal sums of different numbers and were not met in the tested seeds);
+4. the pairs below the clip (``cost < gate^2``) are kept, then the tracks left over take the
+   detections left over with ``d < gate``, smallest ``d^2`` first (re-acquisition); tracks whose
+   assignment a swap would change by less than ``ambiguity`` are held; the matched tracks get
+   the Kalman update, every track the speed cap.
 
-Arrays of a chunk of ``L`` trials (lane last): ``pose (3, N, L)`` odometry poses, ``trk (4, N,
-N, L)`` track states ``[x, y, vx, vy]`` of observer ``i``'s track of robot ``k``, ``cov (4, 4, N,
-N, L)``. ``ap`` (:func:`associate_params`): ``[gate^2, ambiguity, speed, accel^2, pixel std,
-extra bearing std (rad), width noise, marker diameter, vmax]``.
+Greedy (:func:`greedy_observer`): the same odometry; alpha-beta tracks advanced by their
+velocity; the normalised cost of the reference (bearing over the track's widened gate, log range
+ratio), ``inf`` beyond 1; pairs taken cheapest first (the first in row-major order among equal
+costs, as ``argmin`` of the flattened matrix), each track and detection once; the alpha-beta
+correction of the matched tracks (across and along the line of sight), the speed cap.
+
+Both then rewrite the image's columns from detections to tracks (column ``k``: the detection
+track ``k`` took, seen only when matched), so the law then reads robot ``i``'s neighbour slots
+exactly as with identified detections.
+
+Arrays of a chunk of ``L`` trials (lane last): ``pose (3, N, L)`` odometry poses; Kalman: ``trk
+(4, N, N, L)`` track states ``[x, y, vx, vy]`` of observer ``i``'s track of robot ``k``, ``cov (4,
+4, N, N, L)``; greedy: ``trk (5, N, N, L)`` ``[x, y, vx, vy, seconds coasted]``, ``cov`` unused.
+``ap`` (:func:`associate_params`): Kalman ``[gate^2, ambiguity, speed, accel^2, pixel std, extra
+bearing std (rad), width noise, marker diameter, vmax]``; greedy ``[gate (rad), gate_log_range]``.
 """
 
 from __future__ import annotations
@@ -36,52 +54,76 @@ import numpy as np
 from numba import njit
 
 from circform.dynamics import ARC_SMALL_TURN
+from circform.fast.assignment import permutation_assign, shortest_path_assign
 from circform.fast.trig import EXACT_MATH, wrap_angle
 from circform.sensing.camera_association import (
     ACCEL_MPS2,
+    ALPHA,
     BEARING_FLOOR_RAD,
+    BETA,
+    GROWTH_MPS,
+    MAX_PERMUTATION_SIZE,
     MAX_SPEED_MPS,
     MAX_STD_M,
+    RADIAL_FACTOR,
     RANGE_FLOOR,
 )
 
 _OPTS = {"cache": True, "fastmath": EXACT_MATH, "error_model": "numpy"}
 _MAX_VAR = MAX_STD_M * MAX_STD_M
+OFF, KALMAN, GREEDY = 0, 1, 2
+"""Association modes of the kernel (the first item of its ``assoc`` tuple)."""
+MODES = {"kalman": KALMAN, "greedy": GREEDY}
 
 
 def associate_params(sensor) -> np.ndarray:
     """The ``ap`` vector of a camera sensor in association mode (module docstring)."""
-    kalman, cam = sensor.associator, sensor.camera
-    vmax = kalman.speed if kalman.speed > 0 else MAX_SPEED_MPS
+    assoc, cam = sensor.associator, sensor.camera
+    if sensor.association == "greedy":
+        return np.array([assoc.gate, assoc.gate_log_range], dtype=np.float64)
+    vmax = assoc.speed if assoc.speed > 0 else MAX_SPEED_MPS
     values = [
-        kalman.gate_sigma**2, kalman.ambiguity, kalman.speed, ACCEL_MPS2**2,
+        assoc.gate_sigma**2, assoc.ambiguity, assoc.speed, ACCEL_MPS2**2,
         cam.pixel_noise_std(), math.radians(cam.noise_deg), cam.width_noise_px,
         cam.marker_diameter_m, vmax,
     ]  # fmt: skip
     return np.array(values, dtype=np.float64)
 
 
+def detection_columns(sensor) -> int:
+    """``D``: detection columns of an image, the markers and the false detections' slots."""
+    cam = sensor.camera
+    return sensor.table().shape[0] + (int(cam.max_false) if cam.false_rate > 0 else 0)
+
+
 def permutations(n: int) -> np.ndarray:
-    """``(n!, n)`` every permutation of ``range(n)``, in ``itertools.permutations`` order."""
+    """``(n!, n)`` every permutation of ``range(n)``, in ``itertools.permutations`` order, for
+    ``n <= MAX_PERMUTATION_SIZE``; a ``(1, 1)`` placeholder beyond (shortest paths there)."""
+    if n > MAX_PERMUTATION_SIZE:
+        return np.zeros((1, 1), dtype=np.int64)
     return np.array(list(itertools.permutations(range(n))), dtype=np.int64)
 
 
 @njit(**_OPTS)
-def associate_work(n, lanes):
-    """Scratch of :func:`associate_observer` for ``n`` robots (one chunk's, reused), and the
-    detections' monocular ranges ``(n, lanes)``."""
+def associate_work(n, nd, lanes):
+    """Scratch of :func:`associate_observer` for ``n`` robots and ``nd`` detection columns (one
+    chunk's, reused), and the detections' monocular ranges ``(nd, lanes)`` (item 7)."""
+    m = max(n, nd)
     return (
-        np.empty((n, n)), np.empty((n, n)), np.empty((4, n, n)), np.empty((2, n, n)),
-        np.empty(n, dtype=np.int64), np.empty(n, dtype=np.bool_), np.empty((4, n)),
-        np.empty((n, lanes)), np.empty((3, 4, 4)), np.empty(n, dtype=np.bool_),
-        np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64), np.empty(n + 1),
+        np.empty((m, m)), np.empty((n, nd)), np.empty((4, n, nd)), np.empty((2, n, nd)),
+        np.empty(m, dtype=np.int64), np.empty(n, dtype=np.bool_), np.empty((4, nd)),
+        np.empty((nd, lanes)), np.empty((3, 4, 4)), np.empty(m, dtype=np.bool_),
+        np.empty(m, dtype=np.int64), np.empty(m, dtype=np.int64), np.empty(m + 1),
+        np.empty((m, m)), np.empty(m), np.empty(m), np.empty(m), np.empty(m, dtype=np.int64),
+        np.empty(m, dtype=np.int64), np.empty(m, dtype=np.bool_), np.empty(m, dtype=np.bool_),
+        np.empty(m, dtype=np.int64),
     )  # fmt: skip
 
 
 def chunk_tracks(sensor, batch: int, lanes: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The associator's start-up tracks (set by ``sensor.reset``) laid out ``(C, ..., L)``, the
-    last chunk padded with copies of the last trial."""
-    kalman = sensor.associator
+    last chunk padded with copies of the last trial; ``(pose, trk, cov)`` (module docstring)."""
+    assoc = sensor.associator
     count = -(-batch // lanes)
     fill = count * lanes - batch
 
@@ -90,10 +132,60 @@ def chunk_tracks(sensor, batch: int, lanes: int) -> tuple[np.ndarray, np.ndarray
         a = a.reshape(count, lanes, *a.shape[1:])
         return np.ascontiguousarray(a.transpose(0, *axes, 1))
 
-    pose = lay(kalman.pose, (3, 2))  # (B, N, 3) -> (C, 3, N, L)
-    trk = lay(kalman.state, (4, 2, 3))  # (B, N, N, 4) -> (C, 4, N, N, L)
-    cov = lay(kalman.cov, (4, 5, 2, 3))  # (B, N, N, 4, 4) -> (C, 4, 4, N, N, L)
+    pose = lay(assoc.pose, (3, 2))  # (B, N, 3) -> (C, 3, N, L)
+    if sensor.association == "greedy":
+        state = np.concatenate([assoc.pos, assoc.vel, assoc.coast[..., None]], axis=-1)
+        trk = lay(state, (4, 2, 3))  # (B, N, N, 5) -> (C, 5, N, N, L)
+        return pose, trk, np.zeros((count, 1, 1, 1, 1, 1))
+    trk = lay(assoc.state, (4, 2, 3))  # (B, N, N, 4) -> (C, 4, N, N, L)
+    cov = lay(assoc.cov, (4, 5, 2, 3))  # (B, N, N, 4, 4) -> (C, 4, 4, N, N, L)
     return pose, trk, cov
+
+
+@njit(**_OPTS)
+def _odometry(i, lane, dt, v, omega_i, pose):
+    """Observer ``i``'s odometry pose over ``dt`` by the exact arc of its command ``omega_i``."""
+    th = pose[2, i, lane]
+    a = omega_i * dt
+    half = 0.5 * a
+    factor = 1.0 - half * half / 6.0 if abs(a) < ARC_SMALL_TURN else math.sin(half) / half
+    chord = v * dt * factor
+    pose[0, i, lane] = pose[0, i, lane] + chord * math.cos(th + half)
+    pose[1, i, lane] = pose[1, i, lane] + chord * math.sin(th + half)
+    pose[2, i, lane] = wrap_angle(th + a)
+
+
+@njit(**_OPTS)
+def _columns_by_track(i, lane, pick, matched, vis, bms, wid, tqs, col):
+    """Rows ``k < N`` of ``vis, bms, wid, tqs`` become track ``k``'s: the detection it took
+    (``pick[k]``), seen only when matched; ``col (4, D)`` scratch."""
+    n = matched.shape[0]
+    for d in range(vis.shape[0]):
+        col[0, d], col[1, d], col[2, d], col[3, d] = bms[d, lane], wid[d, lane], tqs[d, lane], 0.0
+    for k in range(n):
+        d = pick[k]
+        seen = matched[k] and k != i
+        vis[k, lane] = seen
+        if seen:
+            bms[k, lane], wid[k, lane], tqs[k, lane] = col[0, d], col[1, d], col[2, d]
+
+
+@njit(**_OPTS)
+def associate_observer(
+    mode, i, lane, dt, v, omega_i, vis, bms, wid, tqs, rr, f, pinhole, pose, trk, cov, ap, perms,
+    work,
+):  # fmt: skip
+    """Observer ``i``'s image in ``lane``: detections (columns ``d`` of ``vis, bms, wid, tqs``,
+    ranges ``rr``) matched to its tracks by the associator ``mode``, and the columns rewritten by
+    track (module docstring). ``dt``: seconds since the last image (0 at the first);
+    ``omega_i``: its last command."""
+    if dt > 0:
+        _odometry(i, lane, dt, v, omega_i, pose)
+    if mode == GREEDY:
+        greedy_observer(i, lane, dt, vis, bms, rr, pose, trk, ap, work)
+    else:
+        kalman_observer(i, lane, dt, vis, bms, tqs, rr, f, pinhole, pose, trk, cov, ap, perms, work)
+    _columns_by_track(i, lane, work[4], work[5], vis, bms, wid, tqs, work[6])
 
 
 @njit(**_OPTS)
@@ -142,69 +234,29 @@ def _predict(i, lane, dt, trk, cov, ap, m4):
 
 
 @njit(**_OPTS)
-def _assign(cost, perms, pick, used, col, nxt, part):
-    """The minimum-total-cost permutation (row ``r`` takes column ``pick[r]``): the first
-    minimum, in ``perms`` order (lexicographic), of the totals summed row by row.
-
-    With every cost ``>= 0`` a depth-first walk in the same order with the same prefix sums
-    (so the same totals, bit for bit) skips a branch whose prefix already reaches the best total
-    (adding costs ``>= 0`` never lowers a rounded sum, so no skipped total is strictly smaller):
-    the same pick as the full enumeration, which runs otherwise. ``used, col, nxt, part``:
-    scratch of ``n`` (``part``: ``n + 1``)."""
-    n = cost.shape[0]
-    nonneg = True
-    for r in range(n):
-        for c in range(n):
-            nonneg = nonneg and cost[r, c] >= 0.0
-    best = np.inf
-    if not nonneg:
-        bp = 0
-        for p in range(perms.shape[0]):
-            total = cost[0, perms[p, 0]]
-            for r in range(1, n):
-                total += cost[r, perms[p, r]]
-            if total < best:
-                best = total
-                bp = p
-        for r in range(n):
-            pick[r] = perms[bp, r]
-        return
-    for c in range(n):
-        used[c] = False
-        pick[c] = perms[0, c]  # no total below inf (e.g. an infinite gate): the first, as argmin
-    part[0] = 0.0
-    d = 0
-    nxt[0] = 0
-    while d >= 0:
-        c = nxt[d]
-        while c < n and used[c]:
-            c += 1
-        if c == n:  # depth d exhausted: back up
-            d -= 1
-            if d >= 0:
-                used[col[d]] = False
-                nxt[d] = col[d] + 1
-            continue
-        total = part[d] + cost[d, c]
-        nxt[d] = c + 1
-        if d == n - 1:
-            if total < best:
-                best = total
-                for r in range(d):
-                    pick[r] = col[r]
-                pick[d] = c
-        elif total < best:
-            col[d] = c
-            used[c] = True
-            part[d + 1] = total
-            d += 1
-            nxt[d] = 0
+def _cheapest_first(cost, n, nd, pick, taken, limit):
+    """Greedy pairs of the rows ``k < n`` with ``pick[k] < 0`` and the columns ``d < nd`` not
+    ``taken``, cheapest first (the first in row-major order among equal costs, as ``argmin`` of
+    the flattened matrix, :func:`circform.sensing.camera_association._greedy`), costs below
+    ``limit`` only; ``pick`` and ``taken`` updated in place."""
+    while True:
+        best, bk, bd = limit, -1, -1
+        for k in range(n):
+            if pick[k] >= 0:
+                continue
+            for d in range(nd):
+                if not taken[d] and cost[k, d] < best:
+                    best, bk, bd = cost[k, d], k, d
+        if bk < 0:
+            return
+        pick[bk] = bd
+        taken[bd] = True
 
 
 @njit(**_OPTS)
-def _ambiguous(k1, cost, pick, miss, margin):
-    """Whether track ``k1``'s assignment a swap with another track changes by < ``margin``."""
-    n = cost.shape[0]
+def _ambiguous(k1, n, cost, pick, miss, margin):
+    """Whether track ``k1``'s assignment (of tracks ``0 .. n-1``) a swap with another track
+    changes by < ``margin``."""
     own1 = cost[k1, pick[k1]] if pick[k1] >= 0 else miss
     for k2 in range(n):
         if k2 == k1 or (pick[k1] < 0 and pick[k2] < 0):
@@ -219,32 +271,24 @@ def _ambiguous(k1, cost, pick, miss, margin):
 
 
 @njit(**_OPTS)
-def associate_observer(
-    i, lane, dt, v, omega_i, vis, bms, wid, tqs, rr, f, pinhole, pose, trk, cov, ap, perms, work,
-):  # fmt: skip
-    """Observer ``i``'s image in ``lane``: detections (columns ``j`` of ``vis, bms, wid, tqs``,
-    ranges ``rr``) matched to its tracks, and the columns rewritten by track (module docstring).
-    ``dt``: seconds since the last image (0 at the first); ``omega_i``: its last command."""
-    n = vis.shape[0]
-    cost, d2, sinv, res, pick, matched, col = work[:7]
+def kalman_observer(i, lane, dt, vis, bms, tqs, rr, f, pinhole, pose, trk, cov, ap, perms, work):
+    """Steps 1-4 of the Kalman associator (module docstring) for observer ``i``, whose odometry
+    pose has moved: ``work[4]`` the detection each track took, ``work[5]`` whether it did."""
+    n, nd = trk.shape[1], vis.shape[0]
+    m = max(n, nd)
+    cost, d2, sinv, res, pick, matched = work[:6]
     gate2, margin, speed = ap[0], ap[1], ap[2]
     pix, extra, sig_w, marker = ap[4], ap[5], ap[6], ap[7]
-    if dt > 0:  # the odometry pose by the exact arc, then the tracks' prediction
-        th = pose[2, i, lane]
-        a = omega_i * dt
-        half = 0.5 * a
-        factor = 1.0 - half * half / 6.0 if abs(a) < ARC_SMALL_TURN else math.sin(half) / half
-        chord = v * dt * factor
-        pose[0, i, lane] = pose[0, i, lane] + chord * math.cos(th + half)
-        pose[1, i, lane] = pose[1, i, lane] + chord * math.sin(th + half)
-        pose[2, i, lane] = wrap_angle(th + a)
+    if dt > 0:
         _predict(i, lane, dt, trk, cov, ap, work[8])
     ox, oy, oth = pose[0, i, lane], pose[1, i, lane], pose[2, i, lane]
+    for k in range(m):  # the reference's padding: rows of no track cost 0
+        for d in range(m):
+            cost[k, d] = gate2 if k < n else 0.0
     for k in range(n):
-        for d in range(n):
-            cost[k, d] = gate2
+        for d in range(nd):
             d2[k, d] = np.inf
-    for d in range(n):
+    for d in range(nd):
         if d == i or not vis[d, lane]:
             continue
         rho = rr[d, lane]
@@ -279,15 +323,25 @@ def associate_observer(
                 d2[k, d] = m2
                 if m2 < gate2:
                     cost[k, d] = min(m2 + math.log(det / det_r), gate2)
-    _assign(cost, perms, pick, *work[9:])
-    for k in range(n):  # the validation gate is on d^2 alone
-        matched[k] = d2[k, pick[k]] < gate2
+    if m <= MAX_PERMUTATION_SIZE:
+        permutation_assign(cost, m, perms, pick, work[9], work[10], work[11], work[12])
+    else:
+        shortest_path_assign(cost, m, m, pick, *work[13:22])
+    taken = work[9]  # the pairs below the clip are kept, then the rest re-acquire by d^2 alone
+    for d in range(nd):
+        taken[d] = False
     for k in range(n):
-        if not matched[k]:
-            pick[k] = -1
+        d = pick[k]
+        keep = d < nd and cost[k, d] < gate2
+        pick[k] = d if keep else -1
+        if keep:
+            taken[d] = True
+    _cheapest_first(d2, n, nd, pick, taken, gate2)
+    for k in range(n):
+        matched[k] = pick[k] >= 0
     if margin > 0:
         for k in range(n):
-            matched[k] = matched[k] and not _ambiguous(k, cost, pick, gate2, margin)
+            matched[k] = matched[k] and not _ambiguous(k, n, cost, pick, gate2, margin)
         for k in range(n):
             if not matched[k]:
                 pick[k] = -1
@@ -317,11 +371,64 @@ def associate_observer(
             scale = min(1.0, speed / max(math.hypot(vx, vy), 1e-12))
             trk[2, i, k, lane] = vx * scale
             trk[3, i, k, lane] = vy * scale
-    for d in range(n):  # the columns by track
-        col[0, d], col[1, d], col[2, d], col[3, d] = bms[d, lane], wid[d, lane], tqs[d, lane], 0.0
+
+
+@njit(**_OPTS)
+def greedy_observer(i, lane, dt, vis, bms, rr, pose, trk, ap, work):
+    """The greedy associator (module docstring) for observer ``i``, whose odometry pose has
+    moved: ``work[4]`` the detection each track took, ``work[5]`` whether it did."""
+    n, nd = trk.shape[1], vis.shape[0]
+    cost, pick, matched, taken = work[0], work[4], work[5], work[9]
+    gate, gate_log = ap[0], ap[1]
+    ox, oy, oth = pose[0, i, lane], pose[1, i, lane], pose[2, i, lane]
+    for d in range(nd):
+        taken[d] = False
     for k in range(n):
+        pick[k] = -1
+        matched[k] = False
+        for d in range(nd):
+            cost[k, d] = np.inf
+        if k == i:
+            continue
+        x = trk[0, i, k, lane] + trk[2, i, k, lane] * dt  # the track moves on its velocity
+        y = trk[1, i, k, lane] + trk[3, i, k, lane] * dt
+        coast = trk[4, i, k, lane] + dt
+        trk[0, i, k, lane], trk[1, i, k, lane], trk[4, i, k, lane] = x, y, coast
+        rx, ry = x - ox, y - oy
+        beta = math.atan2(ry, rx) - oth
+        rho = max(math.hypot(rx, ry), 1e-6)
+        spread = GROWTH_MPS * coast / rho
+        gate_b = max(gate, math.atan(spread))
+        for d in range(nd):
+            if d == i or not vis[d, lane]:
+                continue
+            db = wrap_angle(bms[d, lane] - beta) / gate_b
+            dl = math.log(rr[d, lane] / rho) / (gate_log + spread)
+            c = db * db + dl * dl
+            if c <= 1.0:
+                cost[k, d] = c
+    _cheapest_first(cost, n, nd, pick, taken, np.inf)
+    for k in range(n):
+        if k == i:
+            continue
         d = pick[k]
-        seen = matched[k] and k != i
-        vis[k, lane] = seen
-        if seen:
-            bms[k, lane], wid[k, lane], tqs[k, lane] = col[0, d], col[1, d], col[2, d]
+        if d >= 0:  # alpha-beta correction, the line of sight trusted RADIAL_FACTOR as much
+            matched[k] = True
+            ang = oth + bms[d, lane]
+            c, s = math.cos(ang), math.sin(ang)
+            srho = rr[d, lane]
+            ex = (ox + srho * c) - trk[0, i, k, lane]
+            ey = (oy + srho * s) - trk[1, i, k, lane]
+            along = ex * c + ey * s
+            rx, ry = along * c, along * s
+            tx, ty = ex - rx, ey - ry
+            trk[0, i, k, lane] = trk[0, i, k, lane] + ALPHA * tx + RADIAL_FACTOR * ALPHA * rx
+            trk[1, i, k, lane] = trk[1, i, k, lane] + ALPHA * ty + RADIAL_FACTOR * ALPHA * ry
+            if dt > 0:
+                trk[2, i, k, lane] = trk[2, i, k, lane] + (BETA / dt) * (tx + RADIAL_FACTOR * rx)
+                trk[3, i, k, lane] = trk[3, i, k, lane] + (BETA / dt) * (ty + RADIAL_FACTOR * ry)
+            trk[4, i, k, lane] = 0.0
+        vx, vy = trk[2, i, k, lane], trk[3, i, k, lane]
+        scale = min(1.0, MAX_SPEED_MPS / max(math.hypot(vx, vy), 1e-12))
+        trk[2, i, k, lane] = vx * scale
+        trk[3, i, k, lane] = vy * scale

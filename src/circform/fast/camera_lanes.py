@@ -91,8 +91,9 @@ def _evaluate(
 
     ``adj (N, N)``: how many of robot ``i``'s neighbour slots hold robot ``j`` (the graph; the
     law sums identified detections over the slots, anonymous ones over all detections).
-    ``assoc``: ``(on, pose, trk, cov, ap, perms, work)`` of association mode
-    (:mod:`~circform.fast.camera_associate`; ``dt_a`` seconds since the last image)."""
+    ``assoc``: ``(mode, pose, trk, cov, ap, perms, work)`` of association mode (0: off; the
+    associators of :mod:`~circform.fast.camera_associate`; ``dt_a`` seconds since the last
+    image)."""
     n, lanes = px.shape
     fov_tol, yaw, fwd, left, radius, marker = cam[0], cam[1], cam[2], cam[3], cam[4], cam[5]
     f, c, width_px, q = cam[6], cam[7], cam[8], cam[9]
@@ -242,15 +243,15 @@ def _evaluate(
             _marker_reads(bases[MARKER], i, n, n_det, misid, u_det, m_lanes, read)
             _marker_slots(i, n, n_det, read, vis, bms, tqs, wid, ent, ent_v, z_spare)
         if associate:  # detections -> tracks: column k is robot k's, as identified ones
-            for j in range(n):
+            for j in range(n_det):  # markers and false detections
                 if j == i:
                     continue
                 for lane in range(lanes):
                     det_rho[j, lane] = marker_range(wid[j, lane], tqs[j, lane], f, pinhole, marker)
             for lane in range(lanes):
                 associate_observer(
-                    i, lane, dt_a, v, om[i, lane], vis, bms, wid, tqs, det_rho, f, pinhole, pose,
-                    trk, cov, ap, perms, work,
+                    associate, i, lane, dt_a, v, om[i, lane], vis, bms, wid, tqs, det_rho, f,
+                    pinhole, pose, trk, cov, ap, perms, work,
                 )  # fmt: skip
         for j in range(n):  # what robot i saw of robot j (after identities), for the record
             if j != i:
@@ -439,7 +440,7 @@ def chunk_steps(
         np.empty((d, lanes), dtype=np.int64), np.empty(lanes, dtype=np.int64),
         np.zeros((n, n, lanes), dtype=np.bool_),
     )  # fmt: skip
-    assoc = (associate, pose, trk, cov, ap, perms, associate_work(n, lanes))
+    assoc = (associate, pose, trk, cov, ap, perms, associate_work(n, d, lanes))
     real = min(lanes, batch - b0)
     last = rec_slot.shape[0] - 1
     for k in range(k0, k1):

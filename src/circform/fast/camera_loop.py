@@ -3,8 +3,8 @@
 :func:`run_camera` runs ``simulate`` problems whose sensor is a
 :class:`~circform.sensing.camera.CameraSensor` (identity ``anonymous`` or ``marker`` with its
 misreads on the complete graph, false detections too; ``identified`` on any graph: the law sums
-the detections of the robot's neighbour slots; ``associate`` with the Kalman associator on any
-graph of up to ``MAX_PERMUTATION_SIZE`` robots, without false detections:
+the detections of the robot's neighbour slots; ``associate`` with either associator, Kalman or
+greedy, on any graph, any number of robots, false detections too:
 :mod:`~circform.fast.camera_associate` turns detections into tracks first), whose law's
 registration declares a camera variant (``camera=`` in :mod:`circform.laws.registry`: laws (17),
 (21), bearing pursuit and pursuit with avoidance, :mod:`circform.fast.camera_laws`), with the
@@ -33,8 +33,11 @@ from circform.dynamics import OmegaLimit
 from circform.fast.backend import threads_allowed
 from circform.fast.cache import ensure_fresh_cache
 from circform.fast.camera_associate import (
+    MODES,
+    OFF,
     associate_params,
     chunk_tracks,
+    detection_columns,
     permutations,
 )
 from circform.fast.camera_draws import poisson_thresholds
@@ -48,7 +51,6 @@ from circform.fast.camera_lanes import (
 from circform.fast.camera_laws import camera_law, law_unsupported
 from circform.fast.kernels_lanes import LANES
 from circform.sensing.camera import CameraSensor
-from circform.sensing.camera_association import MAX_PERMUTATION_SIZE
 from circform.sensing.visibility import BOUNDARY_TOL
 from circform.trajectory import Trajectory
 
@@ -71,16 +73,6 @@ def unsupported(problem) -> str | None:
         return f"identity '{s.identity}'"
     if s.identity == "marker" and problem.graph.kind != "complete":
         return f"graph '{problem.graph.kind}' with marker IDs (only the complete graph)"
-    if s.identity == "associate":
-        if s.association != "kalman":
-            return f"association '{s.association}' (only 'kalman' is compiled)"
-        if problem.graph.n > MAX_PERMUTATION_SIZE:
-            return (
-                f"association of {problem.graph.n} robots (compiled up to "
-                f"{MAX_PERMUTATION_SIZE}: the reference then solves by SciPy)"
-            )
-        if s.camera.false_rate != 0:
-            return "false detections with association (false_rate > 0) are not compiled"
     reason = law_unsupported(law)
     if reason is not None:
         return reason
@@ -195,15 +187,17 @@ def _exact_inverse(q: float) -> float:
 
 
 def _association(sensor, batch: int, chunks: int) -> tuple:
-    """``(on, pose, trk, cov, ap, perms)`` for the kernel: the associator's start-up tracks by
-    chunk (:mod:`~circform.fast.camera_associate`), or placeholders when not associating."""
+    """``(mode, pose, trk, cov, ap, perms)`` for the kernel: the associator (either, any number
+    of robots, false detections too) and its start-up tracks by chunk
+    (:mod:`~circform.fast.camera_associate`), or placeholders when not associating."""
     if sensor.identity != "associate":
         return (
-            False, np.zeros((chunks, 1, 1, 1)), np.zeros((chunks, 1, 1, 1, 1)),
+            OFF, np.zeros((chunks, 1, 1, 1)), np.zeros((chunks, 1, 1, 1, 1)),
             np.zeros((chunks, 1, 1, 1, 1, 1)), np.zeros(9), np.zeros((1, 1), dtype=np.int64),
         )  # fmt: skip
     pose, trk, cov = chunk_tracks(sensor, batch, LANES)
-    return True, pose, trk, cov, associate_params(sensor), permutations(sensor.table().shape[0])
+    perms = permutations(detection_columns(sensor))  # the padded assignment is D x D
+    return MODES[sensor.association], pose, trk, cov, associate_params(sensor), perms
 
 
 def _seen_slots(sensor, table: np.ndarray, n_visible: np.ndarray, saw: np.ndarray) -> np.ndarray:

@@ -177,10 +177,13 @@ class KalmanAssociator:
     ``RANGE_FLOOR rho``). Per image the detections are assigned to the tracks *jointly*: the
     assignment that minimises the total cost ``d^2 + ln(det S / det R)`` (the Mahalanobis distance
     ``d^2 = r' S^-1 r`` and the likelihood's normalisation, so that a vague coasting track does not
-    outbid a sharp one), clipped at ``gate^2``, the cost of leaving a track unassigned; a pair is
-    kept when ``d < gate`` (the validation gate is on ``d`` alone, so a vague track whose cost was
-    clipped still takes a detection nobody else explains: that re-acquires lost robots); exact,
-    by enumerating permutations (SciPy's Hungarian solver beyond ``MAX_PERMUTATION_SIZE``).
+    outbid a sharp one), clipped at ``gate^2``, the cost of leaving a track unassigned; exact, by
+    enumerating permutations (SciPy's shortest augmenting path beyond ``MAX_PERMUTATION_SIZE``).
+    Its pairs below the clip are kept; then the tracks left over take the detections left over
+    within their validation gate ``d < gate`` (on ``d`` alone: a vague track whose cost was
+    clipped still takes a detection nobody else explains, which re-acquires lost robots),
+    smallest ``d`` first (:func:`_reacquire`: a clipped pair ties with a miss, so the solver's
+    order would decide otherwise).
     Ambiguity: when exchanging two tracks' detections (or handing a track's detection to another)
     costs less than ``ambiguity`` more, both tracks are held (they coast, and their slots are not
     seen in that image) until the robots separate. A coasting track grows its covariance (capped
@@ -258,13 +261,11 @@ class KalmanAssociator:
         spread = np.log(_det2(s) / np.maximum(_det2(r_cov), 1e-300)[:, :, None])
         cost = np.where(ok & (d2 < gate2), np.minimum(d2 + spread, gate2), gate2)
         pick = _assign(cost, gate2)  # (B, N, K) detection index or -1
-        matched = pick >= 0
         # the validation gate is on the Mahalanobis distance alone: a vague (coasting) track
         # whose likelihood cost was clipped at gate^2 still takes a detection nobody else
         # explains, which is how a lost robot is re-acquired
-        d2_pick = np.take_along_axis(np.where(ok, d2, np.inf), np.maximum(pick, 0)[..., None], -1)
-        matched &= d2_pick[..., 0] < gate2
-        pick = np.where(matched, pick, -1)
+        pick = _reacquire(cost, np.where(ok, d2, np.inf), pick, gate2)
+        matched = pick >= 0
         if self.ambiguity > 0:
             matched &= ~_ambiguous(cost, pick, gate2, self.ambiguity)
             pick = np.where(matched, pick, -1)
@@ -297,6 +298,25 @@ class KalmanAssociator:
 
     def describe(self) -> dict:
         return {"association": "kalman", "gate_sigma": self.gate_sigma, "ambiguity": self.ambiguity}
+
+
+def _reacquire(cost: np.ndarray, d2: np.ndarray, pick: np.ndarray, gate2: float) -> np.ndarray:
+    """The joint assignment's pairs below the gate (``cost < gate^2``) are kept; the tracks left
+    over then take the detections left over within their validation gate (``d^2 < gate^2``),
+    smallest ``d^2`` first (:func:`_greedy`). ``(B, N, K)`` picks (-1: none).
+
+    A pair whose likelihood cost is clipped at ``gate^2`` costs what leaving the track out costs,
+    so whether the joint assignment pairs it is a tie that only the solver's order (or round-off
+    in other costs) decides; this second step decides it by one rule instead: a detection nobody
+    else explains goes to the track within whose gate it is nearest."""
+    safe = np.maximum(pick, 0)
+    kept = (pick >= 0) & (np.take_along_axis(cost, safe[..., None], -1)[..., 0] < gate2)
+    taken = np.zeros(cost.shape[:2] + cost.shape[3:], dtype=bool)
+    bi, ni, ki = np.nonzero(kept)
+    taken[bi, ni, pick[bi, ni, ki]] = True
+    free = ~kept[..., :, None] & ~taken[:, :, None, :] & (d2 < gate2)
+    late = _greedy(np.where(free, d2, np.inf))
+    return np.where(kept, pick, late)
 
 
 def _ambiguous(cost: np.ndarray, pick: np.ndarray, miss: float, margin: float) -> np.ndarray:
