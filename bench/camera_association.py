@@ -2,6 +2,8 @@
 
     python bench/camera_association.py                      # 20 seeds, 600 s (minutes)
     python bench/camera_association.py --seeds 8 --t-final 300 --association greedy
+    python bench/camera_association.py --seeds 200 --backend camera       # compiled: no scores
+    python bench/camera_association.py --seeds 200 --identity marker --backend camera
 
 Five robots on the ring (each needs robots i - 1 and i + 1 by identity), law (21) with kappa =
 0.08, kappa_s = 0.1, d0 balanced for the {5/2} circle (as ``examples/cameras/ring_markers.toml``),
@@ -11,10 +13,15 @@ markers, bodies of 0.15 m; ``--occlusion``/``--noise-deg`` set the two condition
 ``identity = "associate"`` with the chosen ``association``; the start-up handshake gives every
 robot the true poses at t = 0.
 
+``--identity marker`` runs the same harness with colour-coded markers misread 2% of the time
+(``examples/cameras/ring_markers.toml``) instead.
+
 Reported: the fraction of *seen* neighbour slots that carried another robot's detection (a
-mislabel), over the first and the second half of the run, the fraction of slots seen, and the
-fraction of runs balanced at the end (``|p| <= 0.05``, centre spread <= 0.1 m, held >= 10 s) with
-its Wilson 95% interval. Writes ``bench/results/camera_association.json`` (appends a row).
+mislabel), over the first and the second half of the run (the reference with association only:
+it scores each image against the truth), the fraction of slots seen, and the fraction of runs
+balanced at the end (``|p| <= 0.05``, centre spread <= 0.1 m, held >= 10 s) with its Wilson 95%
+interval. ``--backend camera`` runs the compiled path (many seeds in minutes), which reports no
+mislabels. Writes ``bench/results/camera_association.json`` (appends a row).
 """
 
 from __future__ import annotations
@@ -55,7 +62,10 @@ class ScoredCamera(CameraSensor):
         return meas
 
 
-def run(seeds: int, t_final: float, association: str, occlusion: bool, noise_deg: float) -> dict:
+def run(
+    seeds: int, t_final: float, association: str, occlusion: bool, noise_deg: float,
+    identity: str = "associate", backend: str = "numpy",
+) -> dict:  # fmt: skip
     graph = ring(N)
     law = BearingAvoidanceLaw(OMEGA0, 0.08, 0.1, balanced_d0(graph, V / OMEGA0, 2))
     cam = CameraModel(
@@ -66,7 +76,12 @@ def run(seeds: int, t_final: float, association: str, occlusion: bool, noise_deg
         noise_deg=noise_deg,
         occlusion=occlusion,
     )
-    sensor = ScoredCamera(cam, identity="associate", association=association, speed_mps=V)
+    scored = identity == "associate" and backend == "numpy"
+    if identity == "marker":
+        sensor = CameraSensor(cam, identity="marker", misid_rate=0.02)
+    else:
+        kind = ScoredCamera if scored else CameraSensor
+        sensor = kind(cam, identity="associate", association=association, speed_mps=V)
     x0 = random_initial_states(np.random.default_rng(2026), seeds, N, arena=3.0, min_separation=0.4)
     started = time.perf_counter()
     traj = simulate(
@@ -82,33 +97,41 @@ def run(seeds: int, t_final: float, association: str, occlusion: bool, noise_deg
         sensor=sensor,
         record_every=10,
         rng=np.random.default_rng(7),
-        backend="numpy",
+        backend=backend,
     )
     wall = time.perf_counter() - started
     conv = convergence(
         traj.t, traj.x, v=V, omega0=OMEGA0, criteria=ConvergenceCriteria(0.05, 0.1, 10.0)
     )
-    t = np.array([s[0] for s in sensor.score])
-    seen = np.array([s[1] for s in sensor.score])  # (T, B)
-    wrong = np.array([s[2] for s in sensor.score])
-    first = t < t_final / 2
     k = int(conv["converged"].sum())
     lo, hi = wilson_interval(k, seeds)
-    per_seed = wrong[~first].sum(0) / np.maximum(seen[~first].sum(0), 1)
-    return {
-        "association": association,
+    row = {
+        "identity": identity,
+        "association": association if identity == "associate" else None,
+        "backend": backend,
         "occlusion": occlusion,
         "noise_deg": noise_deg,
         "seeds": seeds,
         "t_final": t_final,
+        "converged": k,
+        "wilson95": [lo, hi],
+        "wall_s": wall,
+    }
+    if not scored:  # the seen record: bit-packed valid slots (two per robot on the ring)
+        valid = np.unpackbits(traj.seen, axis=-1)[..., :2]
+        return {**row, "seen_fraction": float(valid.mean())}
+    t = np.array([s[0] for s in sensor.score])
+    seen = np.array([s[1] for s in sensor.score])  # (T, B)
+    wrong = np.array([s[2] for s in sensor.score])
+    first = t < t_final / 2
+    per_seed = wrong[~first].sum(0) / np.maximum(seen[~first].sum(0), 1)
+    return {
+        **row,
         "mislabel_first_half": float(wrong[first].sum() / max(seen[first].sum(), 1)),
         "mislabel_second_half": float(wrong[~first].sum() / max(seen[~first].sum(), 1)),
         "seen_fraction": float(seen.sum() / (seen.size * N * 2)),
-        "converged": k,
-        "wilson95": [lo, hi],
         "converged_with_no_mislabel": int((conv["converged"] & (per_seed == 0)).sum()),
         "per_seed_mislabel_second_half": [float(f) for f in per_seed],
-        "wall_s": wall,
     }
 
 
@@ -119,22 +142,32 @@ def main() -> None:
     ap.add_argument("--association", default="kalman", choices=["kalman", "greedy"])
     ap.add_argument("--occlusion", type=int, default=1)
     ap.add_argument("--noise-deg", type=float, default=1.0)
+    ap.add_argument("--identity", default="associate", choices=["associate", "marker"])
+    ap.add_argument("--backend", default="numpy", choices=["numpy", "camera"])
     ap.add_argument("--out", default="bench/results/camera_association.json")
     args = ap.parse_args()
-    row = run(args.seeds, args.t_final, args.association, bool(args.occlusion), args.noise_deg)
+    row = run(
+        args.seeds, args.t_final, args.association, bool(args.occlusion), args.noise_deg,
+        args.identity, args.backend,
+    )  # fmt: skip
     out = Path(args.out)
     rows = json.loads(out.read_text())["rows"] if out.exists() else []
     rows.append(row)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"rows": rows}, indent=1))
     lo, hi = row["wilson95"]
+    scores = ""
+    if "mislabel_first_half" in row:
+        scores = (
+            f"mislabelled {row['mislabel_first_half']:.1%} (first half) "
+            f"{row['mislabel_second_half']:.1%} (second), balanced with no mislabel in the "
+            f"second half {row['converged_with_no_mislabel']}, "
+        )
     print(
-        f"{row['association']:6s} occlusion={int(row['occlusion'])} noise={row['noise_deg']:g} deg "
-        f"seeds={row['seeds']} T={row['t_final']:g} s: mislabelled "
-        f"{row['mislabel_first_half']:.1%} (first half) {row['mislabel_second_half']:.1%} "
-        f"(second), seen {row['seen_fraction']:.0%}, balanced {row['converged']}/{row['seeds']} "
-        f"[{lo:.2f}, {hi:.2f}], balanced with no mislabel in the second half "
-        f"{row['converged_with_no_mislabel']}, wall {row['wall_s']:.0f} s"
+        f"{row['identity']} {row['association'] or ''} [{row['backend']}] occlusion="
+        f"{int(row['occlusion'])} noise={row['noise_deg']:g} deg seeds={row['seeds']} T="
+        f"{row['t_final']:g} s: {scores}seen {row['seen_fraction']:.0%}, balanced "
+        f"{row['converged']}/{row['seeds']} [{lo:.2f}, {hi:.2f}], wall {row['wall_s']:.0f} s"
     )
 
 
