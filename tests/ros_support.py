@@ -30,6 +30,15 @@ from circform.ros.messages import stamp_seconds
 
 ROOT = Path(__file__).resolve().parents[1]
 
+HANG_S = 300.0
+"""Wall seconds that only turn a hang into a failure (a process that never starts, a message
+that never comes): generous, since a loaded machine (load 18 on 2 cores) is 10-20 times slower
+than an idle one, and never what decides a verdict."""
+
+WALL_S = 600.0
+"""``--wall-timeout`` of a test's launch (the launcher's default): the launch gives up after that
+many wall seconds, so it too only bounds a hang; wait for such a launch WALL_S + HANG_S."""
+
 
 def isolated_env(log_dir: Path) -> tuple[dict[str, str], DomainClaim]:
     """A child environment in a freshly claimed domain, localhost discovery, its own log folder.
@@ -73,9 +82,9 @@ def kill_tree(proc: subprocess.Popen) -> None:
             p.kill()
         except psutil.NoSuchProcess:
             pass
-    psutil.wait_procs(family, timeout=10)
+    psutil.wait_procs(family, timeout=HANG_S)
     if proc.poll() is None:
-        proc.wait(timeout=10)
+        proc.wait(timeout=HANG_S)
 
 
 @pytest.fixture
@@ -93,7 +102,7 @@ def circform_cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "circform.cli.main", *args]
 
 
-def run_circform(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
+def run_circform(*args: str, timeout: float = HANG_S) -> subprocess.CompletedProcess:
     """``circform ARGS`` to completion, text output captured."""
     return subprocess.run(circform_cmd(*args), capture_output=True, text=True, timeout=timeout)
 
@@ -145,7 +154,7 @@ def launch_and_run(
     return stdout
 
 
-def launch_processes(out: Path, timeout: float = 90.0) -> dict:
+def launch_processes(out: Path, timeout: float = HANG_S) -> dict:
     """``processes.json`` of a launch writing into ``out`` once it lists the fleet simulator."""
 
     def ready() -> bool:
@@ -223,7 +232,7 @@ class Observer:
                 return True
         return False
 
-    def wait_clock(self, t_s: float, timeout: float = 120.0) -> float:
+    def wait_clock(self, t_s: float, timeout: float = HANG_S) -> float:
         """Spin until ``/clock`` has passed ``t_s`` seconds; return the clock seen."""
         assert self.spin_until(lambda: self.clock_s >= t_s, timeout), (
             f"/clock did not reach {t_s} s (last {self.clock_s} s) within {timeout} wall s"
