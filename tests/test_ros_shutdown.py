@@ -154,6 +154,7 @@ def test_child_that_outlives_its_grace_leaves_its_stacks_then_is_killed(tmp_path
         kill_tree(proc)
     assert proc.returncode == -signal.SIGKILL
     assert child.forced == "killed" and child.stopped_by_launcher and not child.died
+    assert child.stop_s >= 0.2  # killed after its grace and the stack request, never before
     assert "in hung_before_teardown" in log.read_text()
     report = shutdown_report([child], grace_s=0.2)
     assert report == {
@@ -165,6 +166,28 @@ def test_child_that_outlives_its_grace_leaves_its_stacks_then_is_killed(tmp_path
             "stacks": str(log),
         }
     }
+
+
+def test_no_grace_kills_at_once_and_is_no_forced_end(tmp_path):
+    """The launcher's parent has ended: every node is killed at once, by plan (not reported as
+    a forced end), without a stack request."""
+    log = tmp_path / "stuck.log"
+    with open(log, "wb") as fh:
+        proc = subprocess.Popen(
+            [sys.executable, "-c", HUNG_BEFORE_TEARDOWN],
+            stdin=subprocess.PIPE,
+            stdout=fh,
+            stderr=subprocess.STDOUT,
+        )
+    child = Child("stuck_node", "-", proc, log, required=False)
+    try:
+        assert wait_for(lambda: "ready" in log.read_text(), 60)
+        stop_children([child], grace_s=0.0)
+    finally:
+        kill_tree(proc)
+    assert proc.returncode == -signal.SIGKILL and child.forced is None
+    assert shutdown_report([child]) == {}
+    assert "hung_before_teardown" not in log.read_text()  # no stacks were asked for
 
 
 def test_launch_reports_a_hung_node_teardown_and_its_own_hung_teardown_keeps_status_0(tmp_path):
@@ -201,6 +224,10 @@ def test_launch_reports_a_hung_node_teardown_and_its_own_hung_teardown_keeps_sta
         # any other entry can only be the real Fast DDS deadlock, ended the same way
         assert all(r["forced"] == "teardown" for r in report.values()), report
     assert processes["exit_codes"] == summary["exit_codes"]
+    assert processes["stop_s"] == summary["stop_s"]
+    assert set(processes["stop_s"]) == set(processes["nodes"])
+    # it ended itself after its teardown bound, which starts after the launcher's SIGINT
+    assert processes["stop_s"]["robot1_controller"] >= NODE_TEARDOWN_S
     assert summary["exit_codes"]["robot1_controller"] == TEARDOWN_HUNG_STATUS
     assert all(code in (0, TEARDOWN_HUNG_STATUS) for code in summary["exit_codes"].values()), (
         summary["exit_codes"]

@@ -70,6 +70,9 @@ this (``params.NODE_TEARDOWN_S``), so a node is killed only when it hangs before
 STACKS_WAIT_S = 1.0
 """Seconds between the stack request (SIGUSR1) to a child that outlived its grace and its kill."""
 
+STOP_POLL_S = 0.02
+"""Wall seconds between two looks at the children being stopped (the resolution of ``stop_s``)."""
+
 STARTUP_TIMEOUT_S = 60.0
 """Wall seconds the nodes get to start and discover each other."""
 
@@ -264,6 +267,8 @@ class Child:
     log: Path
     required: bool
     stopped_by_launcher: bool = False
+    stop_s: float | None = None
+    """Wall seconds from the launcher's SIGINT to this child's end (None: not stopped by it)."""
     forced: str | None = None
     """How the launcher's stop had to end it: ``"teardown"`` (its bounded ROS teardown hung: it
     ended itself with ``TEARDOWN_HUNG_STATUS``), ``"killed"`` (still running after the grace:
@@ -370,36 +375,46 @@ def stop_children(children: list[Child], grace_s: float = STOP_GRACE_S) -> None:
     its stacks to its log (SIGUSR1, :data:`STACKS_WAIT_S`) and is killed. With ``grace_s`` 0
     (the launcher's parent has ended) every child is killed at once, without stacks.
 
-    Marks :attr:`Child.forced` for a child that needed it: ``killed``, or ``teardown`` when it
-    ended itself after a hung ROS teardown (``params.TEARDOWN_HUNG_STATUS``)."""
+    Marks :attr:`Child.forced` for a child that needed it: ``killed`` (not with ``grace_s`` 0),
+    or ``teardown`` when it ended itself after a hung ROS teardown
+    (``params.TEARDOWN_HUNG_STATUS``), and :attr:`Child.stop_s` for every child it stopped."""
     from circform.ros.params import STACKS_SIGNAL, TEARDOWN_HUNG_STATUS
 
     stopping = [c for c in children if c.proc.poll() is None]
+    start = time.monotonic()
     for c in stopping:
         c.stopped_by_launcher = True
         c.proc.send_signal(signal.SIGINT)
-    deadline = time.monotonic() + grace_s
-    late = []
-    for c in stopping:
-        try:
-            c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            late.append(c)
-    if grace_s > 0:
+    late = _wait_ended(stopping, start, start + grace_s)
+    if grace_s > 0 and late:
         for c in late:
             with contextlib.suppress(ProcessLookupError):
                 c.proc.send_signal(STACKS_SIGNAL)
-        stacks_deadline = time.monotonic() + STACKS_WAIT_S
-        for c in late:
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                c.proc.wait(timeout=max(0.0, stacks_deadline - time.monotonic()))
-    for c in stopping:
-        if c.proc.poll() is None:
-            c.proc.kill()
-            c.proc.wait()
+        late = _wait_ended(late, start, time.monotonic() + STACKS_WAIT_S)
+    for c in late:
+        c.proc.kill()
+        c.proc.wait()
+        if grace_s > 0:  # with no grace the kill is the plan, not a forced end
             c.forced = "killed"
-        elif c.proc.returncode == TEARDOWN_HUNG_STATUS:
+    for c in stopping:
+        if c.stop_s is None:
+            c.stop_s = time.monotonic() - start
+        if c.forced is None and c.proc.returncode == TEARDOWN_HUNG_STATUS:
             c.forced = "teardown"
+
+
+def _wait_ended(children: list[Child], start: float, deadline: float) -> list[Child]:
+    """Reap ``children`` as they end, until all have or ``deadline`` (monotonic); set each
+    one's :attr:`Child.stop_s` from ``start``; return those still running."""
+    running = list(children)
+    while True:
+        now = time.monotonic()
+        for c in [c for c in running if c.proc.poll() is not None]:
+            c.stop_s = now - start
+            running.remove(c)
+        if not running or now >= deadline:
+            return running
+        time.sleep(min(STOP_POLL_S, max(0.0, deadline - now)))
 
 
 def shutdown_report(children: list[Child], grace_s: float = STOP_GRACE_S) -> dict[str, Any]:
@@ -628,6 +643,12 @@ def bounded(limit_s: float, log: Path, status: int) -> Iterator[None]:
     log.unlink()
 
 
+def stop_times(children: list[Child]) -> dict[str, float]:
+    """Wall seconds from the launcher's SIGINT to each node's end (nodes it stopped), rounded to
+    :data:`STOP_POLL_S`: how close a node came to its grace, a figure, not a verdict."""
+    return {c.name: round(c.stop_s, 2) for c in children if c.stop_s is not None}
+
+
 def write_processes(
     out: Path, domain_id: int, children: list[Child], *, final: bool = False
 ) -> None:
@@ -641,6 +662,7 @@ def write_processes(
     }
     if final:
         data["exit_codes"] = {c.name: c.proc.returncode for c in children}
+        data["stop_s"] = stop_times(children)
         data["shutdown"] = shutdown_report(children)
     write_json(out / "processes.json", data)
 
@@ -883,6 +905,7 @@ def write_summary(
         "exit_codes": {c.name: c.proc.returncode for c in children},
         "dead_nodes": dead_nodes(children),
         "shutdown": shutdown_report(children),
+        "stop_s": stop_times(children),
         "domain_id": int(os.environ.get("ROS_DOMAIN_ID", "0")),
         **standstill(t, speed, float(cfg.section("robots")["v"])),
     }
