@@ -136,8 +136,9 @@ HUNG_BEFORE_TEARDOWN = textwrap.dedent(
 )
 
 
-def test_child_that_outlives_its_grace_leaves_its_stacks_then_is_killed(tmp_path, monkeypatch):
-    monkeypatch.setattr(launch_mod, "STACKS_WAIT_S", 5.0)  # the stacks are in within it
+def stop_stuck_child(tmp_path: Path, grace_s: float) -> Child:
+    """Start a process that ignores SIGINT and hangs (as a node hung before its teardown), wait
+    until it is up, then stop it as the launcher does with ``grace_s``."""
     log = tmp_path / "stuck.log"
     with open(log, "wb") as fh:
         proc = subprocess.Popen(
@@ -149,13 +150,19 @@ def test_child_that_outlives_its_grace_leaves_its_stacks_then_is_killed(tmp_path
     child = Child("stuck_node", "-", proc, log, required=False)
     try:
         assert wait_for(lambda: "ready" in log.read_text(), 60)
-        stop_children([child], grace_s=0.2)
+        stop_children([child], grace_s=grace_s)
     finally:
         kill_tree(proc)
-    assert proc.returncode == -signal.SIGKILL
+    return child
+
+
+def test_child_that_outlives_its_grace_leaves_its_stacks_then_is_killed(tmp_path, monkeypatch):
+    monkeypatch.setattr(launch_mod, "STACKS_WAIT_S", 5.0)  # the stacks are in within it
+    child = stop_stuck_child(tmp_path, 0.2)
+    assert child.proc.returncode == -signal.SIGKILL
     assert child.forced == "killed" and child.stopped_by_launcher and not child.died
     assert child.stop_s >= 0.2  # killed after its grace and the stack request, never before
-    assert "in hung_before_teardown" in log.read_text()
+    assert "in hung_before_teardown" in child.log.read_text()
     report = shutdown_report([child], grace_s=0.2)
     assert report == {
         "stuck_node": {
@@ -163,7 +170,7 @@ def test_child_that_outlives_its_grace_leaves_its_stacks_then_is_killed(tmp_path
             "forced": "killed",
             "how": "still running 0.2 s after SIGINT: its stacks were requested (SIGUSR1), "
             "then it was killed",
-            "stacks": str(log),
+            "stacks": str(child.log),
         }
     }
 
@@ -171,23 +178,10 @@ def test_child_that_outlives_its_grace_leaves_its_stacks_then_is_killed(tmp_path
 def test_no_grace_kills_at_once_and_is_no_forced_end(tmp_path):
     """The launcher's parent has ended: every node is killed at once, by plan (not reported as
     a forced end), without a stack request."""
-    log = tmp_path / "stuck.log"
-    with open(log, "wb") as fh:
-        proc = subprocess.Popen(
-            [sys.executable, "-c", HUNG_BEFORE_TEARDOWN],
-            stdin=subprocess.PIPE,
-            stdout=fh,
-            stderr=subprocess.STDOUT,
-        )
-    child = Child("stuck_node", "-", proc, log, required=False)
-    try:
-        assert wait_for(lambda: "ready" in log.read_text(), 60)
-        stop_children([child], grace_s=0.0)
-    finally:
-        kill_tree(proc)
-    assert proc.returncode == -signal.SIGKILL and child.forced is None
+    child = stop_stuck_child(tmp_path, 0.0)
+    assert child.proc.returncode == -signal.SIGKILL and child.forced is None
     assert shutdown_report([child]) == {}
-    assert "hung_before_teardown" not in log.read_text()  # no stacks were asked for
+    assert "hung_before_teardown" not in child.log.read_text()  # no stacks were asked for
 
 
 def test_launch_reports_a_hung_node_teardown_and_its_own_hung_teardown_keeps_status_0(tmp_path):
