@@ -14,14 +14,17 @@ markers, bodies of 0.15 m; ``--occlusion``/``--noise-deg`` set the two condition
 robot the true poses at t = 0.
 
 ``--identity marker`` runs the same harness with colour-coded markers misread 2% of the time
-(``examples/cameras/ring_markers.toml``) instead.
+(``examples/cameras/ring_markers.toml``) instead, ``--identity identified`` with the true
+identities (the reference for the last figure below).
 
 Reported: the fraction of *seen* neighbour slots that carried another robot's detection (a
 mislabel), over the first and the second half of the run (the reference with association only:
 it scores each image against the truth), the fraction of slots seen, and the fraction of runs
 balanced at the end (``|p| <= 0.05``, centre spread <= 0.1 m, held >= 10 s) with its Wilson 95%
-interval. ``--backend camera`` runs the compiled path (many seeds in minutes), which reports no
-mislabels. Writes ``bench/results/camera_association.json`` (appends a row).
+interval, and how many of them balanced as the true ring's ``{5/2}`` polygon (every ring pair
+two fifths of a turn apart about the centre: a run whose tracks swapped robots can balance on a
+permuted graph instead). ``--backend camera`` runs the compiled path (many seeds in minutes),
+which reports no mislabels. Writes ``bench/results/camera_association.json`` (appends a row).
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from circform.analysis.metrics import ConvergenceCriteria, convergence
+from circform.angles import wrap
 from circform.graphs import ring
 from circform.laws import BearingAvoidanceLaw, balanced_d0
 from circform.sensing.camera import CameraSensor
@@ -62,6 +66,17 @@ class ScoredCamera(CameraSensor):
         return meas
 
 
+def true_ring_order(x: np.ndarray, tol: float = 0.3) -> np.ndarray:
+    """``(B,)``: whether every ring pair ``(i, i + 1)`` of the final poses ``x (B, N, 3)`` sits
+    ``2 (2 pi / N)`` apart in phase about the centroid (within ``tol`` rad), as the true ring's
+    ``{5/2}`` polygon places them; a run that balanced on a permuted graph (tracks that swapped
+    robots) places some true neighbours ``2 pi / N`` apart instead."""
+    rel = x[..., :2] - x[..., :2].mean(axis=1, keepdims=True)
+    phase = np.arctan2(rel[..., 1], rel[..., 0])
+    gap = np.abs(wrap(np.roll(phase, -1, axis=1) - phase))
+    return np.all(np.abs(gap - 2 * 2 * np.pi / N) < tol, axis=1)
+
+
 def run(
     seeds: int, t_final: float, association: str, occlusion: bool, noise_deg: float,
     identity: str = "associate", backend: str = "numpy",
@@ -77,8 +92,9 @@ def run(
         occlusion=occlusion,
     )
     scored = identity == "associate" and backend == "numpy"
-    if identity == "marker":
-        sensor = CameraSensor(cam, identity="marker", misid_rate=0.02)
+    if identity != "associate":
+        misid = 0.02 if identity == "marker" else 0.0
+        sensor = CameraSensor(cam, identity=identity, misid_rate=misid)
     else:
         kind = ScoredCamera if scored else CameraSensor
         sensor = kind(cam, identity="associate", association=association, speed_mps=V)
@@ -105,6 +121,7 @@ def run(
     )
     k = int(conv["converged"].sum())
     lo, hi = wilson_interval(k, seeds)
+    true_ring = conv["converged"] & true_ring_order(traj.x[:, -1])
     row = {
         "identity": identity,
         "association": association if identity == "associate" else None,
@@ -115,6 +132,8 @@ def run(
         "t_final": t_final,
         "converged": k,
         "wilson95": [lo, hi],
+        "converged_as_true_ring": int(true_ring.sum()),
+        "wilson95_true_ring": list(wilson_interval(int(true_ring.sum()), seeds)),
         "wall_s": wall,
     }
     if not scored:  # the seen record: bit-packed valid slots (two per robot on the ring)
@@ -142,7 +161,9 @@ def main() -> None:
     ap.add_argument("--association", default="kalman", choices=["kalman", "greedy"])
     ap.add_argument("--occlusion", type=int, default=1)
     ap.add_argument("--noise-deg", type=float, default=1.0)
-    ap.add_argument("--identity", default="associate", choices=["associate", "marker"])
+    ap.add_argument(
+        "--identity", default="associate", choices=["associate", "marker", "identified"]
+    )
     ap.add_argument("--backend", default="numpy", choices=["numpy", "camera"])
     ap.add_argument("--out", default="bench/results/camera_association.json")
     args = ap.parse_args()
@@ -167,7 +188,8 @@ def main() -> None:
         f"{row['identity']} {row['association'] or ''} [{row['backend']}] occlusion="
         f"{int(row['occlusion'])} noise={row['noise_deg']:g} deg seeds={row['seeds']} T="
         f"{row['t_final']:g} s: {scores}seen {row['seen_fraction']:.0%}, balanced "
-        f"{row['converged']}/{row['seeds']} [{lo:.2f}, {hi:.2f}], wall {row['wall_s']:.0f} s"
+        f"{row['converged']}/{row['seeds']} [{lo:.2f}, {hi:.2f}], of them as the true ring's "
+        f"{{5/2}} polygon {row['converged_as_true_ring']}, wall {row['wall_s']:.0f} s"
     )
 
 
