@@ -4,8 +4,8 @@
 :class:`~circform.sensing.camera.CameraSensor` (identity ``anonymous`` on the complete graph;
 ``marker`` with its misreads and ``identified`` on any graph: the law sums the detections of the
 robot's neighbour slots, for markers those read as a neighbour's ID; false detections too;
-``associate`` with the Kalman associator on any graph of up to ``MAX_PERMUTATION_SIZE``
-robots, without false detections:
+``associate`` with either associator, Kalman or greedy, on any graph, any number of robots,
+false detections too:
 :mod:`~circform.fast.camera_associate` turns detections into tracks first), whose law's
 registration declares a camera variant (``camera=`` in :mod:`circform.laws.registry`: laws (17),
 (21), bearing pursuit and pursuit with avoidance, :mod:`circform.fast.camera_laws`), with the
@@ -38,8 +38,11 @@ from circform.fast import backend as fast_backend
 from circform.fast.backend import threads_allowed
 from circform.fast.cache import ensure_fresh_cache
 from circform.fast.camera_associate import (
+    MODES,
+    OFF,
     associate_params,
     chunk_tracks,
+    detection_columns,
     permutations,
 )
 from circform.fast.camera_draws import poisson_thresholds
@@ -54,7 +57,6 @@ from circform.fast.camera_laws import camera_law, law_unsupported
 from circform.fast.kernels_lanes import LANES
 from circform.plants.base import no_contacts
 from circform.sensing.camera import CameraSensor
-from circform.sensing.camera_association import MAX_PERMUTATION_SIZE
 from circform.sensing.visibility import BOUNDARY_TOL
 from circform.trajectory import Trajectory
 
@@ -75,16 +77,6 @@ def unsupported(problem) -> str | None:
         return f"plant {type(problem.plant).__name__} (only the kinematic unicycle)"
     if s.identity not in IDENTITY_CODES:
         return f"identity '{s.identity}'"
-    if s.identity == "associate":
-        if s.association != "kalman":
-            return f"association '{s.association}' (only 'kalman' is compiled)"
-        if problem.graph.n > MAX_PERMUTATION_SIZE:
-            return (
-                f"association of {problem.graph.n} robots (compiled up to "
-                f"{MAX_PERMUTATION_SIZE}: the reference then solves by SciPy)"
-            )
-        if s.camera.false_rate != 0:
-            return "false detections with association (false_rate > 0) are not compiled"
     reason = law_unsupported(law)
     if reason is not None:
         return reason
@@ -254,15 +246,17 @@ def _exact_inverse(q: float) -> float:
 
 
 def _association(sensor, batch: int, chunks: int) -> tuple:
-    """``(on, pose, trk, cov, ap, perms)`` for the kernel: the associator's start-up tracks by
-    chunk (:mod:`~circform.fast.camera_associate`), or placeholders when not associating."""
+    """``(mode, pose, trk, cov, ap, perms)`` for the kernel: the associator (either, any number
+    of robots, false detections too) and its start-up tracks by chunk
+    (:mod:`~circform.fast.camera_associate`), or placeholders when not associating."""
     if sensor.identity != "associate":
         return (
-            False, np.zeros((chunks, 1, 1, 1)), np.zeros((chunks, 1, 1, 1, 1)),
+            OFF, np.zeros((chunks, 1, 1, 1)), np.zeros((chunks, 1, 1, 1, 1)),
             np.zeros((chunks, 1, 1, 1, 1, 1)), np.zeros(9), np.zeros((1, 1), dtype=np.int64),
         )  # fmt: skip
     pose, trk, cov = chunk_tracks(sensor, batch, LANES)
-    return True, pose, trk, cov, associate_params(sensor), permutations(sensor.table().shape[0])
+    perms = permutations(detection_columns(sensor))  # the padded assignment is D x D
+    return MODES[sensor.association], pose, trk, cov, associate_params(sensor), perms
 
 
 def _seen_slots(sensor, table: np.ndarray, n_visible: np.ndarray, saw: np.ndarray) -> np.ndarray:
