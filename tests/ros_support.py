@@ -168,6 +168,24 @@ def launch_processes(out: Path, timeout: float = HANG_S) -> dict:
     return json.loads((out / "processes.json").read_text())
 
 
+def assert_nodes_ended_cleanly(ros: dict, logs: Path, names=None) -> None:
+    """Every node of a launch (``names``: all in ``ros["exit_codes"]``) exited by itself on the
+    launcher's stop: none was killed. A node whose ROS teardown hung in Fast DDS after its work
+    was done ends itself with ``TEARDOWN_HUNG_STATUS``, its stacks in its log, and is named
+    under ``ros["shutdown"]`` (docs/ROS.md, Shutdown): that is a clean end too."""
+    from circform.ros.params import TEARDOWN_HUNG_STATUS
+
+    codes = ros["exit_codes"]
+    if names is not None:
+        assert set(codes) == set(names), codes
+    hung = {name for name, node in ros["shutdown"].items() if node["forced"] == "teardown"}
+    assert set(ros["shutdown"]) == hung, ros["shutdown"]
+    for name, code in codes.items():
+        assert code == (TEARDOWN_HUNG_STATUS if name in hung else 0), codes
+    for name in hung:
+        assert "most recent call first" in (logs / f"{name}.log").read_text()
+
+
 def is_gone(pid: int) -> bool:
     """Whether ``pid`` has ended (a zombie nobody has reaped yet counts as ended), from /proc."""
     try:

@@ -21,9 +21,8 @@ import pytest
 
 from circform.analysis.summary import SUMMARY_KEYS
 from circform.angles import wrap
-from circform.ros.params import TEARDOWN_HUNG_STATUS
 from circform.trajectory import Trajectory
-from tests.ros_support import ROOT, launch_and_run, read_mcap
+from tests.ros_support import ROOT, assert_nodes_ended_cleanly, launch_and_run, read_mcap
 
 FIG8 = ROOT / "examples" / "paper" / "fig8.toml"
 EXACT_TOL = 1e-6
@@ -83,15 +82,7 @@ def test_fig8_summary_reports_rates_and_latency(fig8):
     assert 0.0 < latency["mean"] <= latency["max"]
     assert ros["loop_latency_ms"]["mean"] > 0.0
     assert ros["stops"] == [0, 0, 0, 0, 0]
-    # every node exited by itself on the launcher's SIGINT: none was killed. A node whose ROS
-    # teardown hung in Fast DDS after its work was done ends itself with TEARDOWN_HUNG_STATUS,
-    # its stacks in its log, and is named under `shutdown` (tests/test_ros_shutdown.py)
-    hung = {name for name, node in ros["shutdown"].items() if node["forced"] == "teardown"}
-    assert set(ros["shutdown"]) == hung, ros["shutdown"]
-    for name, code in ros["exit_codes"].items():
-        assert code == (TEARDOWN_HUNG_STATUS if name in hung else 0), ros["exit_codes"]
-    for name in hung:
-        assert "most recent call first" in (out / "ros" / "logs" / f"{name}.log").read_text()
+    assert_nodes_ended_cleanly(ros, out / "ros" / "logs")
 
 
 def test_fig8_mcap_holds_every_robot_topic(fig8):

@@ -27,6 +27,7 @@ from tests.ros_support import (  # noqa: F401
     HANG_S,
     ROOT,
     Observer,
+    assert_nodes_ended_cleanly,
     is_gone,
     kill_tree,
     launch_processes,
@@ -290,7 +291,7 @@ def test_ctrl_c_stops_every_process_cleanly(processes, launch_observer, tmp_path
     summary = json.loads((out / "summary.json").read_text())
     assert summary["ros"]["stopped_because"] == "interrupted"
     assert summary["ros"]["verdict"] == "incomplete"
-    assert summary["ros"]["exit_codes"] == {name: 0 for name in pids}  # each node ended cleanly
+    assert_nodes_ended_cleanly(summary["ros"], out / "logs", names=pids)
     assert summary["ros"]["dead_nodes"] == {}
     assert all(is_gone(pid) for pid in pids.values())
     assert len(read_mcap(out / "recording.mcap")["/robot0/cmd_vel"]) > 10
