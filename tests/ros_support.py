@@ -141,7 +141,7 @@ def launch_and_run(
     finally:
         kill_tree(ros)
         claim.release()
-    assert ros.returncode == 0, stderr
+    assert ros.returncode == 0, launch_report(ros, stderr, out / "ros")
     if run_timeout is not None:
         sim = subprocess.run(
             circform_cmd("run", str(config), "--out", str(out / "run"), "--no-plots", "--quiet"),
@@ -152,6 +152,24 @@ def launch_and_run(
         )
         assert sim.returncode == 0, sim.stderr
     return stdout
+
+
+def launch_report(proc: subprocess.Popen, stderr: str | None, out: Path, lines: int = 15) -> str:
+    """What a failed launch left, for an assertion message: its exit status, its stderr, the
+    verdict and ``ros`` section of ``summary.json`` and the last ``lines`` lines of each node's log
+    in ``out/logs`` (stderr alone can be empty: a node's fault is in its log)."""
+    parts = [f"launcher exit status {proc.returncode}", f"stderr: {stderr or '(empty)'}"]
+    try:
+        summary = json.loads((out / "summary.json").read_text())
+    except (OSError, ValueError) as exc:
+        parts.append(f"summary.json: {exc}")
+    else:
+        keep = {k: summary.get(k) for k in ("converged", "steps", "ros")}
+        parts.append("summary.json: " + json.dumps(keep, default=str)[:4000])
+    for log in sorted((out / "logs").glob("*.log")):
+        tail = log.read_text(errors="replace").splitlines()[-lines:]
+        parts.append(f"--- {log.name} (last {len(tail)} lines)\n" + "\n".join(tail))
+    return "\n".join(parts)
 
 
 def launch_processes(out: Path, timeout: float = HANG_S) -> dict:

@@ -26,6 +26,7 @@ from tests.ros_support import (
     isolated_env,
     kill_tree,
     launch_processes,
+    launch_report,
     start_launch,
 )
 
@@ -132,7 +133,7 @@ def test_camera_launch_converges_as_circform_run_does(tmp_path):
             _, stderr = ros.communicate(timeout=WALL_S + HANG_S)
         finally:
             kill_tree(ros)
-        assert ros.returncode == 0, stderr
+        assert ros.returncode == 0, launch_report(ros, stderr, tmp_path / "ros")
         sim = subprocess.run(
             circform_cmd(
                 "run", str(config), "--out", str(tmp_path / "run"), "--no-plots", "--quiet"
@@ -201,7 +202,7 @@ def test_a_stalled_camera_node_holds_the_clock_and_the_run_is_unchanged(tmp_path
             _, stderr = ros.communicate(timeout=WALL_S + HANG_S)
         finally:
             kill_tree(ros)
-        assert ros.returncode == 0, stderr
+        assert ros.returncode == 0, launch_report(ros, stderr, out)
         sim_run = subprocess.run(
             circform_cmd("run", str(config), "--out", str(tmp_path / "run"), "--no-plots"),
             env=env,

@@ -41,6 +41,7 @@ from tests.ros_support import (  # noqa: F401
     circform_cmd,
     kill_tree,
     launch_processes,
+    launch_report,
     processes,
     read_mcap,
     read_unfinished,
@@ -87,7 +88,7 @@ def test_two_launches_at_once_each_equal_the_solo_run(processes, tmp_path):
     domains = {}
     for name, proc in procs.items():
         stdout, stderr = proc.communicate(timeout=HANG_S)
-        assert proc.returncode == 0, stderr
+        assert proc.returncode == 0, launch_report(proc, stderr, tmp_path / name)
         summary = json.loads((tmp_path / name / "summary.json").read_text())
         assert summary["ros"]["stopped_because"] == "t_final", name
         domains[name] = summary["ros"]["domain_id"]

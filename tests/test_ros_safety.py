@@ -31,6 +31,7 @@ from tests.ros_support import (  # noqa: F401
     is_gone,
     kill_tree,
     launch_processes,
+    launch_report,
     processes,
     read_mcap,
     recorded_clock,
@@ -323,7 +324,7 @@ def test_real_mode_drives_robots_that_publish_odometry(ros_env, processes, tmp_p
     )
     processes.append(proc)
     stdout, stderr = proc.communicate(timeout=HANG_S)
-    assert proc.returncode == 0, stderr
+    assert proc.returncode == 0, launch_report(proc, stderr, out)
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary["ros"]["exit_codes"]) == {"circform_tracker"} | {
         f"{r}_controller" for r in ROBOTS

@@ -21,7 +21,14 @@ from circform.ros import launch as launch_mod
 from circform.ros.launch import Child, shutdown_report, stop_children
 from circform.ros.params import NODE_TEARDOWN_S, TEARDOWN_HUNG_STATUS
 from circform.ros.teardown import HANG_ENV, ExitTimer
-from tests.ros_support import ROOT, isolated_env, kill_tree, start_launch, wait_for
+from tests.ros_support import (
+    ROOT,
+    isolated_env,
+    kill_tree,
+    launch_report,
+    start_launch,
+    wait_for,
+)
 
 FIG8 = ROOT / "examples" / "paper" / "fig8.toml"
 
@@ -199,7 +206,7 @@ def test_launch_reports_a_hung_node_teardown_and_its_own_hung_teardown_keeps_sta
     finally:
         kill_tree(proc)
         claim.release()
-    assert proc.returncode == 0, stderr
+    assert proc.returncode == 0, launch_report(proc, stderr, out)
     assert "stopped=t_final" in stdout and "verdict=ok" in stdout
     summary = json.loads((out / "summary.json").read_text())["ros"]
     processes = json.loads((out / "processes.json").read_text())
