@@ -11,8 +11,10 @@ the cache holds.
 
 Four processes must agree to the bit on every compiled path (neighbour table, edge list, tiled
 complete graph, SIMD lanes, the parallel driver, the rotating frame; RK4 and sampled; laws 17
-and 21): one compiling into an empty cache, one loading that cache, one loading it after calling
-table, complete-graph and chunk kernels on their own, one running the cases in reverse order.
+and 21; the camera kernels: the noisy 180 deg omni camera with occlusion and law 17, the 90 deg
+pinhole with the pursuit law, Kalman association on the ring): one compiling into an empty cache,
+one loading that cache, one loading it after calling table, complete-graph, chunk, camera-draw
+and serial camera kernels on their own, one running the cases in reverse order.
 """
 
 from __future__ import annotations
@@ -29,7 +31,11 @@ import circform
 from circform import graphs
 from circform.fast import kernels_complete, kernels_sparse, loops
 from circform.laws import BearingAvoidanceLaw, BearingOnlyLaw
+from circform.fast import camera_draws, camera_loop
+from circform.laws.bearing_pursuit import BearingPursuitLaw
 from circform.rotating import simulate_rotating_frame
+from circform.sensing.camera import CameraSensor
+from circform.sensing.camera_model import CameraModel
 
 mode = sys.argv[1]
 if mode == "preload":  # the kernels' own bodies loaded before any caller's
@@ -46,6 +52,10 @@ if mode == "preload":  # the kernels' own bodies loaded before any caller's
         *sums,
     )
     kernels_complete.complete_reduce(n, plan.size, plan.index, buf, counts, *sums)
+    base = np.arange(1, 33, dtype=np.uint64)  # the camera draws' own bodies
+    camera_draws.normal_image(base, np.zeros((3, 3, 32)), np.zeros((3, 3, 32)))
+    camera_draws.uniform_image(base, 0, np.zeros((3, 3, 32)))
+    camera_draws.bases_lanes(np.uint64(5), 0, np.arange(32), np.zeros(32, dtype=np.uint64))
 
 rng = np.random.default_rng(7)
 edges = sorted({(min(i, j), max(i, j)) for i in range(40) for j in rng.choice(40, 3) if i != j})
@@ -59,8 +69,34 @@ for law in (BearingOnlyLaw(0.2, 0.1), BearingAvoidanceLaw(0.2, 0.1, 0.05, 1.0)):
             cases.append((law, graph, batch, integrator, 5.0))
 cases.append((BearingOnlyLaw(0.2, 0.1), graphs.complete(600), 1, "rk4", 1.0))  # parallel driver
 cases.append((BearingAvoidanceLaw(0.2, 0.1, 0.05, 1.0), graphs.complete(600), 1, "sampled", 1.0))
+omni = {"fov_deg": 180.0, "lens": "omni", "yaw_deg": 90.0, "noise_deg": 1.0}
+cameras = [  # law, sensor, graph: the issue's noisy camera with occlusion, pursuit, association
+    (BearingOnlyLaw(0.2, 0.08), lambda: CameraSensor(CameraModel(**omni)), graphs.complete(5)),
+    (BearingPursuitLaw(0.2, 0.5, 5, omega_search=1.0),
+     lambda: CameraSensor(CameraModel(fov_deg=90.0, yaw_deg=36.0, noise_deg=1.0)),
+     graphs.complete(5)),
+    (BearingOnlyLaw(0.2, 0.08),
+     lambda: CameraSensor(CameraModel(**omni), identity="associate", speed_mps=0.2),
+     graphs.ring(5)),
+]
+
+
+def camera_run(law, sensor, graph):
+    x0 = circform.random_initial_states(np.random.default_rng(4), 40, 5, arena=3.0)
+    tr = circform.simulate(x0, law=law, graph=graph, v=0.2, dt=0.1, t_final=20.0,
+                           integrator="sampled", control_dt=0.1, omega_max=1.5, sensor=sensor(),
+                           rng=np.random.default_rng(2), backend="camera")
+    return tr
+
+
+if mode == "preload":  # the serial camera kernel's own body (a forked worker's path) first
+    allowed = camera_loop.threads_allowed
+    camera_loop.threads_allowed = lambda: False
+    camera_run(*cameras[0])
+    camera_loop.threads_allowed = allowed
 if mode == "reversed":
     cases.reverse()
+    cameras.reverse()
 
 
 def digest(*arrays):
@@ -80,6 +116,11 @@ for graph in (graphs.ring(40), graphs.complete(40)):
     run = simulate_rotating_frame(psi0, graph=graph, kappa=0.3, dt=0.05, t_final=5.0,
                                   backend="numba")
     digests[f"rotating {graph.kind} {graph.n}"] = digest(run.psi, run.u)
+for law, sensor, graph in cameras:
+    tr = camera_run(law, sensor, graph)
+    digests[f"camera {type(law).__name__} {graph.kind} {sensor().identity}"] = digest(
+        tr.x, tr.omega, tr.n_visible, tr.seen
+    )
 stats = loops.run_chunks.stats
 print(json.dumps({"digests": digests, "hits": sum(stats.cache_hits.values()),
                   "misses": sum(stats.cache_misses.values())}))
@@ -109,7 +150,7 @@ def test_same_seed_same_bits_with_a_cold_a_warm_and_a_preloaded_cache(tmp_path):
     assert warm["hits"] > 0 and warm["misses"] == 0, warm  # loaded from the disk cache
     preloaded = _run("preload", cache)
     backwards = _run("reversed", cache)
-    assert len(cold["digests"]) == 20
+    assert len(cold["digests"]) == 23
     apart = [
         f"{key}: {mode} differs from cold"
         for mode, run in (("warm", warm), ("preloaded", preloaded), ("reversed", backwards))

@@ -30,7 +30,9 @@ from numba import njit
 
 from circform.fast.trig import EXACT_MATH
 
-_OPTS = {"cache": True, "fastmath": EXACT_MATH, "error_model": "numpy"}
+_OPTS = {"cache": True, "fastmath": EXACT_MATH, "error_model": "numpy", "forceinline": True}
+"""Inlined by LLVM into the calling kernel (no call across compiled libraries, so the bits do not
+depend on Numba's cache; ``tests/test_cache_bits.py``)."""
 
 
 @njit(**_OPTS)

@@ -69,7 +69,9 @@ from circform.sensing.camera_association import (
     RANGE_FLOOR,
 )
 
-_OPTS = {"cache": True, "fastmath": EXACT_MATH, "error_model": "numpy"}
+_OPTS = {"cache": True, "fastmath": EXACT_MATH, "error_model": "numpy", "forceinline": True}
+"""Inlined by LLVM into the calling kernel (no call across compiled libraries, so the bits do not
+depend on Numba's cache; ``tests/test_cache_bits.py``)."""
 _MAX_VAR = MAX_STD_M * MAX_STD_M
 OFF, KALMAN, GREEDY = 0, 1, 2
 """Association modes of the kernel (the first item of its ``assoc`` tuple)."""

@@ -76,7 +76,13 @@ ANONYMOUS, IDENTIFIED, MARKER_IDS = 0, 1, 2
 CAM_FALSE = 19
 """``cam[19:]``: false detections per image at most ``F``, the identity code, ``misid_rate`` and
 the ``F`` thresholds ``P(X <= k)`` of the Poisson count."""
-_OPTS = {"cache": True, "fastmath": EXACT_MATH, "error_model": "numpy"}
+_ENTRY = {"cache": True, "fastmath": EXACT_MATH, "error_model": "numpy"}
+"""``njit`` options of the entry point (:func:`camera_chunks`)."""
+_OPTS = {**_ENTRY, "forceinline": True}
+"""``njit`` options of every kernel that another kernel calls: inlined by LLVM into its caller,
+so that no call crosses compiled libraries and a run's bits do not depend on what Numba's cache
+held (as :data:`circform.fast.trig.INLINED` for the ideal kernels; ``tests/test_cache_bits.py``).
+"""
 _TWO_PI = 2.0 * math.pi
 _COINCIDENT2 = COINCIDENT_DISTANCE * COINCIDENT_DISTANCE
 
@@ -536,7 +542,7 @@ def chunk_steps(
                 th[i, lane] = wrap_angle(th[i, lane] + a)
 
 
-@njit(parallel=True, **_OPTS)
+@njit(parallel=True, **_ENTRY)
 def camera_chunks(
     states, hold, nvis, batch, k0, k1, control_every, cam, flags, law_kind, lawp, adj, v, dt,
     keys, rec_slot, rec_x, rec_om, rec_vis, rec_saw, associate, pose, trk, cov, ap, perms,
