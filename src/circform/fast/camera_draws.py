@@ -71,8 +71,9 @@ DETECTION, PIXEL, WIDTH, FALSE, MARKER = range(len(STREAMS))
 FALSE_WIDTH_SPAN_PX = 10.0
 """A false detection's blob width is uniform on ``[detect_half_px, detect_half_px + 10)`` px."""
 DRAW_OPTS = {"cache": True, "fastmath": False, "error_model": "numpy", "forceinline": True}
-"""No fast-math flags (the bits of NumPy's), and inlined into every calling kernel by LLVM (no call
-across compiled libraries: the same bits whatever Numba's cache holds, ``tests/test_cache_bits.py``)."""
+"""No fast-math flags (the bits of NumPy's), and inlined into every calling kernel by LLVM (no
+call across compiled libraries: the same bits whatever Numba's cache holds,
+``tests/test_cache_bits.py``)."""
 
 
 # -- the two leaf operations whose spelling differs between NumPy and Numba -------------------
