@@ -1900,6 +1900,16 @@ def _alive(pid: int) -> bool:
     return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
+def _default_stop_signals() -> None:
+    """``preexec_fn`` of the signal cases: the stop signals' default dispositions, as a command
+    typed at an interactive shell gets them. A campaign started under ``nohup`` or in the
+    background of a script inherits SIGHUP / SIGINT ignored, and circform rightly keeps an
+    inherited ignore (:func:`circform.stop.handling`): those cases would then report a run
+    that did not stop (seen: both cases failed their 60 s wait under ``nohup ... &``)."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_DFL)
+
+
 def processes(tmp: Path) -> None:
     group = "signals and pipes"
     py = sys.executable
@@ -1953,6 +1963,7 @@ def processes(tmp: Path) -> None:
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             env=env,
+            preexec_fn=_default_stop_signals,
         )
         _wait_for_staging(out, proc)
         proc.send_signal(sig)
@@ -2006,6 +2017,7 @@ def processes(tmp: Path) -> None:
             stderr=subprocess.PIPE,
             env=env,
             start_new_session=True,
+            preexec_fn=_default_stop_signals,
         )
         kids: set[int] = set()
         deadline = time.monotonic() + 90
