@@ -168,3 +168,39 @@ def test_unsupported_names_no_association_case(case):
         integrator="sampled", sensor=sensor,
     )  # fmt: skip
     assert unsupported(problem) is None
+
+
+def test_compiled_greedy_takes_the_reference_pairs_ties_included():
+    """The kernel's greedy matching (candidates sorted once) picks what the reference's rescan
+    (``argmin`` of the flattened costs, first in row-major order among equal costs) picks, on
+    matrices full of ties (small integers), gaps (inf: out of the gate), rectangular both ways,
+    with rows already taken and a cost limit (the Kalman re-acquisition's ``d^2 < gate^2``)."""
+    from circform.fast.camera_associate import _cheapest_first
+
+    rng = np.random.default_rng(13)
+    checked = 0
+    for _ in range(3000):
+        n, nd = int(rng.integers(1, 9)), int(rng.integers(1, 13))
+        cost = rng.integers(0, 4, size=(n, nd)).astype(float)
+        cost[rng.random((n, nd)) < 0.4] = np.inf
+        limit = np.inf if rng.random() < 0.5 else 2.5
+        pick = np.full(n, -1, dtype=np.int64)
+        taken = np.zeros(nd, dtype=np.bool_)
+        pre = rng.random(n) < 0.2  # rows matched before (kept pairs of the joint assignment)
+        for k in np.flatnonzero(pre):
+            free = np.flatnonzero(~taken)
+            if len(free):
+                pick[k] = free[0]
+                taken[free[0]] = True
+        masked = np.where(
+            (pick[:, None] < 0) & ~taken[None, :] & (cost < limit), cost, np.inf
+        )  # what the reference hands its greedy step
+        want = association._greedy(masked[None, None])[0, 0]
+        want = np.where(pick >= 0, pick, want)
+        got = pick.copy()
+        _cheapest_first(
+            cost, n, nd, got, taken, limit, np.empty(n * nd), np.empty(n * nd, np.int64)
+        )
+        np.testing.assert_array_equal(got, want)
+        checked += int((want >= 0).sum())
+    assert checked > 5000  # pairs were taken, not only empty matrices

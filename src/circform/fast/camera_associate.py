@@ -71,6 +71,9 @@ from circform.sensing.camera_association import (
 
 _OPTS = {"cache": True, "fastmath": EXACT_MATH, "error_model": "numpy"}
 _MAX_VAR = MAX_STD_M * MAX_STD_M
+_GATE_SLACK = 1.0 + 1e-9
+"""A bearing off by more than ``gate * _GATE_SLACK`` is out of the gate whatever the rounding of
+``(off / gate)^2`` (a test without the division; the rest compute the reference's cost)."""
 OFF, KALMAN, GREEDY = 0, 1, 2
 """Association modes of the kernel (the first item of its ``assoc`` tuple)."""
 MODES = {"kalman": KALMAN, "greedy": GREEDY}
@@ -116,7 +119,7 @@ def associate_work(n, nd, lanes):
         np.empty(m, dtype=np.int64), np.empty(m, dtype=np.int64), np.empty(m + 1),
         np.empty((m, m)), np.empty(m), np.empty(m), np.empty(m), np.empty(m, dtype=np.int64),
         np.empty(m, dtype=np.int64), np.empty(m, dtype=np.bool_), np.empty(m, dtype=np.bool_),
-        np.empty(m, dtype=np.int64),
+        np.empty(m, dtype=np.int64), np.empty(n * nd), np.empty(n * nd, dtype=np.int64),
     )  # fmt: skip
 
 
@@ -172,20 +175,26 @@ def _columns_by_track(i, lane, pick, matched, vis, bms, wid, tqs, col):
 
 @njit(**_OPTS)
 def associate_observer(
-    mode, i, lane, dt, v, omega_i, vis, bms, wid, tqs, rr, f, pinhole, pose, trk, cov, ap, perms,
-    work,
+    mode, i, dt, v, om, vis, bms, wid, tqs, rr, f, pinhole, pose, trk, cov, ap, perms, work,
 ):  # fmt: skip
-    """Observer ``i``'s image in ``lane``: detections (columns ``d`` of ``vis, bms, wid, tqs``,
-    ranges ``rr``) matched to its tracks by the associator ``mode``, and the columns rewritten by
-    track (module docstring). ``dt``: seconds since the last image (0 at the first);
-    ``omega_i``: its last command."""
-    if dt > 0:
-        _odometry(i, lane, dt, v, omega_i, pose)
-    if mode == GREEDY:
-        greedy_observer(i, lane, dt, vis, bms, rr, pose, trk, ap, work)
-    else:
-        kalman_observer(i, lane, dt, vis, bms, tqs, rr, f, pinhole, pose, trk, cov, ap, perms, work)
-    _columns_by_track(i, lane, work[4], work[5], vis, bms, wid, tqs, work[6])
+    """Observer ``i``'s image in every lane: detections (columns ``d`` of ``vis, bms, wid, tqs``
+    ``(D, L)``, ranges ``rr``) matched to its tracks by the associator ``mode``, and the columns
+    rewritten by track (module docstring). ``dt``: seconds since the last image (0 at the first);
+    ``om (N, L)``: the last commands. One call per observer and image, the lanes looped here (the
+    scratch tuple is unpacked once, not per lane)."""
+    pick, matched, col = work[4], work[5], work[6]
+    cost, taken, keys, flat = work[0], work[9], work[22], work[23]
+    for lane in range(vis.shape[1]):
+        if dt > 0:
+            _odometry(i, lane, dt, v, om[i, lane], pose)
+        if mode == GREEDY:
+            greedy_observer(i, lane, dt, vis, bms, rr, pose, trk, ap, cost, pick, matched, taken,
+                            keys, flat)  # fmt: skip
+        else:
+            kalman_observer(
+                i, lane, dt, vis, bms, tqs, rr, f, pinhole, pose, trk, cov, ap, perms, work
+            )
+        _columns_by_track(i, lane, pick, matched, vis, bms, wid, tqs, col)
 
 
 @njit(**_OPTS)
@@ -234,23 +243,40 @@ def _predict(i, lane, dt, trk, cov, ap, m4):
 
 
 @njit(**_OPTS)
-def _cheapest_first(cost, n, nd, pick, taken, limit):
+def _cheapest_first(cost, n, nd, pick, taken, limit, keys, flat):
     """Greedy pairs of the rows ``k < n`` with ``pick[k] < 0`` and the columns ``d < nd`` not
     ``taken``, cheapest first (the first in row-major order among equal costs, as ``argmin`` of
     the flattened matrix, :func:`circform.sensing.camera_association._greedy`), costs below
-    ``limit`` only; ``pick`` and ``taken`` updated in place."""
-    while True:
-        best, bk, bd = limit, -1, -1
-        for k in range(n):
-            if pick[k] >= 0:
+    ``limit`` only; ``pick`` and ``taken`` updated in place. ``keys, flat``: scratch of
+    ``n * nd``.
+
+    The candidate pairs (free row, free column, cost below ``limit``: few, inside the gates) are
+    sorted once by cost, equal costs in row-major order (a stable insertion in row-major
+    order), then taken in that order when their row and column are still free. That is the
+    rescan's choice at every step: the pair it takes is the first in that order among those
+    whose row and column are free, and a pair passed over stays unavailable (rows and columns
+    are only ever taken), so ``O(N D + P^2)`` for ``P`` candidates instead of ``O(N^2 D)``."""
+    count = 0
+    for k in range(n):
+        if pick[k] >= 0:
+            continue
+        for d in range(nd):
+            c = cost[k, d]
+            if taken[d] or not c < limit:
                 continue
-            for d in range(nd):
-                if not taken[d] and cost[k, d] < best:
-                    best, bk, bd = cost[k, d], k, d
-        if bk < 0:
-            return
-        pick[bk] = bd
-        taken[bd] = True
+            pos = count
+            while pos > 0 and keys[pos - 1] > c:
+                keys[pos] = keys[pos - 1]
+                flat[pos] = flat[pos - 1]
+                pos -= 1
+            keys[pos] = c
+            flat[pos] = k * nd + d
+            count += 1
+    for p in range(count):
+        k, d = divmod(flat[p], nd)
+        if pick[k] < 0 and not taken[d]:
+            pick[k] = d
+            taken[d] = True
 
 
 @njit(**_OPTS)
@@ -336,7 +362,7 @@ def kalman_observer(i, lane, dt, vis, bms, tqs, rr, f, pinhole, pose, trk, cov, 
         pick[k] = d if keep else -1
         if keep:
             taken[d] = True
-    _cheapest_first(d2, n, nd, pick, taken, gate2)
+    _cheapest_first(d2, n, nd, pick, taken, gate2, work[22], work[23])
     for k in range(n):
         matched[k] = pick[k] >= 0
     if margin > 0:
@@ -374,11 +400,13 @@ def kalman_observer(i, lane, dt, vis, bms, tqs, rr, f, pinhole, pose, trk, cov, 
 
 
 @njit(**_OPTS)
-def greedy_observer(i, lane, dt, vis, bms, rr, pose, trk, ap, work):
-    """The greedy associator (module docstring) for observer ``i``, whose odometry pose has
-    moved: ``work[4]`` the detection each track took, ``work[5]`` whether it did."""
+def greedy_observer(
+    i, lane, dt, vis, bms, rr, pose, trk, ap, cost, pick, matched, taken, keys, flat
+):
+    """The greedy associator (module docstring) for observer ``i`` in ``lane``, whose odometry
+    pose has moved: ``pick`` the detection each track took, ``matched`` whether it did; ``cost,
+    taken, keys, flat``: scratch."""
     n, nd = trk.shape[1], vis.shape[0]
-    cost, pick, matched, taken = work[0], work[4], work[5], work[9]
     gate, gate_log = ap[0], ap[1]
     ox, oy, oth = pose[0, i, lane], pose[1, i, lane], pose[2, i, lane]
     for d in range(nd):
@@ -398,16 +426,23 @@ def greedy_observer(i, lane, dt, vis, bms, rr, pose, trk, ap, work):
         beta = math.atan2(ry, rx) - oth
         rho = max(math.hypot(rx, ry), 1e-6)
         spread = GROWTH_MPS * coast / rho
-        gate_b = max(gate, math.atan(spread))
+        # atan(s) <= s: the widened gate is the gate itself unless the spread exceeds it
+        gate_b = max(gate, math.atan(spread)) if spread > gate else gate
         for d in range(nd):
             if d == i or not vis[d, lane]:
                 continue
-            db = wrap_angle(bms[d, lane] - beta) / gate_b
+            w = wrap_angle(bms[d, lane] - beta)
+            if abs(w) > gate_b * _GATE_SLACK:  # then c >= db^2 > 1: out of the gate
+                continue
+            db = w / gate_b
+            db2 = db * db
+            if not db2 <= 1.0:  # then c >= db^2 > 1 (or NaN): no logarithm
+                continue
             dl = math.log(rr[d, lane] / rho) / (gate_log + spread)
-            c = db * db + dl * dl
+            c = db2 + dl * dl
             if c <= 1.0:
                 cost[k, d] = c
-    _cheapest_first(cost, n, nd, pick, taken, np.inf)
+    _cheapest_first(cost, n, nd, pick, taken, np.inf, keys, flat)
     for k in range(n):
         if k == i:
             continue
@@ -429,6 +464,7 @@ def greedy_observer(i, lane, dt, vis, bms, rr, pose, trk, ap, work):
                 trk[3, i, k, lane] = trk[3, i, k, lane] + (BETA / dt) * (ty + RADIAL_FACTOR * ry)
             trk[4, i, k, lane] = 0.0
         vx, vy = trk[2, i, k, lane], trk[3, i, k, lane]
-        scale = min(1.0, MAX_SPEED_MPS / max(math.hypot(vx, vy), 1e-12))
-        trk[2, i, k, lane] = vx * scale
-        trk[3, i, k, lane] = vy * scale
+        if abs(vx) + abs(vy) > 0.5 * MAX_SPEED_MPS:  # else |v| < the cap: the scale is 1
+            scale = min(1.0, MAX_SPEED_MPS / max(math.hypot(vx, vy), 1e-12))
+            trk[2, i, k, lane] = vx * scale
+            trk[3, i, k, lane] = vy * scale

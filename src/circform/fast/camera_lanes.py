@@ -233,11 +233,10 @@ def _evaluate(
                     continue
                 for lane in range(lanes):
                     det_rho[j, lane] = marker_range(wid[j, lane], tqs[j, lane], f, pinhole, marker)
-            for lane in range(lanes):
-                associate_observer(
-                    associate, i, lane, dt_a, v, om[i, lane], vis, bms, wid, tqs, det_rho, f,
-                    pinhole, pose, trk, cov, ap, perms, work,
-                )  # fmt: skip
+            associate_observer(
+                associate, i, dt_a, v, om, vis, bms, wid, tqs, det_rho, f, pinhole, pose, trk,
+                cov, ap, perms, work,
+            )  # fmt: skip
         for j in range(n):  # what robot i saw of robot j (after identities), for the record
             if j != i:
                 for lane in range(lanes):
