@@ -110,7 +110,8 @@ def test_compiled_association_equals_reference(case, seed, monkeypatch):
     np.testing.assert_allclose(fast.omega, ref.omega, rtol=0, atol=1e-9)
     np.testing.assert_array_equal(fast.n_visible, ref.n_visible)
     np.testing.assert_array_equal(fast.seen, ref.seen)
-    assert ref.n_visible.sum() > 0
+    np.testing.assert_array_equal(fast.mislabeled, ref.mislabeled)
+    assert ref.mislabeled is not None and ref.n_visible.sum() > 0
     columns = n + (cam.max_false if cam.false_rate > 0 else 0)
     if assoc == "kalman" and columns > association.MAX_PERMUTATION_SIZE:
         assert spy.scipy_solves > 1000  # the reference solved by SciPy: the compiled path matched

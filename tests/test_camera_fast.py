@@ -364,6 +364,7 @@ def test_identified_detections_on_other_graphs_equal_reference(graph_key, law_ke
     np.testing.assert_allclose(fast.omega, ref.omega, rtol=0, atol=1e-9)
     np.testing.assert_array_equal(fast.n_visible, ref.n_visible)
     np.testing.assert_array_equal(fast.seen, ref.seen)
+    assert fast.mislabeled is None and ref.mislabeled is None  # the truth: nothing to get wrong
     assert ref.n_visible.max() <= graph.neighbor_table().shape[1]
     # the graph matters: on the complete graph the same run differs
     other = run(law, cam, "camera", **{**kw, "graph": complete(N)})
@@ -440,7 +441,8 @@ def test_association_compiled_equals_reference(case, seed, monkeypatch):
     np.testing.assert_allclose(fast.omega, ref.omega, rtol=0, atol=1e-9)
     np.testing.assert_array_equal(fast.n_visible, ref.n_visible)
     np.testing.assert_array_equal(fast.seen, ref.seen)
-    assert ref.n_visible.sum() > 0
+    np.testing.assert_array_equal(fast.mislabeled, ref.mislabeled)  # identity errors, as recorded
+    assert ref.mislabeled is not None and ref.n_visible.sum() > 0
     if kw.get("ambiguity", 4.0) > 0:
         assert sum(held) > 100  # the held-match path ran, in both
     # association is not identification: the identified run differs
@@ -517,6 +519,12 @@ def test_false_detections_and_marker_ids_compiled_equal_reference(
     np.testing.assert_allclose(fast.x, ref.x, rtol=0, atol=1e-9)
     np.testing.assert_allclose(fast.omega, ref.omega, rtol=0, atol=1e-9)
     np.testing.assert_array_equal(fast.n_visible, ref.n_visible)
+    np.testing.assert_array_equal(fast.seen, ref.seen)
+    if identity == "marker":  # misreads and false detections read as a code: recorded alike
+        np.testing.assert_array_equal(fast.mislabeled, ref.mislabeled)
+        assert np.unpackbits(ref.mislabeled).sum() > 0
+    else:  # anonymous detections claim no identity, identified ones are the truth
+        assert fast.mislabeled is None and ref.mislabeled is None
 
 
 def test_false_detections_and_misreads_change_what_the_kernel_sees():

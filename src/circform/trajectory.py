@@ -12,6 +12,7 @@ File schema ``circform.trajectory/1`` (NumPy ``.npz``, no pickles):
 | ``contacts`` | (C,) | contact rows ``(t, trial, i, j, impulse)`` (optional) |
 | ``n_visible`` | (B, T, N) | neighbours each robot saw at each sample |
 | ``seen`` | (B, T, N, ceil(K/8)) | which neighbour slots each robot saw, packed bits (optional) |
+| ``mislabeled`` | (B, T, N, ceil(K/8)) | seen slots that held another robot, packed (optional) |
 | ``coincident_events`` | (B,) | measurements skipped because two robots were at one point |
 | ``config`` | () str | the run's config as JSON |
 | ``status`` | () str | ``"ok"`` or why the run stopped early |
@@ -55,6 +56,12 @@ class Trajectory:
     (``graph.neighbor_table()``) each robot saw at each sample, packed with ``np.packbits`` along
     the last axis; recorded when sensing is limited (None: the ideal sensor, which sees every
     neighbour). Read it with :meth:`visibility`."""
+    mislabeled: np.ndarray | None = None
+    """``(B, T, N, ceil(K/8))`` uint8, packed as :attr:`seen`: which of the seen neighbour slots
+    held another robot's detection (a marker misread, an association swap, a false detection
+    taken as the neighbour), a subset of :attr:`seen`; recorded by sensors that can get an
+    identity wrong (a camera with ``identity = "marker"`` or ``"associate"``; None otherwise).
+    Read it with :meth:`mislabels`; ``summary.json``'s ``mislabeled`` gives its fractions."""
 
     @property
     def batch(self) -> int:
@@ -94,6 +101,7 @@ class Trajectory:
             None if self.speed is None else self.speed[sl],
             None if self.contacts is None else _trial_contacts(self.contacts, b),
             None if self.seen is None else self.seen[sl],
+            None if self.mislabeled is None else self.mislabeled[sl],
         )
 
     def visibility(self, trial: int = 0) -> tuple[np.ndarray | None, np.ndarray | None]:
@@ -114,6 +122,17 @@ class Trajectory:
         mask = np.unpackbits(self.seen[trial], axis=-1, count=slots).astype(bool)
         return mask, table
 
+    def mislabels(self, trial: int = 0) -> np.ndarray | None:
+        """``(T, N, K)`` bool: whether the slot-``k`` neighbour robot ``i`` saw at each sample was
+        in fact another robot's detection (slots as :meth:`visibility`'s); None when the run did
+        not record identities (sensors that cannot get one wrong)."""
+        trial = self.check_trial(trial)
+        if self.mislabeled is None:
+            return None
+        seen, _ = self.visibility(trial)
+        slots = seen.shape[-1]
+        return np.unpackbits(self.mislabeled[trial], axis=-1, count=slots).astype(bool)
+
     # -- persistence ------------------------------------------------------------------------
 
     def save(self, path: str | Path) -> Path:
@@ -129,6 +148,8 @@ class Trajectory:
             optional["contacts"] = self.contacts
         if self.seen is not None:
             optional["seen"] = self.seen
+        if self.mislabeled is not None:
+            optional["mislabeled"] = self.mislabeled
         from circform.outputs import atomic_path
 
         tmp = atomic_path(path)
@@ -176,6 +197,7 @@ class Trajectory:
             and _optional_equal(self.speed, other.speed)
             and _optional_equal(self.contacts, other.contacts)
             and _optional_equal(self.seen, other.seen)
+            and _optional_equal(self.mislabeled, other.mislabeled)
             and self.config == other.config
             and self.status == other.status
         )

@@ -194,18 +194,33 @@ CONTACT_FIELDS = ("t", "trial", "i", "j", "impulse")
 
 
 def _optional_arrays(path: Path, arrays: dict, shape: tuple, status: str) -> dict[str, Any]:
-    """``speed`` (B, T, N), ``contacts`` (rows t, trial, i, j, impulse) and ``seen`` (packed bits
-    (B, T, N, ceil(K/8))), when present."""
-    out: dict[str, Any] = {"speed": None, "contacts": None, "seen": None}
-    if "seen" in arrays:
-        seen = arrays["seen"]
-        if seen.ndim != 4 or seen.dtype != np.uint8 or seen.shape[:3] != shape:
+    """``speed`` (B, T, N), ``contacts`` (rows t, trial, i, j, impulse), ``seen`` and
+    ``mislabeled`` (packed bits (B, T, N, ceil(K/8)), the second a subset of the first), when
+    present."""
+    out: dict[str, Any] = {"speed": None, "contacts": None, "seen": None, "mislabeled": None}
+    for key in ("seen", "mislabeled"):
+        if key in arrays:
+            bits = arrays[key]
+            if bits.ndim != 4 or bits.dtype != np.uint8 or bits.shape[:3] != shape:
+                raise _fail(
+                    path,
+                    f"'{key}' must be packed bits (uint8) of shape {(*shape, 'ceil(K/8)')}; got "
+                    f"dtype {bits.dtype}, shape {bits.shape}",
+                )
+            out[key] = bits
+    wrong = out["mislabeled"]
+    if wrong is not None:
+        seen = out["seen"]
+        if seen is None:
+            raise _fail(path, "'mislabeled' needs 'seen' (the slots it marks must have been seen)")
+        if wrong.shape != seen.shape:
+            raise _fail(path, f"'mislabeled' has shape {wrong.shape}; 'seen' has {seen.shape}")
+        if (wrong & ~seen).any():
+            b, k, i, _ = (int(v) for v in np.argwhere(wrong & ~seen)[0])
             raise _fail(
                 path,
-                f"'seen' must be packed bits (uint8) of shape {(*shape, 'ceil(K/8)')}; got dtype "
-                f"{seen.dtype}, shape {seen.shape}",
+                f"'mislabeled' marks a slot that was not seen (trial {b}, sample {k}, robot {i})",
             )
-        out["seen"] = seen
     if "speed" in arrays:
         speed = _array(path, arrays, "speed", 3, "f")
         if speed.shape != shape:

@@ -8,6 +8,7 @@ import numpy as np
 
 from circform.analysis.contacts import contact_summary
 from circform.analysis.energy import energy_rise
+from circform.analysis.identities import mislabel_counts, mislabel_summary
 from circform.analysis.metrics import (
     ConvergenceCriteria,
     convergence,
@@ -34,6 +35,7 @@ SUMMARY_KEYS = (
     "contacts",
     "contact_time_s",
     "max_contact_impulse_Ns",
+    "mislabeled",
     "steps",
     "wall_time_s",
 )
@@ -109,6 +111,7 @@ def summarize_all(traj: Any, *, criteria: ConvergenceCriteria | None = None) -> 
     conv = convergence(traj.t, traj.x, v=v, omega0=law["omega0"], criteria=criteria)
     final = traj.x[:, -1]
     d0 = energy_d0(traj, graph)
+    identities = mislabel_counts(traj)  # None unless the sensor can get identities wrong
     out = []
     for b in range(traj.batch):
         polygon_d = None
@@ -133,6 +136,7 @@ def summarize_all(traj: Any, *, criteria: ConvergenceCriteria | None = None) -> 
                 "potential_energy_monotone": None if rise is None else rise.monotone,
                 "potential_energy_rise": None if rise is None else rise.as_dict(),
                 **contact_summary(traj, b),  # None without bodies (the kinematic plant)
+                "mislabeled": mislabel_summary(identities, b),
                 "steps": int(round(traj.t[-1] / traj.config["sim"]["dt"])),
                 "wall_time_s": float(traj.wall_time_s),
             }

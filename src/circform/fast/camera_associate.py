@@ -159,9 +159,9 @@ def _odometry(i, lane, dt, v, omega_i, pose):
 
 
 @njit(**_OPTS)
-def _columns_by_track(i, lane, pick, matched, vis, bms, wid, tqs, col):
+def _columns_by_track(i, lane, pick, matched, vis, bms, wid, tqs, col, src):
     """Rows ``k < N`` of ``vis, bms, wid, tqs`` become track ``k``'s: the detection it took
-    (``pick[k]``), seen only when matched; ``col (4, D)`` scratch."""
+    (``pick[k]``, also into ``src[k]``), seen only when matched; ``col (4, D)`` scratch."""
     n = matched.shape[0]
     for d in range(vis.shape[0]):
         col[0, d], col[1, d], col[2, d], col[3, d] = bms[d, lane], wid[d, lane], tqs[d, lane], 0.0
@@ -169,19 +169,21 @@ def _columns_by_track(i, lane, pick, matched, vis, bms, wid, tqs, col):
         d = pick[k]
         seen = matched[k] and k != i
         vis[k, lane] = seen
+        src[k, lane] = d if seen else k
         if seen:
             bms[k, lane], wid[k, lane], tqs[k, lane] = col[0, d], col[1, d], col[2, d]
 
 
 @njit(**_OPTS)
 def associate_observer(
-    mode, i, dt, v, om, vis, bms, wid, tqs, rr, f, pinhole, pose, trk, cov, ap, perms, work,
+    mode, i, dt, v, om, vis, bms, wid, tqs, rr, f, pinhole, pose, trk, cov, ap, perms, work, src,
 ):  # fmt: skip
     """Observer ``i``'s image in every lane: detections (columns ``d`` of ``vis, bms, wid, tqs``
     ``(D, L)``, ranges ``rr``) matched to its tracks by the associator ``mode``, and the columns
     rewritten by track (module docstring). ``dt``: seconds since the last image (0 at the first);
     ``om (N, L)``: the last commands. One call per observer and image, the lanes looped here (the
-    scratch tuple is unpacked once, not per lane)."""
+    scratch tuple is unpacked once, not per lane). ``src (N, L)``: the detection column each track
+    took (for the record)."""
     pick, matched, col = work[4], work[5], work[6]
     cost, taken, keys, flat = work[0], work[9], work[22], work[23]
     for lane in range(vis.shape[1]):
@@ -194,7 +196,7 @@ def associate_observer(
             kalman_observer(
                 i, lane, dt, vis, bms, tqs, rr, f, pinhole, pose, trk, cov, ap, perms, work
             )
-        _columns_by_track(i, lane, pick, matched, vis, bms, wid, tqs, col)
+        _columns_by_track(i, lane, pick, matched, vis, bms, wid, tqs, col, src)
 
 
 @njit(**_OPTS)

@@ -57,6 +57,7 @@ from circform.fast.camera_draws import (
     uniform_image,
     uniform_lanes,
 )
+from circform.fast.camera_record import slot_record
 from circform.fast.trig import (
     ASIN_SERIES_LIMIT,
     EXACT_MATH,
@@ -119,7 +120,7 @@ def _evaluate(
     target, cut, search, sgn = lawp[4], lawp[5], lawp[6], lawp[7]
     inv_safety, kappa_c, split, arc = lawp[8], lawp[9], lawp[10], lawp[11] > 0
     associate, pose, trk, cov, ap, perms, work = assoc
-    det_rho, saw = work[7], scratch[23]
+    det_rho, saw, src = work[7], scratch[23], scratch[29]
     cx, cy, ax, ay, dxs, dys, rho2, ang, tan_a, other, vis, rows, wid, tqs, bms, ends = scratch[:16]
     bases, draws = scratch[17], scratch[18]
     ent, ent_v, read, m_lanes = scratch[19], scratch[20], scratch[21], scratch[22]
@@ -226,7 +227,7 @@ def _evaluate(
             _measured_bearings(i, j, pinhole, c, f, yaw, sig_b, uu, zb_img, tqs, bms)
         if markers:
             _marker_reads(bases[MARKER], i, n, n_det, misid, u_det, m_lanes, read)
-            _marker_slots(i, n, n_det, read, vis, bms, tqs, wid, ent, ent_v, z_spare)
+            _marker_slots(i, n, n_det, read, vis, bms, tqs, wid, ent, ent_v, z_spare, src)
         if associate:  # detections -> tracks: column k is robot k's, as identified ones
             for j in range(n_det):  # markers and false detections
                 if j == i:
@@ -235,12 +236,9 @@ def _evaluate(
                     det_rho[j, lane] = marker_range(wid[j, lane], tqs[j, lane], f, pinhole, marker)
             associate_observer(
                 associate, i, dt_a, v, om, vis, bms, wid, tqs, det_rho, f, pinhole, pose, trk,
-                cov, ap, perms, work,
+                cov, ap, perms, work, src,
             )  # fmt: skip
-        for j in range(n):  # what robot i saw of robot j (after identities), for the record
-            if j != i:
-                for lane in range(lanes):
-                    saw[i, j, lane] = vis[j, lane]
+        slot_record(i, vis, src, markers or associate, saw)  # what i saw of j, for the record
         for lane in range(lanes):
             sum_c[lane] = 0.0
             sum_s[lane] = 0.0
@@ -437,9 +435,10 @@ def _marker_reads(base, observer, n, n_det, misid, u, m_lanes, read):
 
 
 @njit(**_OPTS)
-def _marker_slots(observer, n, n_det, read, vis, bms, tqs, wid, ent, ent_v, best):
+def _marker_slots(observer, n, n_det, read, vis, bms, tqs, wid, ent, ent_v, best, src):
     """Rows ``j < N`` of ``vis, bms, tqs, wid`` become robot ``j``'s slot: the widest valid
-    detection read as ``j`` (the first of equal widths), as ``camera._by_identity``."""
+    detection read as ``j`` (the first of equal widths), as ``camera._by_identity``; ``src[j]``
+    the detection column it came from (for the record, :mod:`~circform.fast.camera_record`)."""
     lanes = best.shape[0]
     e_b, e_t, e_w = ent[0], ent[1], ent[2]
     for j in range(n):
@@ -450,6 +449,7 @@ def _marker_slots(observer, n, n_det, read, vis, bms, tqs, wid, ent, ent_v, best
             e_b[j, lane] = 0.0
             e_t[j, lane] = 0.0
             e_w[j, lane] = 0.0
+            src[j, lane] = j
         for d in range(n_det):
             if d == observer:
                 continue
@@ -461,6 +461,7 @@ def _marker_slots(observer, n, n_det, read, vis, bms, tqs, wid, ent, ent_v, best
                 e_b[j, lane] = bms[d, lane] if better else e_b[j, lane]
                 e_t[j, lane] = tqs[d, lane] if better else e_t[j, lane]
                 e_w[j, lane] = wid[d, lane] if better else e_w[j, lane]
+                src[j, lane] = d if better else src[j, lane]
         for lane in range(lanes):
             ent_v[j, lane] = best[lane] > -1.0
     for j in range(n):
@@ -494,9 +495,9 @@ def chunk_steps(
         np.empty(lanes, dtype=np.int64), np.empty((len(STREAMS), lanes), dtype=np.uint64),
         np.empty((5, lanes)), np.empty((3, n, lanes)), np.empty((n, lanes), dtype=np.bool_),
         np.empty((d, lanes), dtype=np.int64), np.empty(lanes, dtype=np.int64),
-        np.zeros((n, n, lanes), dtype=np.bool_),
+        np.zeros((n, n, lanes), dtype=np.uint8),
         np.zeros((n, d, lanes)), np.zeros((n, d, lanes)), np.zeros((n, d, lanes)),
-        np.zeros((n, d, lanes)), np.zeros((n, d, lanes)),
+        np.zeros((n, d, lanes)), np.zeros((n, d, lanes)), np.zeros((n, lanes), dtype=np.int64),
     )  # fmt: skip
     assoc = (associate, pose, trk, cov, ap, perms, associate_work(n, d, lanes))
     real = min(lanes, batch - b0)
@@ -551,7 +552,8 @@ def camera_chunks(
     ``lawp``: ``[omega0, kappa, kappa_s, d0, target, cut, search, sgn, 1/d_s, kappa_c, split,
     arc]``
     (:data:`circform.fast.camera_laws.LAW_SLOTS`); ``adj (N, N)`` neighbour-slot counts;
-    ``rec_saw (B, T, N, N)``: robot ``i`` saw robot ``j`` (identities applied); ``keys``: the
+    ``rec_saw (B, T, N, N)`` uint8: robot ``i`` saw robot ``j`` (identities applied), and
+    whether that was another robot's detection (:mod:`~circform.fast.camera_record`); ``keys``: the
     sensor's stream keys (:mod:`~circform.fast.camera_draws`), hashed at evaluation
     ``k // control_every``, the trial's index and the pair's.
     """

@@ -54,6 +54,7 @@ from circform.fast.camera_lanes import (
     chunk_steps,
 )
 from circform.fast.camera_laws import camera_law, law_unsupported
+from circform.fast.camera_record import slot_records
 from circform.fast.kernels_lanes import LANES
 from circform.plants.base import no_contacts
 from circform.sensing.camera import CameraSensor
@@ -119,7 +120,7 @@ def run_camera(problem) -> Trajectory | None:
     rec_x = np.empty((batch, len(record), n, 3))
     rec_om = np.empty((batch, len(record), n))
     rec_vis = np.zeros((batch, len(record), n), dtype=np.int32)
-    rec_saw = np.zeros((batch, len(record), n, n), dtype=np.bool_)
+    rec_saw = np.zeros((batch, len(record), n, n), dtype=np.uint8)  # camera_record's bytes
     states = _chunks(x0, LANES)
     hold = np.zeros((states.shape[0], n, LANES))
     nvis = np.zeros_like(hold)
@@ -159,12 +160,14 @@ def run_camera(problem) -> Trajectory | None:
     for k0, k_end in step_spans(k1, ce, most):  # ... or, in a CLI run, spans (the same bits)
         stop.check()  # a stop requested (its exception perhaps lost) ends the run here
         _camera_span(states, hold, nvis, batch, k0, k_end, ce, common, assoc)
+    seen, mislabeled = slot_records(sensor, p.graph.neighbor_table(), rec_vis, rec_saw)
     return Trajectory(
         t=record * p.dt,
         x=rec_x,
         omega=rec_om,
         n_visible=rec_vis,
-        seen=_seen_slots(sensor, p.graph.neighbor_table(), rec_vis, rec_saw),
+        seen=seen,
+        mislabeled=mislabeled,
         coincident_events=np.zeros(batch, dtype=np.int64),
         config=p.config,
         status="ok",
@@ -257,18 +260,6 @@ def _association(sensor, batch: int, chunks: int) -> tuple:
     pose, trk, cov = chunk_tracks(sensor, batch, LANES)
     perms = permutations(detection_columns(sensor))  # the padded assignment is D x D
     return MODES[sensor.association], pose, trk, cov, associate_params(sensor), perms
-
-
-def _seen_slots(sensor, table: np.ndarray, n_visible: np.ndarray, saw: np.ndarray) -> np.ndarray:
-    """``Trajectory.seen`` as the reference records it: the bit-packed ``valid`` of each robot's
-    measurement slots. Anonymous slots hold the detections first (``n_visible`` of them); other
-    slots are the graph's neighbours, seen when the robot saw that neighbour."""
-    if sensor.identity == "anonymous":
-        valid = np.arange(sensor.slots) < n_visible[..., None]
-    else:
-        rows = np.arange(table.shape[0])[:, None]
-        valid = saw[:, :, rows, np.maximum(table, 0)] & (table >= 0)
-    return np.packbits(valid, axis=-1)
 
 
 def neighbour_counts(table: np.ndarray, n: int) -> np.ndarray:

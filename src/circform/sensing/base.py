@@ -47,6 +47,11 @@ class Measurements:
     neighbors: np.ndarray
     coincident: np.ndarray | None = field(default=None, repr=False)
     """``(B,)`` number of coincident pairs met in this measurement (diagnostic)."""
+    mislabeled: np.ndarray | None = field(default=None, repr=False)
+    """``(B, N, K)`` bool, the seen slots whose detection came from another robot than the
+    slot's neighbour (a marker misread, an association swap, a false detection taken as a
+    neighbour); None when the sensor cannot get an identity wrong. Ground truth for the record
+    (``Trajectory.mislabeled``), never read by a law."""
 
     @property
     def n_visible(self) -> np.ndarray:

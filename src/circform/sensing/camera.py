@@ -180,6 +180,15 @@ class CameraSensor(SlotSensor):
             self.associator.start(x0, self.table(), self.speed_mps)
 
     @property
+    def records_identities(self) -> bool:
+        """Whether the camera can give a neighbour slot another robot's detection (``marker``:
+        misreads, false detections read as a code; ``associate``: track swaps, false
+        detections taken by a track), so that a run records which seen slots it mislabelled
+        (``Trajectory.mislabeled``). Anonymous detections claim no identity; identified ones
+        are the truth."""
+        return self.identity in ("marker", "associate")
+
+    @property
     def slots(self) -> int:
         """Slots per robot in the measurements: the graph's, or detections when anonymous."""
         if self.identity == "anonymous":
@@ -271,19 +280,26 @@ class CameraSensor(SlotSensor):
                 ),
                 np.inf,
             )
+        source = None  # the robot whose detection fills each slot (-1: a false detection)
         if self.identity == "anonymous":
             bearing, valid, srho, neighbors = self._anonymous(det, rho)
         elif self.identity == "associate":
             bearing, valid, srho = self.associator.update(t, det, rho, u_applied)
             neighbors = table
+            source = _by_slot(self.associator.assigned, table)
         else:
             read = det["truth"]
             if self.identity == "marker":
                 read = self._read_markers(det["truth"], evaluation)
-            bearing, valid, srho = _by_identity(det, rho, read, table)
+            bearing, valid, srho, pick = _by_identity(det, rho, read, table)
             neighbors = table
+            source = np.take_along_axis(det["truth"], pick, -1)
         out_rho = srho if self._with_range else None
-        return Measurements(bearing, valid, out_rho, neighbors, np.zeros(x.shape[0], np.int64))
+        mislabeled = None
+        if self.records_identities:
+            mislabeled = valid & (source != table[None])
+        coincident = np.zeros(x.shape[0], np.int64)
+        return Measurements(bearing, valid, out_rho, neighbors, coincident, mislabeled)
 
     def _anonymous(self, det: dict, rho: np.ndarray | None):
         k = self.slots
@@ -328,8 +344,15 @@ class CameraSensor(SlotSensor):
         return out
 
 
+def _by_slot(by_robot: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """``(B, N, K)``: ``by_robot (B, N, N)``'s entry of each neighbour slot's robot."""
+    index = np.broadcast_to(np.where(table >= 0, table, 0), (by_robot.shape[0], *table.shape))
+    return np.take_along_axis(by_robot, index, -1)
+
+
 def _by_identity(det: dict, rho: np.ndarray | None, read: np.ndarray, table: np.ndarray):
-    """Slot ``k`` of robot ``i`` takes the widest detection read as ``table[i, k]``."""
+    """Slot ``k`` of robot ``i`` takes the widest detection read as ``table[i, k]``; returns
+    ``(bearing, valid, range, pick)``, ``pick`` the detection column of each slot."""
     match = det["valid"][:, :, None, :] & (read[:, :, None, :] == table[None, :, :, None])
     match &= (table >= 0)[None, :, :, None]
     score = np.where(match, det["width_px"][:, :, None, :], -1.0)
@@ -339,4 +362,4 @@ def _by_identity(det: dict, rho: np.ndarray | None, read: np.ndarray, table: np.
     srho = None
     if rho is not None:
         srho = np.where(valid, np.take_along_axis(rho, pick, -1), np.inf)
-    return bearing, valid, srho
+    return bearing, valid, srho, pick

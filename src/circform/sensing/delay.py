@@ -37,6 +37,7 @@ class DelayedSensor:
         self.inner = inner
         self.delay_s = require_positive("sensing.delay_s", delay_s, allow_zero=True)
         self.stateless = bool(getattr(inner, "stateless", False)) and self.delay_s == 0
+        self.records_identities = bool(getattr(inner, "records_identities", False))
         self._buffer: deque[tuple[float, Measurements]] = deque()
 
     def reset(
@@ -80,4 +81,7 @@ def nothing_seen(like: Measurements) -> Measurements:
     bearing = np.zeros_like(like.bearing)
     rho = None if like.range is None else np.full_like(like.range, np.inf)
     coincident = None if like.coincident is None else np.zeros_like(like.coincident)
-    return Measurements(bearing, np.zeros_like(like.valid), rho, like.neighbors, coincident)
+    mislabeled = None if like.mislabeled is None else np.zeros_like(like.mislabeled)
+    return Measurements(
+        bearing, np.zeros_like(like.valid), rho, like.neighbors, coincident, mislabeled
+    )

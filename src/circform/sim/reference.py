@@ -50,6 +50,7 @@ def run_numpy(p: Problem, *, observer: Observer | None = None) -> Trajectory:
     visible = np.zeros((batch, len(record), n), dtype=np.int32)
     coincident = np.zeros(batch, dtype=np.int64)
     seen = visibility_record(p.sensor, p.graph, (batch, len(record), n))
+    mislabeled = identity_record(p.sensor, seen)
     contacts: list[np.ndarray] = []
     status = "ok"
     slot = 0
@@ -88,6 +89,8 @@ def run_numpy(p: Problem, *, observer: Observer | None = None) -> Trajectory:
             visible[:, slot] = meas.n_visible
             if seen is not None:
                 seen[:, slot] = np.packbits(meas.valid, axis=-1)  # what each robot saw
+            if mislabeled is not None:  # ... and which of it was another robot's detection
+                mislabeled[:, slot] = np.packbits(meas.mislabeled, axis=-1)
             if observer is not None:
                 observer(
                     sample(slot, t_out[slot], xs[:, slot], omegas[:, slot], visible[:, slot],
@@ -117,6 +120,7 @@ def run_numpy(p: Problem, *, observer: Observer | None = None) -> Trajectory:
         xs, omegas, speeds = xs[:, :slot], omegas[:, :slot], speeds[:, :slot]
         visible, t_out = visible[:, :slot], t_out[:slot]
         seen = None if seen is None else seen[:, :slot]
+        mislabeled = None if mislabeled is None else mislabeled[:, :slot]
     return Trajectory(
         t=t_out,
         x=xs,
@@ -129,6 +133,7 @@ def run_numpy(p: Problem, *, observer: Observer | None = None) -> Trajectory:
         speed=speeds,
         contacts=np.concatenate(contacts) if contacts else no_contacts(),
         seen=seen,
+        mislabeled=mislabeled,
     )
 
 
@@ -148,6 +153,21 @@ def visibility_record(sensor: object, graph: object, shape: tuple[int, int, int]
         return None
     slots = graph.neighbor_table().shape[1]
     return np.zeros((*shape, -(-slots // 8)), dtype=np.uint8)
+
+
+def records_identities(sensor: object) -> bool:
+    """Whether a run records which seen slots held another robot's detection
+    (``Trajectory.mislabeled``): for sensors that say they can get an identity wrong (a
+    ``records_identities`` attribute, e.g. a camera with marker IDs or association). A compiled
+    backend that runs such a sensor must record the same."""
+    return bool(getattr(sensor, "records_identities", False))
+
+
+def identity_record(sensor: object, seen: np.ndarray | None) -> np.ndarray | None:
+    """Zeros shaped as the visibility record ``seen`` for ``Trajectory.mislabeled``, or None."""
+    if seen is None or not records_identities(sensor):
+        return None
+    return np.zeros_like(seen)
 
 
 def _plant_stream(rng: np.random.Generator) -> np.random.Generator:
