@@ -2,7 +2,7 @@
 
     python bench/camera_association.py                      # 20 seeds, 600 s (minutes)
     python bench/camera_association.py --seeds 8 --t-final 300 --association greedy
-    python bench/camera_association.py --seeds 200 --backend camera       # compiled: no scores
+    python bench/camera_association.py --seeds 200 --backend camera       # compiled: seconds
     python bench/camera_association.py --seeds 200 --identity marker --backend camera
 
 Five robots on the ring (each needs robots i - 1 and i + 1 by identity), law (21) with kappa =
@@ -18,13 +18,15 @@ robot the true poses at t = 0.
 identities (the reference for the last figure below).
 
 Reported: the fraction of *seen* neighbour slots that carried another robot's detection (a
-mislabel), over the first and the second half of the run (the reference with association only:
-it scores each image against the truth), the fraction of slots seen, and the fraction of runs
-balanced at the end (``|p| <= 0.05``, centre spread <= 0.1 m, held >= 10 s) with its Wilson 95%
-interval, and how many of them balanced as the true ring's ``{5/2}`` polygon (every ring pair
-two fifths of a turn apart about the centre: a run whose tracks swapped robots can balance on a
-permuted graph instead). ``--backend camera`` runs the compiled path (many seeds in minutes),
-which reports no mislabels. Writes ``bench/results/camera_association.json`` (appends a row).
+mislabel), over the first and the second half of the run, from the run's own record
+(``Trajectory.mislabeled``, both paths record it alike; every image with the default
+``--record-every 1``, i.e. every 0.1 s; none for ``identified``), the fraction of slots seen, the
+runs with no mislabel in the second half, and the fraction of runs balanced at the end (``|p| <=
+0.05``, centre spread <= 0.1 m, held >= 10 s) with its Wilson 95% interval, and how many of them
+balanced as the true ring's ``{5/2}`` polygon (every ring pair two fifths of a turn apart about
+the centre: a run whose tracks swapped robots can balance on a permuted graph instead).
+``--backend camera`` runs the compiled path (many seeds in minutes). Writes
+``bench/results/camera_association.json`` (appends a row).
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from circform.analysis.identities import mislabel_counts, slot_counts
 from circform.analysis.metrics import ConvergenceCriteria, convergence
 from circform.angles import wrap
 from circform.graphs import ring
@@ -47,23 +50,6 @@ from circform.studies.roa import wilson_interval
 
 N = 5
 V = OMEGA0 = 0.2
-
-
-class ScoredCamera(CameraSensor):
-    """The camera sensor, scoring each image's neighbour slots against the true identities."""
-
-    def start(self, x0: np.ndarray) -> None:
-        super().start(x0)
-        self.score: list[tuple[float, np.ndarray, np.ndarray]] = []
-
-    def measure(self, t, x, u_applied=None):
-        meas = super().measure(t, x, u_applied)
-        table = self.table()
-        idx = np.broadcast_to(np.where(table >= 0, table, 0), (x.shape[0], *table.shape))
-        got = np.take_along_axis(self.associator.assigned, idx, -1)
-        wrong = meas.valid & (got != table[None])
-        self.score.append((t, meas.valid.sum(axis=(1, 2)), wrong.sum(axis=(1, 2))))
-        return meas
 
 
 def true_ring_order(x: np.ndarray, tol: float = 0.3) -> np.ndarray:
@@ -79,7 +65,7 @@ def true_ring_order(x: np.ndarray, tol: float = 0.3) -> np.ndarray:
 
 def run(
     seeds: int, t_final: float, association: str, occlusion: bool, noise_deg: float,
-    identity: str = "associate", backend: str = "numpy",
+    identity: str = "associate", backend: str = "numpy", record_every: int = 1,
 ) -> dict:  # fmt: skip
     graph = ring(N)
     law = BearingAvoidanceLaw(OMEGA0, 0.08, 0.1, balanced_d0(graph, V / OMEGA0, 2))
@@ -91,13 +77,11 @@ def run(
         noise_deg=noise_deg,
         occlusion=occlusion,
     )
-    scored = identity == "associate" and backend == "numpy"
     if identity != "associate":
         misid = 0.02 if identity == "marker" else 0.0
         sensor = CameraSensor(cam, identity=identity, misid_rate=misid)
     else:
-        kind = ScoredCamera if scored else CameraSensor
-        sensor = kind(cam, identity="associate", association=association, speed_mps=V)
+        sensor = CameraSensor(cam, identity="associate", association=association, speed_mps=V)
     x0 = random_initial_states(np.random.default_rng(2026), seeds, N, arena=3.0, min_separation=0.4)
     started = time.perf_counter()
     traj = simulate(
@@ -111,7 +95,7 @@ def run(
         control_dt=0.1,
         omega_max=1.5,
         sensor=sensor,
-        record_every=10,
+        record_every=record_every,
         rng=np.random.default_rng(7),
         backend=backend,
     )
@@ -130,25 +114,27 @@ def run(
         "noise_deg": noise_deg,
         "seeds": seeds,
         "t_final": t_final,
+        "record_every_s": record_every * 0.1,
         "converged": k,
         "wilson95": [lo, hi],
         "converged_as_true_ring": int(true_ring.sum()),
         "wilson95_true_ring": list(wilson_interval(int(true_ring.sum()), seeds)),
         "wall_s": wall,
     }
-    if not scored:  # the seen record: bit-packed valid slots (two per robot on the ring)
-        valid = np.unpackbits(traj.seen, axis=-1)[..., :2]
-        return {**row, "seen_fraction": float(valid.mean())}
-    t = np.array([s[0] for s in sensor.score])
-    seen = np.array([s[1] for s in sensor.score])  # (T, B)
-    wrong = np.array([s[2] for s in sensor.score])
-    first = t < t_final / 2
-    per_seed = wrong[~first].sum(0) / np.maximum(seen[~first].sum(0), 1)
+    # the records: bit-packed seen slots (two per robot on the ring) and mislabelled ones
+    seen_fraction = float(slot_counts(traj.seen).sum() / (traj.seen.shape[1] * seeds * N * 2))
+    row = {**row, "seen_fraction": seen_fraction}
+    counts = mislabel_counts(traj)
+    if counts is None:  # identified: no identity to get wrong
+        return row
+    c = {key: value.astype(float) for key, value in counts.items()}
+    per_seed = c["mislabeled_second"] / np.maximum(c["seen_second"], 1.0)
     return {
         **row,
-        "mislabel_first_half": float(wrong[first].sum() / max(seen[first].sum(), 1)),
-        "mislabel_second_half": float(wrong[~first].sum() / max(seen[~first].sum(), 1)),
-        "seen_fraction": float(seen.sum() / (seen.size * N * 2)),
+        "mislabel_first_half": float(c["mislabeled_first"].sum() / max(c["seen_first"].sum(), 1)),
+        "mislabel_second_half": float(
+            c["mislabeled_second"].sum() / max(c["seen_second"].sum(), 1)
+        ),
         "converged_with_no_mislabel": int((conv["converged"] & (per_seed == 0)).sum()),
         "per_seed_mislabel_second_half": [float(f) for f in per_seed],
     }
@@ -165,11 +151,14 @@ def main() -> None:
         "--identity", default="associate", choices=["associate", "marker", "identified"]
     )
     ap.add_argument("--backend", default="numpy", choices=["numpy", "camera"])
+    ap.add_argument(
+        "--record-every", type=int, default=1, help="record (and score) every k-th step"
+    )
     ap.add_argument("--out", default="bench/results/camera_association.json")
     args = ap.parse_args()
     row = run(
         args.seeds, args.t_final, args.association, bool(args.occlusion), args.noise_deg,
-        args.identity, args.backend,
+        args.identity, args.backend, args.record_every,
     )  # fmt: skip
     out = Path(args.out)
     rows = json.loads(out.read_text())["rows"] if out.exists() else []
