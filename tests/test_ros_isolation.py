@@ -149,17 +149,29 @@ def test_domain_claims_exclude_each_other_and_see_foreign_sockets():
         assert first.domain_id != second.domain_id
         with pytest.raises(ValueError, match="in use by another circform launch"):
             claim_domain(first.domain_id)
-    # a socket on one of a domain's RTPS ports is a participant we did not start
-    with claim_domain() as free:
-        domain = free.domain_id
-    port = domain_ports(domain)[3]
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.bind(("0.0.0.0", port))
-        assert busy_port(domain) == port
-        with pytest.raises(ValueError, match=f"holds its UDP port {port}"):
-            claim_domain(domain)
-        with claim_domain() as other:
-            assert other.domain_id != domain
+    # a socket on one of a domain's RTPS ports is a participant we did not start; the domain is
+    # looked for free and released first, so a launch of another test run on this host may take
+    # it in between (its claim, or its own socket on the port): then another free domain is tried
+    for _attempt in range(20):
+        with claim_domain() as free:
+            domain = free.domain_id
+        port = domain_ports(domain)[3]
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+            try:
+                sock.bind(("0.0.0.0", port))
+            except OSError:  # taken meanwhile by another launch's participant
+                continue
+            assert busy_port(domain) == port
+            with pytest.raises(ValueError) as refused:
+                claim_domain(domain)
+            if "in use by another circform launch" in str(refused.value):
+                continue  # claimed meanwhile by another launch
+            assert f"holds its UDP port {port}" in str(refused.value), refused.value
+            with claim_domain() as other:
+                assert other.domain_id != domain
+            break
+    else:
+        pytest.fail("20 free domains were each taken by another launch before the check")
     with pytest.raises(ValueError, match="0..232"):
         claim_domain(233)
 
