@@ -15,7 +15,7 @@ from numba import njit
 
 from circform.dynamics import DifferentialDrive
 from circform.errors import ConfigError
-from circform.fast.camera_lanes import marker_widths
+from circform.fast.camera_lanes import half_sine, marker_width
 from circform.fast.camera_laws import CAMERA_LAWS, camera_law, law_unsupported
 from circform.fast.camera_loop import neighbour_counts, unsupported
 from circform.fast.trig import (
@@ -265,9 +265,16 @@ def test_series_arcsine_and_scalar_exp_within_one_ulp_of_numpy():
 
 
 @njit(fastmath=EXACT_MATH, error_model="numpy")
-def _widths(rho2, tan_a, f, pinhole, marker, wid, half):
+def _widths(rho2, tan_a, f, pinhole, marker, wid):
+    """The kernel's widths: the series in every lane of a row that allows it, else by lane."""
     for j in range(rho2.shape[0]):
-        marker_widths(j, rho2, tan_a, f, pinhole, marker, wid, half)
+        far = True
+        for lane in range(rho2.shape[1]):
+            far &= half_sine(rho2[j, lane], marker) <= ASIN_SERIES_LIMIT
+        for lane in range(rho2.shape[1]):
+            x = half_sine(rho2[j, lane], marker)
+            general = False if far else x > ASIN_SERIES_LIMIT
+            wid[j, lane] = marker_width(x, tan_a[j, lane], f, pinhole, general)
 
 
 @pytest.mark.parametrize("lens", ["pinhole", "omni"])
@@ -280,9 +287,9 @@ def testmarker_widths_near_and_far_match_the_model(lens):
     rho[0, :] = 0.5  # a row entirely in the series' range
     rho[1, 5], rho[1, 6], rho[2, :] = 0.2 + 1e-12, 0.01, 0.03  # 0.2 m: 1/8 at d = 0.05
     angle = rng.uniform(-0.9, 0.9, rho.shape) * cam.fov / 2
-    wid, half = np.empty_like(rho), np.empty(32)
+    wid = np.empty_like(rho)
     tan_a = np.tan(angle) if lens == "pinhole" else angle
-    _widths(rho * rho, tan_a, cam.focal_px, lens == "pinhole", cam.marker_diameter_m, wid, half)
+    _widths(rho * rho, tan_a, cam.focal_px, lens == "pinhole", cam.marker_diameter_m, wid)
     want = cam.marker_width_px(angle, rho)
     assert np.max(np.abs(wid - want) / np.spacing(want)) <= 4.0
     assert (0.5 * cam.marker_diameter_m / rho > ASIN_SERIES_LIMIT).any(axis=1).tolist() == [
@@ -533,3 +540,33 @@ def test_false_detections_and_misreads_change_what_the_kernel_sees():
     marker = CameraModel(**omni)
     misread = run(LAWS["17"], marker, "camera", x0=x0, t_final=10.0, identity="marker", misid=0.3)
     assert misread.n_visible.mean() < N - 1.5  # 3.03 expected: two reads of one code, one slot
+
+
+def test_chunk_width_does_not_change_a_trial():
+    """A batch wide enough for 128-lane chunks gives its first trials' runs as a 32-lane batch of
+    those trials alone (same trial indices, so the same counter-based draws), to round-off, and
+    the chunk width follows the batch."""
+    from circform.fast.camera_loop import CHUNK_LANES, chunk_lanes
+
+    assert chunk_lanes(12) == CHUNK_LANES[0] and chunk_lanes(1024) == CHUNK_LANES[-1]
+    assert chunk_lanes(600) == CHUNK_LANES[1] and chunk_lanes(1024, threads=4) == CHUNK_LANES[1]
+    x0 = random_initial_states(np.random.default_rng(5), 1024, N, arena=3.0)
+    runs = [
+        simulate(
+            x,
+            graph=complete(N),
+            law=LAWS["17"],
+            v=0.2,
+            dt=0.1,
+            t_final=20.0,
+            integrator="sampled",
+            control_dt=0.1,
+            omega_max=1.5,
+            backend="camera",
+            sensor=CameraSensor(CAMERAS["omni180"]),
+            rng=np.random.default_rng(3),
+        )  # fmt: skip
+        for x in (x0, x0[:12])
+    ]
+    np.testing.assert_allclose(runs[0].x[:12], runs[1].x, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(runs[0].n_visible[:12], runs[1].n_visible)

@@ -115,6 +115,25 @@ def _llvm_sqrt(typingctx, x):
     return types.float64(types.float64), codegen
 
 
+@intrinsic
+def wide_vectors(typingctx):
+    """Mark the enclosing compiled function for 512-bit vectors (LLVM's ``prefer-vector-width``
+    and ``min-legal-vector-width``, which Numba does not set): on a CPU with AVX-512, LLVM
+    otherwise vectorises at 256 bits, and its loops of lanes run at half the width. Vector width
+    does not change a result here (element-wise IEEE operations, no reassociation), so the bits
+    are the same on any CPU. Call it first in every kernel whose loops should be wide, the
+    kernels that inline it included (an inlined 512-bit loop in a function without the mark is
+    split into two 256-bit halves)."""
+
+    def codegen(context, builder, signature, args):
+        attributes = builder.function.attributes
+        set.add(attributes, '"prefer-vector-width"="512"')  # llvmlite has no string attributes
+        set.add(attributes, '"min-legal-vector-width"="512"')
+        return context.get_dummy_value()
+
+    return types.none(), codegen
+
+
 @overload(ieee_sqrt, inline="always")
 def _ieee_sqrt_scalar(x):
     return lambda x: _llvm_sqrt(x)
@@ -291,6 +310,7 @@ def capped_poisson(u: np.ndarray, thresholds: np.ndarray) -> np.ndarray:
 @njit(**DRAW_OPTS)
 def bases_lanes(key, evaluation, lane_b, out):
     """``out[lane] = base(s, e, lane_b[lane])`` (``key`` uint64, ``evaluation`` int)."""
+    wide_vectors()
     e = np.uint64(evaluation)
     for lane in range(out.shape[0]):
         out[lane] = trial_base(key, e, np.uint64(lane_b[lane]))
@@ -299,6 +319,7 @@ def bases_lanes(key, evaluation, lane_b, out):
 @njit(**DRAW_OPTS)
 def uniform_lanes(base, observer, target, slot, out):
     """``out[lane]`` uniform on ``[0, 1)`` of draw ``(observer, target, slot)``."""
+    wide_vectors()
     offset = word_offset(draw_word(np.uint64(observer), np.uint64(target), np.uint64(slot)))
     for lane in range(out.shape[0]):
         out[lane] = unit(mix64(base[lane] + offset))
@@ -307,6 +328,7 @@ def uniform_lanes(base, observer, target, slot, out):
 @njit(**DRAW_OPTS)
 def normal_lanes(base, observer, target, z0, z1):
     """``z0[lane], z1[lane]``: the Box-Muller pair of slots 0, 1 of ``(observer, target)``."""
+    wide_vectors()
     i, j = np.uint64(observer), np.uint64(target)
     off0 = word_offset(draw_word(i, j, np.uint64(0)))
     off1 = word_offset(draw_word(i, j, np.uint64(1)))
@@ -319,6 +341,7 @@ def normal_lanes(base, observer, target, z0, z1):
 @njit(**DRAW_OPTS)
 def below_lanes(base, observer, target, slot, m, out):
     """``out[lane]``: integer uniform on ``0 .. m[lane] - 1``, draw ``(observer, target, slot)``."""
+    wide_vectors()
     offset = word_offset(draw_word(np.uint64(observer), np.uint64(target), np.uint64(slot)))
     for lane in range(out.shape[0]):
         out[lane] = np.int64(below(mix64(base[lane] + offset), np.uint64(m[lane])))
@@ -329,6 +352,7 @@ def below_lanes(base, observer, target, slot, m, out):
 def uniform_image(base, slot, out):
     """``out[i, j, lane]`` uniform on ``[0, 1)`` of draw ``(i, j, slot)`` for every observer ``i``
     and target ``j != i`` of one image (``out (N, D, L)``, ``base (L,)`` of the stream)."""
+    wide_vectors()
     observers, targets, lanes = out.shape
     for i in range(observers):
         for j in range(targets):
@@ -343,6 +367,7 @@ def uniform_image(base, slot, out):
 def normal_image(base, z0, z1):
     """``z0[i, j, lane], z1[i, j, lane]``: the Box-Muller pair of slots 0, 1 of ``(i, j)`` for
     every observer ``i`` and target ``j != i`` of one image (``(N, D, L)``, ``base (L,)``)."""
+    wide_vectors()
     observers, targets, lanes = z0.shape
     for i in range(observers):
         for j in range(targets):

@@ -56,6 +56,7 @@ from circform.fast.camera_draws import (
     normal_image,
     uniform_image,
     uniform_lanes,
+    wide_vectors,
 )
 from circform.fast.trig import (
     ASIN_SERIES_LIMIT,
@@ -109,11 +110,13 @@ def _evaluate(
     ``assoc``: ``(mode, pose, trk, cov, ap, perms, work)`` of association mode (0: off; the
     associators of :mod:`~circform.fast.camera_associate`; ``dt_a`` seconds since the last
     image)."""
+    wide_vectors()
     n, lanes = px.shape
     fov_tol, yaw, fwd, left, radius, marker = cam[0], cam[1], cam[2], cam[3], cam[4], cam[5]
     f, c, width_px, q = cam[6], cam[7], cam[8], cam[9]
     half_px, slope, full, pinhole, omax = cam[10], cam[11], cam[12] > 0, cam[13] > 0, cam[14]
     sig_c, sig_w, sig_b, q_inv = cam[15], cam[16], cam[17], cam[18]
+    inv_slope, inv_f = 1.0 / slope, 1.0 / f  # divisions once: the results differ by round-off
     cyaw, syaw = math.cos(yaw), math.sin(yaw)
     radius2 = radius * radius
     occlusion, detect, centroid, widthn, noise, limit = (
@@ -208,13 +211,30 @@ def _evaluate(
                     vis[j], wid[j],
                 )  # fmt: skip
             if j < n and (detect or ranges or markers or associate):
-                marker_widths(j, rho2, tan_a, f, pinhole, marker, wid, uu)
+                far = True  # the arcsine's series in every lane (markers beyond 4 diameters)
+                for lane in range(lanes):
+                    x = half_sine(rho2[j, lane], marker)
+                    uu[lane] = x
+                    far &= x <= ASIN_SERIES_LIMIT
+                if far:
+                    for lane in range(lanes):
+                        wid[j, lane] = marker_width(uu[lane], tan_a[j, lane], f, pinhole, False)
+                else:  # a marker nearer than 4 diameters in some lane
+                    for lane in range(lanes):
+                        x = uu[lane]
+                        general = x > ASIN_SERIES_LIMIT
+                        wid[j, lane] = marker_width(x, tan_a[j, lane], f, pinhole, general)
             if j < n and detect:
-                _detections(i, j, half_px, slope, u_img, wid, vis)
-            if j < n:
-                _marker_pixel(
-                    i, j, pinhole, c, f, sig_c, widthn, sig_w, tan_a, ang, zp_img, zw_img, uu, wid
-                )  # fmt: skip
+                for lane in range(lanes):
+                    ok = detected(u_img[i, j, lane], wid[j, lane], half_px, inv_slope)
+                    vis[j, lane] = vis[j, lane] & ok
+            if j < n:  # the marker's pixel with centroid noise, its width with width noise
+                for lane in range(lanes):  # (the image's normals: zeros for a noise that is off)
+                    u = c + f * tan_a[j, lane] if pinhole else c + ang[j, lane] * f
+                    uu[lane] = u + sig_c * zp_img[i, j, lane]
+                if widthn:
+                    for lane in range(lanes):
+                        wid[j, lane] = wid[j, lane] + sig_w * zw_img[i, j, lane]
             if q_inv > 0:  # a power-of-two quantum: u / q is u * (1/q), exactly
                 for lane in range(lanes):
                     uu[lane] = (math.floor(uu[lane] * q_inv) + 0.5) * q
@@ -229,7 +249,19 @@ def _evaluate(
                 for lane in range(lanes):
                     u = uu[lane]
                     vis[j, lane] = vis[j, lane] & (u >= 0.0) & (u <= width_px)
-            _measured_bearings(i, j, pinhole, c, f, yaw, sig_b, uu, zb_img, tqs, bms)
+            # the measured angle (pinhole tan a, omni a) and bearing wrap(a + yaw + sig_b z),
+            # z the image's bearing normal (zero without noise); the angle needs no wrap of its
+            # own: |a| < pi/2 pinhole, -fov/2 <= a <= fov/2 omni ([-pi, pi) on a full circle)
+            if pinhole:
+                for lane in range(lanes):
+                    t = (uu[lane] - c) * inv_f
+                    tqs[j, lane] = t
+                    bms[j, lane] = wrap_angle((atan_fast(t) + yaw) + sig_b * zb_img[i, j, lane])
+            else:
+                for lane in range(lanes):
+                    t = (uu[lane] - c) * inv_f
+                    tqs[j, lane] = t
+                    bms[j, lane] = wrap_angle((t + yaw) + sig_b * zb_img[i, j, lane])
         if markers:
             _marker_reads(bases[MARKER], i, n, n_det, misid, u_det, m_lanes, read)
             _marker_slots(i, n, n_det, read, vis, bms, tqs, wid, ent, ent_v, z_spare)
@@ -306,6 +338,7 @@ def _pursuit_error(best_b, target, cut, sgn, arc, err):
     bearing_error``): wrapped to ``(-pi, pi]``, or (``arc``) on the arc counter-clockwise from
     the cut, ``s (((s beta - cut) mod 2 pi) + cut) - target``. Python's float ``%`` is NumPy's
     ``np.mod`` (``fmod``, then ``+ 2 pi`` if negative), so the arc is the reference's to the bit."""
+    wide_vectors()
     lanes = err.shape[0]
     if arc:
         for lane in range(lanes):
@@ -329,68 +362,29 @@ def _image_draws(bases, detect, pixel, width, u_img, zp_img, zb_img, zw_img, zs_
 
 
 @njit(inline="always", **_OPTS)
-def marker_widths(j, rho2, tan_a, f, pinhole, marker, wid, half):
-    """``wid[j]``: robot ``j``'s blob width in pixels, ``2 asin(d / 2 rho) du/da`` (pinhole
-    ``du/da = f (1 + tan^2 a)``, omni ``f``), as ``CameraModel.marker_width_px``. The arcsine by
-    its series (no division) where every lane allows it, else by :func:`asin_fast` (``half``:
-    scratch, the half angle's sine)."""
-    lanes = half.shape[0]
-    far = True
-    for lane in range(lanes):
-        x = min(1.0, 0.5 * marker / math.sqrt(rho2[j, lane]))
-        half[lane] = x
-        far &= x <= ASIN_SERIES_LIMIT
-    for lane in range(lanes):
-        ta = tan_a[j, lane]
-        ppr = f * (1.0 + ta * ta) if pinhole else f
-        wid[j, lane] = 2.0 * asin_series(half[lane]) * ppr
-    if not far:  # a marker nearer than 4 diameters in some lane
-        for lane in range(lanes):
-            ta = tan_a[j, lane]
-            ppr = f * (1.0 + ta * ta) if pinhole else f
-            x = half[lane]
-            w = 2.0 * asin_fast(x) * ppr
-            wid[j, lane] = w if x > ASIN_SERIES_LIMIT else wid[j, lane]
+def half_sine(rho2, marker):
+    """``min(1, d / 2 rho)``: the sine of half the angle a marker of diameter ``d`` subtends."""
+    return min(1.0, 0.5 * marker / math.sqrt(rho2))
 
 
 @njit(inline="always", **_OPTS)
-def _detections(i, j, half_px, slope, u_img, wid, vis):
-    """Robot ``j``'s marker detected by ``i`` with ``P(w) = 1 / (1 + exp(-z))``,
-    ``z = (w - w_half) / slope`` clipped to ``+-700``, against the image's uniform."""
-    for lane in range(vis.shape[1]):
-        zz = min(max((wid[j, lane] - half_px) / slope, -700.0), 700.0)
-        # u < 1 / (1 + e) without the reciprocal's division (both sides positive)
-        vis[j, lane] = vis[j, lane] & (u_img[i, j, lane] * (1.0 + exp_fast(-zz)) < 1.0)
+def marker_width(x, tan_a, f, pinhole, general):
+    """A marker's blob width in pixels, ``2 asin(x) du/da`` (``x``: :func:`half_sine`; pinhole
+    ``du/da = f (1 + tan^2 a)``, omni ``f``), as ``CameraModel.marker_width_px``: the arcsine by
+    its series (no division) for ``x <= 1/8``, by :func:`asin_fast` where ``general``: a lane
+    loop passes False where every lane allows the series (a vectorised loop computes both
+    arcsines where ``general`` varies by lane), else ``x > 1/8``."""
+    ppr = f * (1.0 + tan_a * tan_a) if pinhole else f
+    return 2.0 * (asin_fast(x) if general else asin_series(x)) * ppr
 
 
 @njit(inline="always", **_OPTS)
-def _measured_bearings(i, j, pinhole, c, f, yaw, sig_b, uu, zb_img, tqs, bms):
-    """Detection ``j``'s measured angle ``tqs[j]`` (pinhole ``tan a``, omni ``a``) from its pixel
-    ``uu`` and its bearing ``bms[j] = wrap(a + yaw + sig_b z)``, ``z`` the image's bearing normal
-    (zero without noise). The angle needs no wrap of its own: ``|a| < pi/2`` pinhole,
-    ``-fov/2 <= a <= fov/2`` omni (``[-pi, pi)`` on a full circle)."""
-    if pinhole:
-        for lane in range(uu.shape[0]):
-            t = (uu[lane] - c) / f
-            tqs[j, lane] = t
-            bms[j, lane] = wrap_angle((atan_fast(t) + yaw) + sig_b * zb_img[i, j, lane])
-    else:
-        for lane in range(uu.shape[0]):
-            t = (uu[lane] - c) / f
-            tqs[j, lane] = t
-            bms[j, lane] = wrap_angle((t + yaw) + sig_b * zb_img[i, j, lane])
-
-
-@njit(inline="always", **_OPTS)
-def _marker_pixel(i, j, pinhole, c, f, sig_c, widthn, sig_w, tan_a, ang, zp_img, zw_img, uu, wid):
-    """Robot ``j``'s marker in ``i``'s image: its pixel ``uu`` with centroid noise, its width
-    with width noise where ranges need it (the image's normals; zeros for a noise that is off)."""
-    for lane in range(uu.shape[0]):
-        u = c + f * tan_a[j, lane] if pinhole else c + ang[j, lane] * f
-        uu[lane] = u + sig_c * zp_img[i, j, lane]
-    if widthn:
-        for lane in range(uu.shape[0]):
-            wid[j, lane] = wid[j, lane] + sig_w * zw_img[i, j, lane]
+def detected(u, width, half_px, inv_slope):
+    """Whether a marker of ``width`` px is detected against the image's uniform ``u``, with
+    ``P(w) = 1 / (1 + exp(-z))``, ``z = (w - w_half) / slope`` clipped to ``+-700``:
+    ``u < 1 / (1 + e)`` without the reciprocal's division (both sides positive)."""
+    zz = min(max((width - half_px) * inv_slope, -700.0), 700.0)
+    return u * (1.0 + exp_fast(-zz)) < 1.0
 
 
 @njit(**_OPTS)
@@ -400,6 +394,7 @@ def _false_detection(
     """False detection ``f`` of ``observer``'s image (stream ``false``, as
     ``CameraSensor.detect``): present when ``f`` is below the capped Poisson count, at pixel
     ``W u`` with blob width ``half + 10 u``."""
+    wide_vectors()
     lanes = uu.shape[0]
     uniform_lanes(base, observer, 0, 0, count_u)
     for lane in range(lanes):
@@ -420,6 +415,7 @@ def _marker_reads(base, observer, n, n_det, misid, u, m_lanes, read):
     """``read (D, L)``: the colour code each detection of ``observer`` is read as (stream
     ``marker``, as ``CameraSensor._read_markers``): right, or with probability ``misid`` another
     robot's other than the observer and the truth; a false detection as any other robot's."""
+    wide_vectors()
     lanes = u.shape[0]
     draw = read[observer]  # the observer's own row is never read: scratch
     for d in range(n_det):
@@ -447,6 +443,7 @@ def _marker_reads(base, observer, n, n_det, misid, u, m_lanes, read):
 def _marker_slots(observer, n, n_det, read, vis, bms, tqs, wid, ent, ent_v, best):
     """Rows ``j < N`` of ``vis, bms, tqs, wid`` become robot ``j``'s slot: the widest valid
     detection read as ``j`` (the first of equal widths), as ``camera._by_identity``."""
+    wide_vectors()
     lanes = best.shape[0]
     e_b, e_t, e_w = ent[0], ent[1], ent[2]
     for j in range(n):
@@ -486,6 +483,7 @@ def chunk_steps(
     keys, rec_slot, rec_x, rec_om, rec_vis, rec_saw, associate, pose, trk, cov, ap, perms,
 ):  # fmt: skip
     """Steps ``k0 .. k1 - 1`` of one chunk ``st (3, N, L)`` (trials ``b0 ..``), in place."""
+    wide_vectors()
     px, py, th = st[0], st[1], st[2]
     n, lanes = px.shape
     lane_b = np.empty(lanes, dtype=np.int64)
@@ -564,6 +562,7 @@ def camera_chunks(
     """
     lanes = states.shape[3]
     for ch in prange(states.shape[0]):
+        wide_vectors()  # the parallel body's own function inlines chunk_steps
         chunk_steps(
             states[ch], hold[ch], nvis[ch], ch * lanes, batch, k0, k1, control_every, cam,
             flags, law_kind, lawp, adj, v, dt, keys, rec_slot, rec_x, rec_om, rec_vis, rec_saw,

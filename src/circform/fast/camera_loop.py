@@ -21,8 +21,8 @@ the compiled run equals the reference run to round-off, noise included, in one p
 (a CLI run: in spans sized by work, a stop request acted on between two, the same bits;
 :func:`camera_span_steps`).
 
-The kernel (:mod:`~circform.fast.camera_lanes`) runs ``LANES`` trials side by side in SIMD lanes,
-chunks of them in parallel.
+The kernel (:mod:`~circform.fast.camera_lanes`) runs a chunk of trials side by side in SIMD lanes
+(:func:`chunk_lanes`: 32 to 128 by batch size), chunks in parallel.
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ import math
 import time
 
 import numpy as np
+from numba import get_num_threads
 
 from circform import stop
 from circform.dynamics import OmegaLimit
@@ -94,6 +95,24 @@ def supported(problem) -> bool:
     return unsupported(problem) is None
 
 
+CHUNK_LANES = (LANES, 2 * LANES, 4 * LANES)
+"""Trials per chunk the camera kernel takes (32, 64, 128): a wider chunk spreads each image's
+fixed work (the draws' per-trial bases, loop set-up, reference counts) over more trials."""
+CHUNKS_PER_THREAD = 4
+"""The widest chunk is taken that still leaves this many chunks per thread (load balance)."""
+
+
+def chunk_lanes(batch: int, threads: int = 2) -> int:
+    """Trials per chunk for ``batch`` trials: the widest of :data:`CHUNK_LANES` giving at least
+    ``CHUNKS_PER_THREAD`` chunks per thread (else the narrowest, least padding). A trial's result
+    does not depend on it (lanes are independent; the marker width's arcsine, series or general
+    by chunk, agree within 2 ulp)."""
+    for lanes in reversed(CHUNK_LANES):
+        if batch >= lanes * CHUNKS_PER_THREAD * threads:
+            return lanes
+    return CHUNK_LANES[0]
+
+
 def _chunks(x0: np.ndarray, lanes: int) -> np.ndarray:
     """``(B, N, 3)`` -> ``(C, 3, N, L)``, the last chunk padded with copies of the last trial."""
     batch = x0.shape[0]
@@ -120,8 +139,9 @@ def run_camera(problem) -> Trajectory | None:
     rec_om = np.empty((batch, len(record), n))
     rec_vis = np.zeros((batch, len(record), n), dtype=np.int32)
     rec_saw = np.zeros((batch, len(record), n, n), dtype=np.bool_)
-    states = _chunks(x0, LANES)
-    hold = np.zeros((states.shape[0], n, LANES))
+    lanes = chunk_lanes(batch, get_num_threads() if threads_allowed() else 1)
+    states = _chunks(x0, lanes)
+    hold = np.zeros((states.shape[0], n, lanes))
     nvis = np.zeros_like(hold)
     with_width = law.needs_range and cam.width_noise_px > 0
     flags = np.array(
@@ -147,7 +167,7 @@ def run_camera(problem) -> Trajectory | None:
     camp = np.array(params, dtype=np.float64)
     lawp, kind = camera_law(law)
     adj = neighbour_counts(p.graph.neighbor_table(), n)
-    assoc = _association(sensor, batch, states.shape[0])
+    assoc = _association(sensor, batch, states.shape[0], lanes)
     ce = p.control_every
     keys = sensor.draw_keys()
     common = (
@@ -155,7 +175,7 @@ def run_camera(problem) -> Trajectory | None:
         rec_vis, rec_saw,
     )  # fmt: skip
     k1 = p.n_steps + 1  # the draws are hashed in the kernel: one launch for the whole run ...
-    most = camera_span_steps(p, states.shape[0] * LANES) if stop.armed() else k1
+    most = camera_span_steps(p, states.shape[0] * lanes) if stop.armed() else k1
     for k0, k_end in step_spans(k1, ce, most):  # ... or, in a CLI run, spans (the same bits)
         stop.check()  # a stop requested (its exception perhaps lost) ends the run here
         _camera_span(states, hold, nvis, batch, k0, k_end, ce, common, assoc)
@@ -227,7 +247,8 @@ def _camera_span(states, hold, nvis, batch, k0, k1, ce, common, assoc) -> None:
     pose, trk, cov = assoc[1:4]
     for ch in range(states.shape[0]):
         chunk_steps(
-            states[ch], hold[ch], nvis[ch], ch * LANES, batch, k0, k1, ce, *common, assoc[0],
+            states[ch], hold[ch], nvis[ch], ch * states.shape[3], batch, k0, k1, ce, *common,
+            assoc[0],
             pose[ch], trk[ch], cov[ch], *assoc[4:],
         )  # fmt: skip
 
@@ -245,7 +266,7 @@ def _exact_inverse(q: float) -> float:
     return 1.0 / q if q > 0 and math.frexp(q)[0] == 0.5 else 0.0
 
 
-def _association(sensor, batch: int, chunks: int) -> tuple:
+def _association(sensor, batch: int, chunks: int, lanes: int) -> tuple:
     """``(mode, pose, trk, cov, ap, perms)`` for the kernel: the associator (either, any number
     of robots, false detections too) and its start-up tracks by chunk
     (:mod:`~circform.fast.camera_associate`), or placeholders when not associating."""
@@ -254,7 +275,7 @@ def _association(sensor, batch: int, chunks: int) -> tuple:
             OFF, np.zeros((chunks, 1, 1, 1)), np.zeros((chunks, 1, 1, 1, 1)),
             np.zeros((chunks, 1, 1, 1, 1, 1)), np.zeros(9), np.zeros((1, 1), dtype=np.int64),
         )  # fmt: skip
-    pose, trk, cov = chunk_tracks(sensor, batch, LANES)
+    pose, trk, cov = chunk_tracks(sensor, batch, lanes)
     perms = permutations(detection_columns(sensor))  # the padded assignment is D x D
     return MODES[sensor.association], pose, trk, cov, associate_params(sensor), perms
 
