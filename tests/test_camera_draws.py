@@ -83,19 +83,20 @@ def test_image_kernels_equal_numpy_arrays_to_the_bit(flags):
             assert np.isnan(got[~off]).all()
 
 
-def test_log_and_turn_trig_within_a_few_ulp_of_libm():
+def test_log_and_turn_trig_within_their_truncation_bounds_of_libm():
+    """``ln``: the atanh series' truncation ``s^14 / 15 < 1.3e-12`` relative (``|s| <= 0.1716``);
+    ``sin``/``cos`` of a turn: degree 11 and 12 on ``[-pi/4, pi/4]``, truncation below ``7e-12``."""
     rng = np.random.default_rng(1)
     u = np.concatenate([rng.random(100_000), [1.0, 2.0**-52, 0.5, 0.75, math.sqrt(0.5)]])
     u = u[u > 0]
     got = cd.log_unit(u)
     want = np.log(u)
-    ulp = np.spacing(np.maximum(np.abs(want), 1e-300))
-    assert np.max(np.abs(got - want) / ulp) <= 4.0
+    assert np.max(np.abs(got - want) / np.abs(np.where(want == 0, 1.0, want))) <= 1.5e-12
     assert got[-5] == 0.0
     t = rng.random(100_000)
     s, c = cd.sincos_turn(t)
-    assert np.max(np.abs(s - np.sin(2 * np.pi * t))) <= 1e-15  # 2 pi t rounds too
-    assert np.max(np.abs(c - np.cos(2 * np.pi * t))) <= 1e-15
+    assert np.max(np.abs(s - np.sin(2 * np.pi * t))) <= 1e-11
+    assert np.max(np.abs(c - np.cos(2 * np.pi * t))) <= 1e-11
     quarter = cd.sincos_turn(np.array([0.0, 0.25, 0.5, 0.75]))
     np.testing.assert_allclose(quarter[0], [0, 1, 0, -1], atol=1e-16)
     np.testing.assert_allclose(quarter[1], [1, 0, -1, 0], atol=1e-16)

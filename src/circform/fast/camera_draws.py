@@ -22,8 +22,14 @@ From the bits (every operation exact or one IEEE rounding, the same in both form
 - a pair of independent standard normals by Box-Muller from two slots ``k, k + 1``:
   ``r = sqrt(-2 ln u1)`` with ``u1`` in ``(0, 1]`` (at most 8.5 sigma) and the angle ``2 pi u2``;
   ``ln`` and ``sin``/``cos`` are polynomials written here (``ln``: exponent from the bits, an
-  ``atanh`` series on ``[sqrt(1/2), sqrt(2))``; ``sin``/``cos``: exact reduction by quarter turns,
-  Taylor series on ``[-pi/4, pi/4]``), within a few ulp of libm; ``sqrt`` is IEEE in both;
+  ``atanh`` series to ``s^13`` on ``[sqrt(1/2), sqrt(2))``, relative error below ``1.5e-12``;
+  ``sin``/``cos``: exact reduction by quarter turns, Taylor series of degree 11 and 12 on
+  ``[-pi/4, pi/4]``, error below ``1e-11``); ``sqrt`` is IEEE in both. So a deviate is within
+  ``1e-11`` (relative, and absolute in sigma) of the exact Box-Muller value of its bits: far below
+  anything a noise model resolves, and a third cheaper than polynomials to a few ulp. (Before
+  2026-12-15 the series went to ``s^25`` and degree 17/18, a few ulp: a deviate then and now
+  differs by at most ``1e-11``, so a noisy run then and now differs at round-off level, which a
+  closed loop may grow; figures measured before use the earlier draws.)
 - an integer uniform on ``0 .. m - 1``: ``((bits >> 32) * m) >> 32`` (bias below ``m / 2^32``).
 
 The functions below are written once: NumPy runs them on arrays, Numba compiles the same source
@@ -43,7 +49,7 @@ from numba import njit, types
 from numba.core import cgutils
 from numba.extending import intrinsic, overload, register_jitable
 
-from circform.fast.trig import double_from_bits, taylor_sincos
+from circform.fast.trig import double_from_bits
 
 GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -201,7 +207,10 @@ def below(bits, m):
 
 @register_jitable(inline="always")
 def log_unit(u):
-    """``ln(u)`` for positive normal doubles ``u`` (here ``u`` in ``(0, 1]``), a few ulp."""
+    """``ln(u)`` for positive normal doubles ``u`` (here ``u`` in ``(0, 1]``), relative error below
+    ``1.5e-12``: ``u = 2^e m``, ``m`` in ``[sqrt(1/2), sqrt(2))``, ``ln m = 2 atanh(s)``,
+    ``s = (m - 1)/(m + 1)``, ``|s| <= 0.1716``, by the series to ``s^13`` (truncation below
+    ``s^14 / 15 < 1.3e-12`` relative); a normal deviate needs no more (module docstring)."""
     bits = as_bits(u)
     ex = as_double((bits >> _S52) | _MAGIC_BITS) - _MAGIC_BIAS
     m = as_double((bits & _MANTISSA) | _ONE_BITS)
@@ -210,13 +219,7 @@ def log_unit(u):
     ex = select(big, ex + 1.0, ex)
     s = (m - 1.0) / (m + 1.0)
     z = s * s
-    p = 1.0 / 25.0
-    p = 1.0 / 23.0 + z * p
-    p = 1.0 / 21.0 + z * p
-    p = 1.0 / 19.0 + z * p
-    p = 1.0 / 17.0 + z * p
-    p = 1.0 / 15.0 + z * p
-    p = 1.0 / 13.0 + z * p
+    p = 1.0 / 13.0
     p = 1.0 / 11.0 + z * p
     p = 1.0 / 9.0 + z * p
     p = 1.0 / 7.0 + z * p
@@ -227,11 +230,28 @@ def log_unit(u):
 
 
 @register_jitable(inline="always")
+def turn_sincos(r):
+    """``(sin(r), cos(r))`` for ``|r| <= pi/4`` by Taylor polynomials of degree 11 and 12
+    (truncation below ``7e-12`` and ``4e-13``; the kernels' ``taylor_sincos`` keeps 17 and 18)."""
+    z = r * r
+    sp = 1.0 / 362880.0 - z * (1.0 / 39916800.0)
+    sp = 1.0 / 5040.0 - z * sp
+    sp = 1.0 / 120.0 - z * sp
+    sp = 1.0 / 6.0 - z * sp
+    cp = 1.0 / 3628800.0 - z * (1.0 / 479001600.0)
+    cp = 1.0 / 40320.0 - z * cp
+    cp = 1.0 / 720.0 - z * cp
+    cp = 1.0 / 24.0 - z * cp
+    return r - r * z * sp, 1.0 - 0.5 * z + z * z * cp
+
+
+@register_jitable(inline="always")
 def sincos_turn(t):
-    """``(sin(2 pi t), cos(2 pi t))`` for ``t`` in ``[0, 1)`` (exact quarter-turn reduction)."""
+    """``(sin(2 pi t), cos(2 pi t))`` for ``t`` in ``[0, 1)`` (exact quarter-turn reduction, then
+    :func:`turn_sincos`: absolute error below ``1e-11``)."""
     k = np.floor(4.0 * t + 0.5)
     r = (t - 0.25 * k) * _TWO_PI
-    sin_r, cos_r = taylor_sincos(r)
+    sin_r, cos_r = turn_sincos(r)
     swap = (k == 1.0) | (k == 3.0)
     s = select(swap, cos_r, sin_r)
     c = select(swap, sin_r, cos_r)
