@@ -22,8 +22,14 @@ From the bits (every operation exact or one IEEE rounding, the same in both form
 - a pair of independent standard normals by Box-Muller from two slots ``k, k + 1``:
   ``r = sqrt(-2 ln u1)`` with ``u1`` in ``(0, 1]`` (at most 8.5 sigma) and the angle ``2 pi u2``;
   ``ln`` and ``sin``/``cos`` are polynomials written here (``ln``: exponent from the bits, an
-  ``atanh`` series on ``[sqrt(1/2), sqrt(2))``; ``sin``/``cos``: exact reduction by quarter turns,
-  Taylor series on ``[-pi/4, pi/4]``), within a few ulp of libm; ``sqrt`` is IEEE in both;
+  ``atanh`` series to ``s^13`` on ``[sqrt(1/2), sqrt(2))``, relative error below ``1.5e-12``;
+  ``sin``/``cos``: exact reduction by quarter turns, Taylor series of degree 11 and 12 on
+  ``[-pi/4, pi/4]``, error below ``1e-11``); ``sqrt`` is IEEE in both. So a deviate is within
+  ``1e-11`` (relative, and absolute in sigma) of the exact Box-Muller value of its bits: far below
+  anything a noise model resolves, and a third cheaper than polynomials to a few ulp. (Before
+  2026-12-15 the series went to ``s^25`` and degree 17/18, a few ulp: a deviate then and now
+  differs by at most ``1e-11``, so a noisy run then and now differs at round-off level, which a
+  closed loop may grow; figures measured before use the earlier draws.)
 - an integer uniform on ``0 .. m - 1``: ``((bits >> 32) * m) >> 32`` (bias below ``m / 2^32``).
 
 The functions below are written once: NumPy runs them on arrays, Numba compiles the same source
@@ -43,7 +49,7 @@ from numba import njit, types
 from numba.core import cgutils
 from numba.extending import intrinsic, overload, register_jitable
 
-from circform.fast.trig import double_from_bits, taylor_sincos
+from circform.fast.trig import double_from_bits
 
 GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -115,6 +121,25 @@ def _llvm_sqrt(typingctx, x):
     return types.float64(types.float64), codegen
 
 
+@intrinsic
+def wide_vectors(typingctx):
+    """Mark the enclosing compiled function for 512-bit vectors (LLVM's ``prefer-vector-width``
+    and ``min-legal-vector-width``, which Numba does not set): on a CPU with AVX-512, LLVM
+    otherwise vectorises at 256 bits, and its loops of lanes run at half the width. Vector width
+    does not change a result here (element-wise IEEE operations, no reassociation), so the bits
+    are the same on any CPU. Call it first in every kernel whose loops should be wide, the
+    kernels that inline it included (an inlined 512-bit loop in a function without the mark is
+    split into two 256-bit halves)."""
+
+    def codegen(context, builder, signature, args):
+        attributes = builder.function.attributes
+        set.add(attributes, '"prefer-vector-width"="512"')  # llvmlite has no string attributes
+        set.add(attributes, '"min-legal-vector-width"="512"')
+        return context.get_dummy_value()
+
+    return types.none(), codegen
+
+
 @overload(ieee_sqrt, inline="always")
 def _ieee_sqrt_scalar(x):
     return lambda x: _llvm_sqrt(x)
@@ -182,7 +207,10 @@ def below(bits, m):
 
 @register_jitable(inline="always")
 def log_unit(u):
-    """``ln(u)`` for positive normal doubles ``u`` (here ``u`` in ``(0, 1]``), a few ulp."""
+    """``ln(u)`` for positive normal doubles ``u`` (here ``u`` in ``(0, 1]``), relative error below
+    ``1.5e-12``: ``u = 2^e m``, ``m`` in ``[sqrt(1/2), sqrt(2))``, ``ln m = 2 atanh(s)``,
+    ``s = (m - 1)/(m + 1)``, ``|s| <= 0.1716``, by the series to ``s^13`` (truncation below
+    ``s^14 / 15 < 1.3e-12`` relative); a normal deviate needs no more (module docstring)."""
     bits = as_bits(u)
     ex = as_double((bits >> _S52) | _MAGIC_BITS) - _MAGIC_BIAS
     m = as_double((bits & _MANTISSA) | _ONE_BITS)
@@ -191,13 +219,7 @@ def log_unit(u):
     ex = select(big, ex + 1.0, ex)
     s = (m - 1.0) / (m + 1.0)
     z = s * s
-    p = 1.0 / 25.0
-    p = 1.0 / 23.0 + z * p
-    p = 1.0 / 21.0 + z * p
-    p = 1.0 / 19.0 + z * p
-    p = 1.0 / 17.0 + z * p
-    p = 1.0 / 15.0 + z * p
-    p = 1.0 / 13.0 + z * p
+    p = 1.0 / 13.0
     p = 1.0 / 11.0 + z * p
     p = 1.0 / 9.0 + z * p
     p = 1.0 / 7.0 + z * p
@@ -208,11 +230,28 @@ def log_unit(u):
 
 
 @register_jitable(inline="always")
+def turn_sincos(r):
+    """``(sin(r), cos(r))`` for ``|r| <= pi/4`` by Taylor polynomials of degree 11 and 12
+    (truncation below ``7e-12`` and ``4e-13``; the kernels' ``taylor_sincos`` keeps 17 and 18)."""
+    z = r * r
+    sp = 1.0 / 362880.0 - z * (1.0 / 39916800.0)
+    sp = 1.0 / 5040.0 - z * sp
+    sp = 1.0 / 120.0 - z * sp
+    sp = 1.0 / 6.0 - z * sp
+    cp = 1.0 / 3628800.0 - z * (1.0 / 479001600.0)
+    cp = 1.0 / 40320.0 - z * cp
+    cp = 1.0 / 720.0 - z * cp
+    cp = 1.0 / 24.0 - z * cp
+    return r - r * z * sp, 1.0 - 0.5 * z + z * z * cp
+
+
+@register_jitable(inline="always")
 def sincos_turn(t):
-    """``(sin(2 pi t), cos(2 pi t))`` for ``t`` in ``[0, 1)`` (exact quarter-turn reduction)."""
+    """``(sin(2 pi t), cos(2 pi t))`` for ``t`` in ``[0, 1)`` (exact quarter-turn reduction, then
+    :func:`turn_sincos`: absolute error below ``1e-11``)."""
     k = np.floor(4.0 * t + 0.5)
     r = (t - 0.25 * k) * _TWO_PI
-    sin_r, cos_r = taylor_sincos(r)
+    sin_r, cos_r = turn_sincos(r)
     swap = (k == 1.0) | (k == 3.0)
     s = select(swap, cos_r, sin_r)
     c = select(swap, sin_r, cos_r)
@@ -291,6 +330,7 @@ def capped_poisson(u: np.ndarray, thresholds: np.ndarray) -> np.ndarray:
 @njit(**DRAW_OPTS)
 def bases_lanes(key, evaluation, lane_b, out):
     """``out[lane] = base(s, e, lane_b[lane])`` (``key`` uint64, ``evaluation`` int)."""
+    wide_vectors()
     e = np.uint64(evaluation)
     for lane in range(out.shape[0]):
         out[lane] = trial_base(key, e, np.uint64(lane_b[lane]))
@@ -299,6 +339,7 @@ def bases_lanes(key, evaluation, lane_b, out):
 @njit(**DRAW_OPTS)
 def uniform_lanes(base, observer, target, slot, out):
     """``out[lane]`` uniform on ``[0, 1)`` of draw ``(observer, target, slot)``."""
+    wide_vectors()
     offset = word_offset(draw_word(np.uint64(observer), np.uint64(target), np.uint64(slot)))
     for lane in range(out.shape[0]):
         out[lane] = unit(mix64(base[lane] + offset))
@@ -307,6 +348,7 @@ def uniform_lanes(base, observer, target, slot, out):
 @njit(**DRAW_OPTS)
 def normal_lanes(base, observer, target, z0, z1):
     """``z0[lane], z1[lane]``: the Box-Muller pair of slots 0, 1 of ``(observer, target)``."""
+    wide_vectors()
     i, j = np.uint64(observer), np.uint64(target)
     off0 = word_offset(draw_word(i, j, np.uint64(0)))
     off1 = word_offset(draw_word(i, j, np.uint64(1)))
@@ -319,6 +361,7 @@ def normal_lanes(base, observer, target, z0, z1):
 @njit(**DRAW_OPTS)
 def below_lanes(base, observer, target, slot, m, out):
     """``out[lane]``: integer uniform on ``0 .. m[lane] - 1``, draw ``(observer, target, slot)``."""
+    wide_vectors()
     offset = word_offset(draw_word(np.uint64(observer), np.uint64(target), np.uint64(slot)))
     for lane in range(out.shape[0]):
         out[lane] = np.int64(below(mix64(base[lane] + offset), np.uint64(m[lane])))
@@ -329,6 +372,7 @@ def below_lanes(base, observer, target, slot, m, out):
 def uniform_image(base, slot, out):
     """``out[i, j, lane]`` uniform on ``[0, 1)`` of draw ``(i, j, slot)`` for every observer ``i``
     and target ``j != i`` of one image (``out (N, D, L)``, ``base (L,)`` of the stream)."""
+    wide_vectors()
     observers, targets, lanes = out.shape
     for i in range(observers):
         for j in range(targets):
@@ -343,6 +387,7 @@ def uniform_image(base, slot, out):
 def normal_image(base, z0, z1):
     """``z0[i, j, lane], z1[i, j, lane]``: the Box-Muller pair of slots 0, 1 of ``(i, j)`` for
     every observer ``i`` and target ``j != i`` of one image (``(N, D, L)``, ``base (L,)``)."""
+    wide_vectors()
     observers, targets, lanes = z0.shape
     for i in range(observers):
         for j in range(targets):
