@@ -164,16 +164,16 @@ def main() -> None:
         ratios[name] = (rate / ideal_rate, cpu_rate / ideal_cpu)
         print(
             f"{name:16s} trials/s min/median/max {spread(rates, '.0f')} "
-            f"({rate / ideal_rate:.0%} of ideal); per CPU second {cpu_rate:.0f} "
-            f"({cpu_rate / ideal_cpu:.0%}); wall {timing.describe()}",
+            f"({rate / ideal_rate:.1%} of ideal); per CPU second {cpu_rate:.0f} "
+            f"({cpu_rate / ideal_cpu:.1%}); wall {timing.describe()}",
             flush=True,
         )
     if ISSUE_CASE in ratios:
         wall, cpu = ratios[ISSUE_CASE]
         verdict = "met" if min(wall, cpu) >= TARGET else "NOT met"
         print(
-            f"issue's case {ISSUE_CASE}: {wall:.0%} of ideal by the wall clock, {cpu:.0%} per CPU "
-            f"second; target {TARGET:.0%}: {verdict}",
+            f"issue's case {ISSUE_CASE}: {wall:.1%} of ideal by the wall clock, {cpu:.1%} per "
+            f"CPU second; target {TARGET:.0%}: {verdict}",
             flush=True,
         )
     print(f"done; {load()}", flush=True)
