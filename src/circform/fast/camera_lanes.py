@@ -19,7 +19,7 @@ vectorisation):
   :func:`_marker_slots`;
 - the marker's blob width ``2 asin(d / 2 rho) du/da`` by the arcsine's series where every lane
   of the pair allows it (markers beyond four diameters), else by the general arcsine
-  (:func:`marker_widths`);
+  (:func:`half_sine`, :func:`marker_width`);
 - the law's ``cos`` and ``sin`` of the measured bearing by :func:`~circform.fast.trig.sincos`,
   the detection probability's ``exp`` by :func:`~circform.fast.trig.exp_fast`, inlined.
 
@@ -27,8 +27,11 @@ Random draws are hashed in the lanes (:mod:`~circform.fast.camera_draws`: counte
 same function the reference evaluates with NumPy) from the trial's own index (padding lanes take
 the last trial's and are never recorded), so a trial's numbers do not depend on its lane. The
 detection uniforms and the pixel (and width) normals of an image are drawn for every pair in one
-call per stream (:func:`_image_draws`, ``(N, D, L)`` arrays), not pair by pair: no array views
-or calls (reference counting) in the per-pair loop.
+call per stream (:func:`_image_draws`, ``(N, D, L)`` arrays), not pair by pair, and the per-pair
+helpers take scalars: no array views or array arguments (each an incref and a decref) in the
+per-pair loop. Every kernel asks LLVM for 512-bit vectors (:func:`~circform.fast.camera_draws.
+wide_vectors`; the same results at any width), and chunks are 32 to 128 trials wide
+(:func:`~circform.fast.camera_loop.chunk_lanes`).
 Laws sum their detections in index order (the reference sums them right to left in the image: the
 same set, so equal to round-off); the pursuit law's choice does not depend on the order (equal
 keys are equal bearings).
