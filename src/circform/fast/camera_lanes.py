@@ -29,8 +29,8 @@ the last trial's and are never recorded), so a trial's numbers do not depend on 
 detection uniforms and the pixel (and width) normals of an image are drawn for every pair in one
 call per stream (:func:`_image_draws`, ``(N, D, L)`` arrays), not pair by pair, and the per-pair
 helpers take scalars: no array views or array arguments (each an incref and a decref) in the
-per-pair loop. Every kernel asks LLVM for 512-bit vectors (:func:`~circform.fast.camera_draws.
-wide_vectors`; the same results at any width), and chunks are 32 to 128 trials wide
+per-pair loop. Every kernel asks LLVM for 512-bit vectors (the same results at any width;
+:func:`~circform.fast.camera_draws.wide_vectors`), and chunks are 32 to 128 trials wide
 (:func:`~circform.fast.camera_loop.chunk_lanes`).
 Laws sum their detections in index order (the reference sums them right to left in the image: the
 same set, so equal to round-off); the pursuit law's choice does not depend on the order (equal
