@@ -32,7 +32,11 @@ Greedy (:func:`greedy_observer`): the same odometry; alpha-beta tracks advanced 
 velocity; the normalised cost of the reference (bearing over the track's widened gate, log range
 ratio), ``inf`` beyond 1; pairs taken cheapest first (the first in row-major order among equal
 costs, as ``argmin`` of the flattened matrix), each track and detection once; the alpha-beta
-correction of the matched tracks (across and along the line of sight), the speed cap.
+correction of the matched tracks (across and along the line of sight), the speed cap. For speed
+(the same pairs, ties and bits as the reference): the tracks' predictions and which detections
+fall within a track's bearing gate are computed for every lane at once in branch-free passes
+(:func:`_greedy_predict`), the exact cost (a division, a logarithm) only for those; the greedy
+pairs come from one sort of the candidates (:func:`_cheapest_first`), not a rescan per pair.
 
 Both then rewrite the image's columns from detections to tracks (column ``k``: the detection
 track ``k`` took, seen only when matched), so the law then reads robot ``i``'s neighbour slots
@@ -120,6 +124,7 @@ def associate_work(n, nd, lanes):
         np.empty((m, m)), np.empty(m), np.empty(m), np.empty(m), np.empty(m, dtype=np.int64),
         np.empty(m, dtype=np.int64), np.empty(m, dtype=np.bool_), np.empty(m, dtype=np.bool_),
         np.empty(m, dtype=np.int64), np.empty(n * nd), np.empty(n * nd, dtype=np.int64),
+        np.zeros((n, nd, lanes), dtype=np.bool_), np.zeros((4, n, lanes)),
     )  # fmt: skip
 
 
@@ -186,12 +191,17 @@ def associate_observer(
     took (for the record)."""
     pick, matched, col = work[4], work[5], work[6]
     cost, taken, keys, flat = work[0], work[9], work[22], work[23]
-    for lane in range(vis.shape[1]):
-        if dt > 0:
+    near, pred = work[24], work[25]
+    lanes = vis.shape[1]
+    if dt > 0:
+        for lane in range(lanes):
             _odometry(i, lane, dt, v, om[i, lane], pose)
+    if mode == GREEDY:
+        _greedy_predict(i, dt, vis, bms, pose, trk, ap, near, pred)
+    for lane in range(lanes):
         if mode == GREEDY:
             greedy_observer(i, lane, dt, vis, bms, rr, pose, trk, ap, cost, pick, matched, taken,
-                            keys, flat)  # fmt: skip
+                            keys, flat, near, pred)  # fmt: skip
         else:
             kalman_observer(
                 i, lane, dt, vis, bms, tqs, rr, f, pinhole, pose, trk, cov, ap, perms, work
@@ -402,14 +412,48 @@ def kalman_observer(i, lane, dt, vis, bms, tqs, rr, f, pinhole, pose, trk, cov, 
 
 
 @njit(**_OPTS)
+def _greedy_predict(i, dt, vis, bms, pose, trk, ap, near, pred):
+    """Observer ``i``'s greedy tracks moved on their velocities over ``dt``, in every lane, and
+    each track's predicted bearing, range, spread and widened gate ``pred (4, N, L)``; ``near (N,
+    D, L)``: the detections within a track's bearing gate (``|wrap(beta_d - beta_k)| <= gate *
+    _GATE_SLACK``, a superset of the pairs of cost ``<= 1``), by branch-free passes over lanes."""
+    n, nd, lanes = trk.shape[1], vis.shape[0], vis.shape[1]
+    gate = ap[0]
+    for k in range(n):
+        if k == i:
+            continue
+        for lane in range(lanes):
+            x = trk[0, i, k, lane] + trk[2, i, k, lane] * dt  # the track moves on its velocity
+            y = trk[1, i, k, lane] + trk[3, i, k, lane] * dt
+            coast = trk[4, i, k, lane] + dt
+            trk[0, i, k, lane], trk[1, i, k, lane], trk[4, i, k, lane] = x, y, coast
+            rx, ry = x - pose[0, i, lane], y - pose[1, i, lane]
+            pred[0, k, lane] = math.atan2(ry, rx) - pose[2, i, lane]
+            rho = max(math.hypot(rx, ry), 1e-6)
+            spread = GROWTH_MPS * coast / rho
+            pred[1, k, lane] = rho
+            pred[2, k, lane] = spread
+            # atan(s) <= s: the widened gate is the gate itself unless the spread exceeds it
+            pred[3, k, lane] = max(gate, math.atan(spread)) if spread > gate else gate
+        for d in range(nd):
+            if d == i:  # (the scratch is shared by the observers: clear the own column)
+                for lane in range(lanes):
+                    near[k, d, lane] = False
+                continue
+            for lane in range(lanes):
+                w = wrap_angle(bms[d, lane] - pred[0, k, lane])
+                near[k, d, lane] = vis[d, lane] & (abs(w) <= pred[3, k, lane] * _GATE_SLACK)
+
+
+@njit(**_OPTS)
 def greedy_observer(
-    i, lane, dt, vis, bms, rr, pose, trk, ap, cost, pick, matched, taken, keys, flat
+    i, lane, dt, vis, bms, rr, pose, trk, ap, cost, pick, matched, taken, keys, flat, near, pred
 ):
     """The greedy associator (module docstring) for observer ``i`` in ``lane``, whose odometry
     pose has moved: ``pick`` the detection each track took, ``matched`` whether it did; ``cost,
-    taken, keys, flat``: scratch."""
+    taken, keys, flat``: scratch; ``near, pred``: :func:`_greedy_predict`'s, for every lane."""
     n, nd = trk.shape[1], vis.shape[0]
-    gate, gate_log = ap[0], ap[1]
+    gate_log = ap[1]
     ox, oy, oth = pose[0, i, lane], pose[1, i, lane], pose[2, i, lane]
     for d in range(nd):
         taken[d] = False
@@ -420,22 +464,16 @@ def greedy_observer(
             cost[k, d] = np.inf
         if k == i:
             continue
-        x = trk[0, i, k, lane] + trk[2, i, k, lane] * dt  # the track moves on its velocity
-        y = trk[1, i, k, lane] + trk[3, i, k, lane] * dt
-        coast = trk[4, i, k, lane] + dt
-        trk[0, i, k, lane], trk[1, i, k, lane], trk[4, i, k, lane] = x, y, coast
-        rx, ry = x - ox, y - oy
-        beta = math.atan2(ry, rx) - oth
-        rho = max(math.hypot(rx, ry), 1e-6)
-        spread = GROWTH_MPS * coast / rho
-        # atan(s) <= s: the widened gate is the gate itself unless the spread exceeds it
-        gate_b = max(gate, math.atan(spread)) if spread > gate else gate
+        beta, rho, spread, gate_b = (
+            pred[0, k, lane],
+            pred[1, k, lane],
+            pred[2, k, lane],
+            pred[3, k, lane],
+        )
         for d in range(nd):
-            if d == i or not vis[d, lane]:
+            if not near[k, d, lane]:  # (not seen, or out of the bearing gate: c > 1)
                 continue
             w = wrap_angle(bms[d, lane] - beta)
-            if abs(w) > gate_b * _GATE_SLACK:  # then c >= db^2 > 1: out of the gate
-                continue
             db = w / gate_b
             db2 = db * db
             if not db2 <= 1.0:  # then c >= db^2 > 1 (or NaN): no logarithm
