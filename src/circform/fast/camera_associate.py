@@ -73,7 +73,9 @@ from circform.sensing.camera_association import (
     RANGE_FLOOR,
 )
 
-_OPTS = {"cache": True, "fastmath": EXACT_MATH, "error_model": "numpy"}
+_OPTS = {"cache": True, "fastmath": EXACT_MATH, "error_model": "numpy", "forceinline": True}
+"""Inlined by LLVM into the calling kernel (no call across compiled libraries, so the bits do not
+depend on Numba's cache; ``tests/test_cache_bits.py``)."""
 _MAX_VAR = MAX_STD_M * MAX_STD_M
 _GATE_SLACK = 1.0 + 1e-9
 """A bearing off by more than ``gate * _GATE_SLACK`` is out of the gate whatever the rounding of
