@@ -320,3 +320,43 @@ def test_cli_live_stopped_mid_run_keeps_the_run_so_far(tmp_path, signum):
     assert summary["status"] == "interrupted" and summary["status_reason"] == traj.status
     check_poses(received, traj)  # the frames streamed are the saved run's samples
     assert received["/scene"][-1][0] == 1_000_000_000
+
+
+def test_cli_live_of_a_marker_camera_stopped_mid_run_keeps_its_mislabels(tmp_path):
+    """The ring with colour-coded markers (30% misreads), live, Ctrl-C once the client has the
+    frame of t = 1 s: the run so far in --out keeps what each robot saw and which of it was
+    another robot's marker, bit for bit the whole run's first samples; summary.json counts them
+    and the stop line shows the fraction."""
+    from circform.analysis.identities import slot_counts
+    from circform.cli.run import percent
+    from circform.config import RunConfig, run_config
+
+    config = PAPER.parent / "cameras" / "ring_markers.toml"
+    out = tmp_path / "run"
+    sets = ("sensing.misid_rate=0.3", "sim.record_every=1", "sim.t_final=200.0")
+    args = (str(config), "--out", str(out), "--no-plots", "--quiet",
+            *(a for s in sets for a in ("--set", s)),
+            "--wait", "60", "--speed", "2", "--max-rate", "1e9")  # fmt: skip
+    with cli_live(*args) as (proc, url, port):
+        run = collect(url, ["/tf", "/scene"], end=("/scene", 1_000_000_000))
+        received = asyncio.run(asyncio.wait_for(run, CLIENT_TIMEOUT_S))
+        children = psutil.Process(proc.pid).children(recursive=True)
+        proc.send_signal(signal.SIGINT)  # the event: frame t = 1 s arrived
+        stdout, stderr = proc.communicate(timeout=CLIENT_TIMEOUT_S)
+    assert_interrupted_cleanly(proc, stderr, port, children, signal.SIGINT)
+    traj = Trajectory.load(out / "trajectory.npz")
+    assert traj.status.startswith("interrupted at t = ") and 1.0 <= traj.t[-1] < 200.0
+    check_poses(received, traj)
+    cfg = RunConfig.from_toml(config).with_overrides(
+        {"sensing.misid_rate": 0.3, "sim.record_every": 1, "sim.t_final": 200.0}
+    )
+    whole = run_config(cfg)
+    m = len(traj.t)
+    assert traj.seen is not None and traj.mislabeled is not None
+    np.testing.assert_array_equal(traj.seen, whole.seen[:, :m])
+    np.testing.assert_array_equal(traj.mislabeled, whole.mislabeled[:, :m])
+    record = json.loads((out / "summary.json").read_text())["mislabeled"]
+    assert record["seen_slots"] == int(slot_counts(traj.seen).sum()) > 50
+    assert record["mislabeled_slots"] == int(slot_counts(traj.mislabeled).sum()) > 0
+    line = f"live: {traj.status} mislabeled={percent(record['fraction'])}; the run so far is in"
+    assert line in stdout

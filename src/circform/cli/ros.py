@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from circform.cli.run import add_config_arguments, config_from_args
+from circform.cli.run import add_config_arguments, config_from_args, mislabel_field
 from circform.errors import ConfigError
 
 
@@ -152,7 +152,8 @@ def handle(args: argparse.Namespace) -> int:
             f"t_conv={'-' if t_conv is None else f'{t_conv:.1f} s'} "
             f"|p|={s['final_order_parameter']:.2e} spread={s['final_center_spread_m']:.3f} m "
             f"sim={ros['sim_time_s']:.1f} s wall={ros['wall_time_s']:.1f} s "
-            f"latency={'-' if lat is None else f'{lat:.2f} ms'} verdict={ros['verdict']} "
+            f"latency={'-' if lat is None else f'{lat:.2f} ms'}{mislabel_field(s)} "
+            f"verdict={ros['verdict']} "
             f"-> {args.out}",
             flush=True,
         )
@@ -213,6 +214,12 @@ def problems(ros: dict) -> list[str]:
         f"up to t = {ros['sim_time_s']:.1f} s"
         for name, dead in ros["dead_nodes"].items()
     ]
+    if ros.get("camera_records_refused"):
+        refused = ros["camera_records_refused"]
+        lines.append(
+            f"{len(refused)} camera record(s) of what the robots saw were refused (counted as "
+            f"nothing seen); the first: {refused[0]}"
+        )
     if ros.get("measured_misses"):
         lines.append(
             f"the measurements (tracker or camera) were not there within the measurement timeout "

@@ -119,7 +119,7 @@ def handle(args: argparse.Namespace) -> int:
             if args.mcap is not None:
                 write_scene_outputs(args, traj)
             where = f"; the run so far is in {args.out}" if args.out is not None else ""
-            print(f"live: {traj.status}{where}")
+            print(f"live: {traj.status}{mislabel_field(summary)}{where}")
             raise KeyboardInterrupt
         if live is not None:
             live.finish()  # the last frame goes now, not after the files below
@@ -160,8 +160,31 @@ def print_summary_line(args: argparse.Namespace, summary: dict) -> None:
         f"|p|={summary['final_order_parameter']:.2e} "
         f"spread={summary['final_center_spread_m']:.3f} m "
         f"min_dist={summary['min_pairwise_distance_m']:.3f} m "
-        f"polygon={summary['final_polygon_d']} -> {args.out or args.mcap or args.animate or 'live'}"
+        f"polygon={summary['final_polygon_d']}{mislabel_field(summary)} "
+        f"-> {args.out or args.mcap or args.animate or 'live'}"
     )
+
+
+def mislabel_field(summary: dict) -> str:
+    """`` mislabeled=1.7%``: the fraction of the seen neighbour slots that held another robot's
+    detection (``summary.json``'s ``mislabeled``), for a camera that can get identities wrong
+    (``identity = "marker"`` or ``"associate"``); ``mislabeled=-`` when nothing was seen; empty
+    for every sensor that cannot get an identity wrong (nothing to report)."""
+    record = summary.get("mislabeled")
+    if record is None:
+        return ""
+    return f" mislabeled={percent(record['fraction'])}"
+
+
+def percent(fraction: float | None) -> str:
+    """``1.7%``, ``0.031%`` (two significant digits below 0.1%), ``0%``, or ``-`` for None: a
+    rare error never prints as ``0.0%``."""
+    if fraction is None:
+        return "-"
+    if fraction == 0.0:
+        return "0%"
+    value = 100.0 * fraction
+    return f"{value:.2g}%" if value < 0.1 else f"{value:.1f}%"
 
 
 def _animation_check(args: argparse.Namespace, cfg: RunConfig) -> dict:

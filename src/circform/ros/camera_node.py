@@ -17,6 +17,14 @@ with :func:`decode_detections`. The robot's odometry ``[v, omega]`` from the ``o
 handed to the camera model (the association mode dead-reckons with it). After each set it
 publishes the stamp on ``/circform/measured`` (:data:`circform.ros.MEASURED_TOPIC`): the fleet
 simulator does not take the next step before the camera has measured this one.
+
+The camera knows the truth, so it also says, for the run's record only, which slots each robot
+saw and which of those held another robot's detection (a misread marker, a track that took
+another robot): one ``std_msgs/Float64MultiArray`` per image set on
+:data:`IDENTITIES_TOPIC` (:func:`encode_slot_record`). The launcher's recorder turns it into the
+launch's ``Trajectory.seen`` and ``Trajectory.mislabeled`` (``summary.json``'s ``mislabeled``),
+as ``circform run`` records them; it is in ``recording.mcap`` too. No controller subscribes to
+it: the law sees the detections only.
 """
 
 from __future__ import annotations
@@ -32,6 +40,15 @@ from circform.graphs import make_graph
 from circform.ros import PUBLISH_DEPTH, measured_publisher, measurement_qos, require_ros, topic
 from circform.ros.messages import pose_xyt, yaw_quaternion
 from circform.ros.params import REQUIRED, declare, run_node
+
+IDENTITIES_TOPIC = "/circform_camera/identities"
+"""``std_msgs/Float64MultiArray``, the truth of each image set (:func:`encode_slot_record`):
+``[t, N, K, identities, flag_0_0, ..., flag_{N-1}_{K-1}]``, for the recorder, not the robots."""
+
+SLOT_UNSEEN, SLOT_SEEN, SLOT_MISLABELED = 0, 1, 2
+"""The flag of a robot's neighbour slot in an :data:`IDENTITIES_TOPIC` message: not seen; seen
+(its detection came from the slot's own robot, or claims no identity); seen holding another
+robot's detection."""
 
 PARAMETERS = {
     "robots": ("str_list", REQUIRED),
@@ -106,6 +123,47 @@ def encode_detections(bearing: np.ndarray, valid: np.ndarray, rng: np.ndarray | 
     return out
 
 
+def encode_slot_record(
+    stamp_ns: int, valid: np.ndarray, mislabeled: np.ndarray | None
+) -> list[float]:
+    """The :data:`IDENTITIES_TOPIC` data of one image set: ``[t (s), N, K, identities, flags]``
+    with ``valid`` ``(N, K)`` the slots each robot saw and ``mislabeled`` ``(N, K)`` those that
+    held another robot's detection (None: the camera claims no identity it could get wrong,
+    ``identities`` = 0); flags row by row (:data:`SLOT_SEEN` ...)."""
+    valid = np.asarray(valid, dtype=bool)
+    flags = valid.astype(np.float64)
+    if mislabeled is not None:
+        flags[np.asarray(mislabeled, dtype=bool) & valid] = SLOT_MISLABELED
+    n, k = valid.shape
+    head = [stamp_ns * 1e-9, float(n), float(k), 0.0 if mislabeled is None else 1.0]
+    return head + flags.ravel().tolist()
+
+
+def decode_slot_record(data: list[float], n: int) -> tuple[int, np.ndarray, bool]:
+    """``(stamp_ns, flags (N, K) int8, identities)`` of an :data:`IDENTITIES_TOPIC` message of a
+    run of ``n`` robots; ValueError naming the field for one that breaks the encoding."""
+    arr = np.asarray(data, dtype=float)
+    if arr.size < 4 or not np.all(np.isfinite(arr[:4])) or arr[0] < 0:
+        raise ValueError(
+            f"identities: got a header {arr[:4].tolist()}; expected [t >= 0, N, K, 0|1]"
+        )
+    count, slots, identities = int(arr[1]), int(arr[2]), arr[3]
+    if count != n or slots < 0 or arr.size != 4 + count * slots or identities not in (0.0, 1.0):
+        raise ValueError(
+            f"identities: got N = {arr[1]:g}, K = {arr[2]:g}, {arr.size - 4} flags, identities "
+            f"= {identities:g}; expected N = {n}, N * K flags, identities 0 or 1"
+        )
+    flags = arr[4:].reshape(count, slots)
+    allowed = (SLOT_UNSEEN, SLOT_SEEN) + ((SLOT_MISLABELED,) if identities else ())
+    bad = ~np.isin(flags, allowed)
+    if bad.any():
+        i, k = np.argwhere(bad)[0]
+        raise ValueError(
+            f"identities: flag of robot {i}, slot {k} is {flags[i, k]:g}; allowed: {allowed}"
+        )
+    return int(round(arr[0] * 1e9)), flags.astype(np.int8), bool(identities)
+
+
 def decode_detections(rows: list[tuple[float, float, float]]) -> tuple[np.ndarray, ...]:
     """``(bearing, valid, range)`` arrays ``(K,)`` from :func:`encode_detections` rows; an
     undetected slot is invalid, a missing range (NaN, or inf) is ``inf``.
@@ -146,6 +204,7 @@ def make_node():
     from nav_msgs.msg import Odometry
     from rclpy.node import Node
     from rclpy.qos import QoSProfile
+    from std_msgs.msg import Float64MultiArray
 
     class Camera(Node):
         def __init__(self) -> None:
@@ -171,6 +230,7 @@ def make_node():
             self.arrived = np.zeros(n, dtype=bool)
             self.last_ns = -1
             self.last_msgs: list = []
+            self.last_record: Any = None
             self.started = False
             qos = measurement_qos()  # the newest odometry, never a backlog (a hang, resumed)
             pub_qos = QoSProfile(depth=PUBLISH_DEPTH)  # the recorder may lag: keep its messages
@@ -178,6 +238,7 @@ def make_node():
                 self.create_publisher(PoseArray, topic(r, "detections"), pub_qos)
                 for r in self.robots
             ]
+            self.identities = self.create_publisher(Float64MultiArray, IDENTITIES_TOPIC, pub_qos)
             for i, robot in enumerate(self.robots):
                 self.create_subscription(
                     Odometry, topic(robot, "odom"), lambda m, i=i: self.on_odom(i, m), qos
@@ -209,6 +270,8 @@ def make_node():
                 if stamp_ns == self.last_ns:
                     for pub, msg in zip(self.pubs, self.last_msgs, strict=True):
                         pub.publish(msg)
+                    if self.last_record is not None:
+                        self.identities.publish(self.last_record)
                 return
             u = None if self.last_ns < 0 else self.twist[None].copy()
             self.last_ns = stamp_ns
@@ -227,8 +290,16 @@ def make_node():
                     msg.poses.append(pose)
                 self.last_msgs.append(msg)
                 pub.publish(msg)
+            # the truth of these images, for the run's record (before the stamp is out)
+            record = encode_slot_record(stamp_ns, meas.valid[0], _first(meas.mislabeled))
+            self.last_record = Float64MultiArray(data=record)
+            self.identities.publish(self.last_record)
 
     return Camera()
+
+
+def _first(a: np.ndarray | None) -> np.ndarray | None:
+    return None if a is None else a[0]
 
 
 def main(args: list[str] | None = None) -> int:

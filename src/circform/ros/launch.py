@@ -53,7 +53,7 @@ from circform.errors import ConfigError, StateError, require_positive
 from circform.io import write_json
 from circform.outputs import check_out_path
 from circform.ros import MEASURED_TOPIC, require_ros, robot_names, topic
-from circform.ros.camera_node import use_camera
+from circform.ros.camera_node import IDENTITIES_TOPIC, use_camera
 from circform.ros.control import law_node_parameters
 from circform.ros.domain import DomainClaim, check_domain_id, claim_domain
 from circform.ros.lifeline import child_environment, detached, watch_parent
@@ -559,6 +559,7 @@ def _launch(
             use_sim_time=not opts.real,
             context=context,
             scene=recording_scene(cfg),
+            camera="circform_camera" in params,
         )
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(recorder)
@@ -684,6 +685,8 @@ def wait_for_publishers(executor, node, robots, children, opts, stop) -> None:
     if opts.tracker:
         camera = any(c.name == "circform_camera" for c in children)
         topics += [topic(r, "detections" if camera else "tracked") for r in robots]
+        if camera:  # the camera's record of what each robot saw (the run's seen, mislabeled)
+            topics.append(IDENTITIES_TOPIC)
     deadline = time.monotonic() + STARTUP_TIMEOUT_S
     while time.monotonic() < deadline:
         if stop.requested or all(node.count_publishers(t) > 0 for t in topics):
@@ -834,9 +837,12 @@ def write_summary(
 
     t, x, omega, vis = record.samples()
     speed = record.speeds()
+    seen, wrong = record.slot_records()  # a camera launch: what each robot saw, mislabelled
     last = cfg.section("sim")["t_final"] if t_end is None else t_end
     keep = t <= last + 1e-9 if not opts.real else slice(None)
     t, x, omega, vis, speed = t[keep], x[keep], omega[keep], vis[keep], speed[keep]
+    seen = None if seen is None else seen[keep][None]
+    wrong = None if wrong is None else wrong[keep][None]
     if len(t) < 2:
         raise StateError(
             f"ROS run stopped ({reason}) before two complete steps were recorded; "
@@ -862,6 +868,8 @@ def write_summary(
         status="ok" if reason in FINISHED else reason,
         wall_time_s=wall_s,
         contacts=contacts,
+        seen=seen,
+        mislabeled=wrong,
     )
     traj.save(out / "trajectory.npz")
     summary = traj.summary()
@@ -902,6 +910,7 @@ def write_summary(
         "stops": [int(s[3]) if s else None for s in stats],
         "lockstep_misses": int(record.fleet_stats[1]) if len(record.fleet_stats) > 1 else None,
         "measured_misses": int(record.fleet_stats[3]) if len(record.fleet_stats) > 3 else None,
+        "camera_records_refused": record.refused,
         "exit_codes": {c.name: c.proc.returncode for c in children},
         "dead_nodes": dead_nodes(children),
         "shutdown": shutdown_report(children),

@@ -7,7 +7,10 @@ Messages are stored as received (raw CDR, no re-encoding).
 :class:`RunRecord` keeps what the summary needs: the ground truth of every step (states,
 applied turn rates), how many neighbours each robot was shown, message counts, and the command
 latencies measured by the controllers and by the recorder (odometry received to the robot's next
-``cmd_vel`` received: the whole tracker-controller loop).
+``cmd_vel`` received: the whole tracker-controller loop). In a camera launch also what each
+robot's camera saw and which of it held another robot's detection (the camera node's
+:data:`~circform.ros.camera_node.IDENTITIES_TOPIC`: the launch's ``Trajectory.seen`` and
+``Trajectory.mislabeled``), and every robot's detections go into the recording.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from circform.ros import topic
+from circform.ros.camera_node import IDENTITIES_TOPIC
 from circform.ros.fleet_sim import APPLIED_TOPIC, CONTACTS_TOPIC, STATS_TOPIC
 from circform.ros.messages import message_definition, pose_xyt, type_name
 
@@ -57,6 +61,13 @@ class RunRecord:
     """Stamp (ns) -> forward speed each robot was commanded from then on (/fleet_sim/applied)."""
     contact_rows: list[tuple[float, int, int, float]] = field(default_factory=list)
     """``(t, i, j, impulse)`` of every robot-robot contact the fleet simulator reported."""
+    slot_flags: dict[int, np.ndarray] = field(default_factory=dict)
+    """Stamp (ns) -> ``(N, K)`` flags of the camera's neighbour slots at that step
+    (:func:`circform.ros.camera_node.decode_slot_record`): unseen, seen, seen and mislabelled."""
+    identities: bool = False
+    """Whether the camera claims identities it can get wrong (marker IDs, association)."""
+    refused: list[str] = field(default_factory=list)
+    """Why each refused camera record was refused (a message that broke the encoding)."""
     pending_odom_wall: dict[int, float] = field(default_factory=dict)
     wall_start: float = field(default_factory=time.monotonic)
 
@@ -128,6 +139,43 @@ class RunRecord:
     def add_tracked(self, i: int, stamp_ns: int, n_visible: int) -> None:
         self.visible.setdefault(stamp_ns, np.zeros(self.n, dtype=np.int64))[i] = n_visible
 
+    def add_slots(self, data: list[float]) -> None:
+        """The camera's record of one image set (:data:`~circform.ros.camera_node.
+        IDENTITIES_TOPIC`); also each robot's neighbour count of that step (a camera launch
+        has no tracker whose ``tracked`` would give it). A record that breaks the encoding is
+        refused and said (:attr:`refused`), never read as slots that were not seen."""
+        from circform.ros.camera_node import decode_slot_record
+
+        try:
+            stamp, flags, identities = decode_slot_record(data, self.n)
+        except ValueError as exc:
+            self.refused.append(str(exc))
+            return
+        self.slot_flags[stamp] = flags
+        self.identities = self.identities or identities
+        self.visible[stamp] = (flags > 0).sum(axis=1).astype(np.int64)
+
+    def slot_records(self) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """``(seen, mislabeled)`` of the complete steps (as :meth:`samples`), bit-packed
+        ``(T, N, ceil(K/8))`` as ``Trajectory.seen`` and ``Trajectory.mislabeled`` of one trial:
+        ``(None, None)`` without a camera record, ``mislabeled`` None for a camera that claims
+        no identity it could get wrong. A step whose record did not reach the recorder (the
+        run stopped before it came) counts as nothing seen."""
+        if not self.slot_flags:
+            return None, None
+        shape = next(iter(self.slot_flags.values())).shape
+        stamps = self.complete_stamps()
+        none = np.zeros(shape, dtype=np.int8)
+        flags = np.stack([self.slot_flags.get(s, none) for s in stamps]) if stamps else None
+        if flags is None:
+            flags = np.zeros((0, *shape), dtype=np.int8)
+        seen = np.packbits(flags > 0, axis=-1)
+        if not self.identities:
+            return seen, None
+        from circform.ros.camera_node import SLOT_MISLABELED
+
+        return seen, np.packbits(flags == SLOT_MISLABELED, axis=-1)
+
     def count(self, kind: str, log_time_ns: int) -> None:
         """Count a message; the start-up re-sends of the initial state (time 0) do not count."""
         if log_time_ns > 0:
@@ -179,9 +227,19 @@ class RunRecord:
 
 
 def make_recorder(
-    robots: list[str], path: Path, *, use_sim_time: bool, context: Any = None, scene: Any = None
+    robots: list[str],
+    path: Path,
+    *,
+    use_sim_time: bool,
+    context: Any = None,
+    scene: Any = None,
+    camera: bool = False,
 ):
     """A node recording ``/clock`` and every robot's topics to ``path`` (after ``rclpy.init``).
+
+    ``camera``: the launch runs the camera node; its record of each image set
+    (:data:`~circform.ros.camera_node.IDENTITIES_TOPIC`) and every robot's ``detections`` are
+    recorded too.
 
     Without ``use_sim_time`` (real robots) the steps are snapshots of the latest odometry of every
     robot, taken by the caller with ``record.snapshot(t_ns)``.
@@ -239,6 +297,10 @@ def make_recorder(
                     lambda m, i=i: self.on_ctrl_stats(i, m),
                     qos,
                 )
+                if camera:
+                    self.watch(topic(robot, "detections"), PoseArray, None, qos)
+            if camera:
+                self.watch(IDENTITIES_TOPIC, Float64MultiArray, self.on_identities, qos)
 
         def watch(self, name: str, msg_type: Any, handler: Any, qos: Any) -> None:
             schema_name = type_name(msg_type)
@@ -284,6 +346,9 @@ def make_recorder(
 
         def on_ctrl_stats(self, i: int, msg: Any) -> None:
             self.record.controller_stats[i] = list(msg.data)
+
+        def on_identities(self, msg: Any) -> None:
+            self.record.add_slots(list(msg.data))
 
         def on_applied(self, msg: Any) -> None:
             self.record.add_commanded(list(msg.data))

@@ -48,6 +48,9 @@ class Sample:
     seen: np.ndarray | None = None
     """``(B, N, ceil(K/8))`` uint8, the packed neighbour slots each robot saw (limited sensing,
     as ``Trajectory.seen``), else None."""
+    mislabeled: np.ndarray | None = None
+    """``(B, N, ceil(K/8))`` uint8, the packed seen slots that held another robot's detection
+    (a camera that can get identities wrong, as ``Trajectory.mislabeled``), else None."""
 
     def visible(self, trial: int, slots: int) -> np.ndarray | None:
         """``(N, K)`` bool: the neighbour slots trial ``trial``'s robots saw (None: all)."""
@@ -73,6 +76,7 @@ def sample(
     omega: np.ndarray,
     n_visible: np.ndarray,
     seen: np.ndarray | None = None,
+    mislabeled: np.ndarray | None = None,
 ) -> Sample:
     """A :class:`Sample` of read-only views of the given record arrays."""
     return Sample(
@@ -82,6 +86,7 @@ def sample(
         omega=_frozen(omega),
         n_visible=_frozen(n_visible),
         seen=None if seen is None else _frozen(seen),
+        mislabeled=None if mislabeled is None else _frozen(mislabeled),
     )
 
 
@@ -96,6 +101,7 @@ def replay(traj: Any, observer: Observer, *, start: int = 0) -> None:
                 traj.omega[:, k],
                 traj.n_visible[:, k],
                 None if traj.seen is None else traj.seen[:, k],
+                None if traj.mislabeled is None else traj.mislabeled[:, k],
             )
         )
 
@@ -116,7 +122,8 @@ def partial_trajectory(samples: list[Sample], config: dict, status: str) -> Any:
     """The run so far from the samples an observer kept (a live view stopped by Ctrl-C): a
     :class:`~circform.trajectory.Trajectory` of those samples with ``status``. What a sample
     does not carry is not recorded: ``speed`` (None) and the coincidence count (zeros; the
-    status says so)."""
+    status says so). What each robot saw (``seen``) and which of it held another robot's
+    detection (``mislabeled``) are kept where the samples carry them."""
     from circform.plants import no_contacts
     from circform.trajectory import Trajectory
 
@@ -124,6 +131,8 @@ def partial_trajectory(samples: list[Sample], config: dict, status: str) -> Any:
         raise ValueError("no samples: the run produced none before it stopped")
     x = np.stack([s.x for s in samples], axis=1)
     seen = None if samples[0].seen is None else np.stack([s.seen for s in samples], axis=1)
+    wrong = samples[0].mislabeled
+    wrong = None if wrong is None else np.stack([s.mislabeled for s in samples], axis=1)
     return Trajectory(
         t=np.array([s.t for s in samples]),
         x=x,
@@ -134,4 +143,5 @@ def partial_trajectory(samples: list[Sample], config: dict, status: str) -> Any:
         status=f"{status} (coincident measurements not counted)",
         contacts=no_contacts(),
         seen=seen,
+        mislabeled=wrong,
     )

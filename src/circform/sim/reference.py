@@ -94,7 +94,8 @@ def run_numpy(p: Problem, *, observer: Observer | None = None) -> Trajectory:
             if observer is not None:
                 observer(
                     sample(slot, t_out[slot], xs[:, slot], omegas[:, slot], visible[:, slot],
-                           None if seen is None else seen[:, slot])
+                           None if seen is None else seen[:, slot],
+                           None if mislabeled is None else mislabeled[:, slot])
                 )  # fmt: skip
             slot += 1
         if k == p.n_steps:
