@@ -342,6 +342,36 @@ def read_unfinished(path: Path) -> dict[str, list[tuple[int, object]]]:
     return out
 
 
+def topic_reached(path: Path, name: str) -> float:
+    """Log time (s, simulated) of the newest ``name`` message in the readable part of the
+    recording ``path`` so far (-1 before there is one)."""
+    from circform.ros.recording import read_messages
+
+    try:
+        times = [t for topic_, t, _ in read_messages(path, decode=False) if topic_ == name]
+    except (OSError, ValueError):
+        return -1.0
+    return 1e-9 * max(times, default=-1_000_000_000)
+
+
+def launch_killed_once_recorded(
+    processes: list, out: Path, name: str, t_s: float, *launch_args: str
+) -> Path:
+    """``circform ros launch LAUNCH_ARGS --out OUT``, killed (SIGKILL to the launcher) once its
+    recording on disk holds a ``name`` message logged past ``t_s`` simulated seconds (the event;
+    its nodes then die with it); returns the recording's path."""
+    proc = start_launch(dict(os.environ), *launch_args, "--out", str(out))
+    processes.append(proc)
+    launch_processes(out)
+    recording = out / "recording.mcap"
+    assert wait_for(lambda: topic_reached(recording, name) >= t_s, HANG_S, step=0.5), (
+        f"the recording never held {name} past {t_s} s"
+    )
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=HANG_S)
+    return recording
+
+
 def recorded_clock(path) -> float:
     """The latest ``/clock`` in the recording on disk so far (-1 before there is one)."""
     try:

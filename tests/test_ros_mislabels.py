@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import signal
 from pathlib import Path
 
@@ -40,12 +39,12 @@ from tests.ros_support import (  # noqa: F401
     Observer,
     isolated_env,
     kill_tree,
+    launch_killed_once_recorded,
     launch_processes,
     launch_report,
     processes,
     read_unfinished,
     start_launch,
-    wait_for,
 )
 
 RING = ROOT / "examples" / "cameras" / "ring_markers.toml"
@@ -203,35 +202,15 @@ def _check_detections(messages: dict, records: dict[int, np.ndarray]) -> int:
     return compared
 
 
-def identities_reached(path: Path) -> float:
-    """Simulated time (s) of the newest camera record in the readable part of ``path``."""
-    from circform.ros.recording import read_messages
-
-    try:
-        times = [t for name, t, _ in read_messages(path, decode=False) if name == IDENTITIES_TOPIC]
-    except (OSError, ValueError):
-        return -1.0
-    return 1e-9 * max(times, default=-1_000_000_000)
-
-
 def test_a_killed_camera_launch_leaves_its_mislabels_in_the_recording(processes, tmp_path):
     """SIGKILL of the launcher once its recording on disk holds camera records past 3 s: the
     readable part of the file keeps every step's record up to its last complete chunk (30% of
     seen slots mislabelled, as the run would have counted), agreeing with the detections."""
-    config = _config(tmp_path, 120.0)
     out = tmp_path / "ros"
-    proc = start_launch(
-        dict(os.environ),
-        *(str(config), "--out", str(out), "--no-stop-on-convergence", *MISREADS),
-    )
-    processes.append(proc)
-    launch_processes(out)
-    recording = out / "recording.mcap"
-    assert wait_for(lambda: identities_reached(recording) >= 3.0, HANG_S, step=0.5), (
-        "the recording never held a camera record past 3 s"
-    )
-    proc.send_signal(signal.SIGKILL)
-    proc.wait(timeout=HANG_S)
+    recording = launch_killed_once_recorded(
+        processes, out, IDENTITIES_TOPIC, 3.0,
+        *(str(_config(tmp_path, 120.0)), "--no-stop-on-convergence", *MISREADS),
+    )  # fmt: skip
     assert not (out / "summary.json").exists()  # killed: only the recording is left
     killed = read_unfinished(recording)
     records = {}

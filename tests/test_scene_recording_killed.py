@@ -9,10 +9,6 @@ never on wall time.
 
 from __future__ import annotations
 
-import os
-import signal
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -20,30 +16,18 @@ pytest.importorskip("rclpy", reason="needs circform[ros]")
 
 from circform.ros import topic  # noqa: E402
 from circform.ros.messages import pose_xyt  # noqa: E402
-from circform.ros.recording import read_messages, scan  # noqa: E402
+from circform.ros.recording import scan  # noqa: E402
 from tests.ros_support import (  # noqa: E402, F401
-    HANG_S,
     ROOT,
-    launch_processes,
+    launch_killed_once_recorded,
     processes,
     read_mcap,
     read_unfinished,
     run_circform,
-    start_launch,
-    wait_for,
 )
 
 FIG8 = ROOT / "examples" / "paper" / "fig8.toml"
 N = 5  # robots of Fig. 8
-
-
-def scene_reached(path: Path) -> float:
-    """Simulated time (s) of the newest /scene message in the readable part of ``path``."""
-    try:
-        times = [t for name, t, _ in read_messages(path, decode=False) if name == "/scene"]
-    except (OSError, ValueError):
-        return -1.0
-    return 1e-9 * max(times, default=-1_000_000_000)
 
 
 def check_scene_against_odometry(messages: dict) -> int:
@@ -75,20 +59,11 @@ def check_scene_against_odometry(messages: dict) -> int:
 
 
 def test_a_killed_recording_keeps_its_scene(processes, tmp_path):
-    out = tmp_path / "out"
-    proc = start_launch(
-        dict(os.environ),
-        *(str(FIG8), "--out", str(out), "--set", "sim.t_final=120", "--no-stop-on-convergence"),
-    )
-    processes.append(proc)
-    launch_processes(out)
-    recording = out / "recording.mcap"
     # the event: the recording on disk holds scene frames past 3 s of simulated time
-    assert wait_for(lambda: scene_reached(recording) >= 3.0, HANG_S, step=0.5), (
-        "the recording's scene never reached 3 s"
-    )
-    proc.send_signal(signal.SIGKILL)
-    proc.wait(timeout=HANG_S)
+    recording = launch_killed_once_recorded(
+        processes, tmp_path / "out", "/scene", 3.0,
+        *(str(FIG8), "--set", "sim.t_final=120", "--no-stop-on-convergence"),
+    )  # fmt: skip
     assert not scan(recording).finished  # killed: no footer
     killed = read_unfinished(recording)
     frames = check_scene_against_odometry(killed)
