@@ -355,17 +355,18 @@ def topic_reached(path: Path, name: str) -> float:
 
 
 def launch_killed_once_recorded(
-    processes: list, out: Path, name: str, t_s: float, *launch_args: str
+    processes: list, out: Path, reached, t_s: float, *launch_args: str
 ) -> Path:
-    """``circform ros launch LAUNCH_ARGS --out OUT``, killed (SIGKILL to the launcher) once its
-    recording on disk holds a ``name`` message logged past ``t_s`` simulated seconds (the event;
-    its nodes then die with it); returns the recording's path."""
+    """``circform ros launch LAUNCH_ARGS --out OUT``, killed (SIGKILL to the launcher) once
+    ``reached(recording)`` (simulated seconds the recording on disk holds, e.g.
+    :func:`topic_reached`) is past ``t_s`` (the event; its nodes then die with it); returns the
+    recording's path."""
     proc = start_launch(dict(os.environ), *launch_args, "--out", str(out))
     processes.append(proc)
     launch_processes(out)
     recording = out / "recording.mcap"
-    assert wait_for(lambda: topic_reached(recording, name) >= t_s, HANG_S, step=0.5), (
-        f"the recording never held {name} past {t_s} s"
+    assert wait_for(lambda: reached(recording) >= t_s, HANG_S, step=0.5), (
+        f"the recording never reached {t_s} s"
     )
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=HANG_S)

@@ -202,13 +202,30 @@ def _check_detections(messages: dict, records: dict[int, np.ndarray]) -> int:
     return compared
 
 
+def records_reached(path: Path) -> float:
+    """Simulated time (s) of the newest image set whose camera record is in the readable part
+    of the recording ``path`` (its stamp: the recorder logs a message at its own clock, which
+    may run ahead of a record still queued)."""
+    from circform.ros.recording import read_messages
+
+    try:
+        stamps = [
+            decode_slot_record(list(msg.data), N)[0]
+            for name, _, msg in read_messages(path)
+            if name == IDENTITIES_TOPIC
+        ]
+    except (OSError, ValueError):
+        return -1.0
+    return 1e-9 * max(stamps, default=-1_000_000_000)
+
+
 def test_a_killed_camera_launch_leaves_its_mislabels_in_the_recording(processes, tmp_path):
     """SIGKILL of the launcher once its recording on disk holds camera records past 3 s: the
     readable part of the file keeps every step's record up to its last complete chunk (30% of
     seen slots mislabelled, as the run would have counted), agreeing with the detections."""
     out = tmp_path / "ros"
     recording = launch_killed_once_recorded(
-        processes, out, IDENTITIES_TOPIC, 3.0,
+        processes, out, records_reached, 3.0,
         *(str(_config(tmp_path, 120.0)), "--no-stop-on-convergence", *MISREADS),
     )  # fmt: skip
     assert not (out / "summary.json").exists()  # killed: only the recording is left
@@ -223,3 +240,17 @@ def test_a_killed_camera_launch_leaves_its_mislabels_in_the_recording(processes,
     seen, wrong = int((flags > 0).sum()), int((flags == SLOT_MISLABELED).sum())
     assert seen > 100 and 0.1 < wrong / seen < 0.5
     _check_detections(killed, records)
+
+
+def test_the_drain_waits_for_the_camera_record_of_the_newest_step():
+    record = RunRecord(N)
+    assert not record.slots_due()  # no camera record yet: nothing to wait for
+    for k in range(2):
+        for i in range(N):
+            record.add_odom(i, k * 100_000_000, np.array([i, 0.0, 0.0]), 0.0, 0.0)
+    record.add_slots(encode_slot_record(0, np.ones((N, K), bool), None))
+    assert record.slots_due()  # step 0.1 s is complete, its record not in
+    record.add_slots(encode_slot_record(100_000_000, np.ones((N, K), bool), None))
+    assert not record.slots_due()
+    record.add_odom(0, 200_000_000, np.zeros(3), 0.0, 0.0)  # an incomplete step: not due
+    assert not record.slots_due()

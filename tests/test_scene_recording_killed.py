@@ -24,6 +24,7 @@ from tests.ros_support import (  # noqa: E402, F401
     read_mcap,
     read_unfinished,
     run_circform,
+    topic_reached,
 )
 
 FIG8 = ROOT / "examples" / "paper" / "fig8.toml"
@@ -61,7 +62,7 @@ def check_scene_against_odometry(messages: dict) -> int:
 def test_a_killed_recording_keeps_its_scene(processes, tmp_path):
     # the event: the recording on disk holds scene frames past 3 s of simulated time
     recording = launch_killed_once_recorded(
-        processes, tmp_path / "out", "/scene", 3.0,
+        processes, tmp_path / "out", lambda path: topic_reached(path, "/scene"), 3.0,
         *(str(FIG8), "--set", "sim.t_final=120", "--no-stop-on-convergence"),
     )  # fmt: skip
     assert not scan(recording).finished  # killed: no footer

@@ -585,7 +585,12 @@ def _launch(
         # the clock first, then let the recorder write what is still queued, then the rest
         stop_children([c for c in children if c.name == "circform_fleet_sim"])
         if recorder is not None and not stop.parent_gone:
-            drain(executor, record)
+            camera = [c for c in children if c.name == "circform_camera"]
+
+            def camera_record_due() -> bool:  # the last steps' camera record is on its way
+                return bool(camera) and camera[0].proc.poll() is None and record.slots_due()
+
+            drain(executor, record, waiting=camera_record_due)
         stop_children(children)
         if children:  # every node's exit status, and the ends that had to be forced
             write_processes(out, claim.domain_id, children, final=True)
@@ -668,11 +673,22 @@ def write_processes(
     write_json(out / "processes.json", data)
 
 
-def drain(executor: Any, record: Any, quiet_s: float = 0.3, limit_s: float = 10.0) -> None:
-    """Spin the recorder until no message has come for ``quiet_s`` (at most ``limit_s``)."""
+def drain(
+    executor: Any,
+    record: Any,
+    quiet_s: float = 0.3,
+    limit_s: float = 10.0,
+    waiting: Callable[[], bool] = lambda: False,
+) -> None:
+    """Spin the recorder until no message has come for ``quiet_s`` and nothing is ``waiting``
+    for (at most ``limit_s``)."""
     deadline = time.monotonic() + limit_s
     last_count, last_change = -1, time.monotonic()
-    while time.monotonic() < deadline and time.monotonic() - last_change < quiet_s:
+
+    def busy() -> bool:
+        return time.monotonic() - last_change < quiet_s or waiting()
+
+    while time.monotonic() < deadline and busy():
         executor.spin_once(timeout_sec=0.05)
         count = sum(record.counts.values())
         if count != last_count:

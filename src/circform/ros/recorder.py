@@ -155,6 +155,14 @@ class RunRecord:
         self.identities = self.identities or identities
         self.visible[stamp] = (flags > 0).sum(axis=1).astype(np.int64)
 
+    def slots_due(self) -> bool:
+        """Whether the newest complete step has no camera record yet (a camera launch, once the
+        camera has sent its first): the launcher's drain waits for it while the camera runs."""
+        if not self.slot_flags:
+            return False
+        stamps = self.complete_stamps(after=max(self.slot_flags))
+        return bool(stamps)
+
     def slot_records(self) -> tuple[np.ndarray | None, np.ndarray | None]:
         """``(seen, mislabeled)`` of the complete steps (as :meth:`samples`), bit-packed
         ``(T, N, ceil(K/8))`` as ``Trajectory.seen`` and ``Trajectory.mislabeled`` of one trial:
