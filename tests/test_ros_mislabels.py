@@ -166,9 +166,10 @@ def test_a_stopped_camera_launch_records_the_mislabels_of_circform_run(tmp_path)
     assert summary["ros"]["lockstep_misses"] == 0 and summary["ros"]["measured_misses"] == 0
     assert summary["ros"]["camera_records_refused"] == []
     got = Trajectory.load(out / "trajectory.npz")
-    assert 6.0 <= got.t[-1] < 30.0
+    # the recorder may lag the clock (by at most the fleet simulator's recorder_lag, 2 s)
+    assert 4.0 <= got.t[-1] < 30.0
     compared = _check_against_reference(got, _reference(config))
-    assert compared == len(got.t) >= 61
+    assert compared == len(got.t) >= 41
     seen, wrong = int(slot_counts(got.seen).sum()), int(slot_counts(got.mislabeled).sum())
     record = summary["mislabeled"]
     assert record["seen_slots"] == seen and record["mislabeled_slots"] == wrong
