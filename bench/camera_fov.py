@@ -21,12 +21,18 @@ from 180 deg. Detections are anonymous (the complete graph). Cases:
   noise); the camera's right edge at pi/(4N) = 9 deg (yaw = fov/2 + 9 deg, so that it sees the
   left, where robots circling counter-clockwise come from; pi/N stays 27 deg inside), for lenses
   of 180 deg and more the axis stays at 99 deg (the blind sector behind-right, around the
-  pursuit's cut). Reference (NumPy) backend: the compiled camera kernel does not run this law.
+  pursuit's cut).
+
+Every case runs on the compiled camera kernel (``backend="camera"``; equal to the reference to
+round-off, ``tests/test_camera_fast.py``).
 
 Balanced: ``|p| <= 0.05`` and circle-centre spread <= 0.1 m, held to the end for >= 10 s (the
 repo's fig8 criteria). Each point reports the rate with its Wilson 95% interval, the median
 convergence time and the fraction of trials in which two bodies touched (distance < 0.3 m) at
-some sample. Writes ``bench/results/camera_fov.json`` and, with ``--plot``, ``docs/camera_fov.png``.
+some recorded sample (every 0.1 s step by default, ``--record-every``), how many of those touched
+first within 10 s of the start, and the fractions of runs with a contact after 10 s and after
+60 s (robots start 0.4 m apart, only 0.1 m between bodies). Writes
+``bench/results/camera_fov.json`` and, with ``--plot``, ``docs/camera_fov.png``.
 """
 
 from __future__ import annotations
@@ -84,9 +90,9 @@ def avoid_yaw(fov: float) -> float:
 def case_setup(case: str, fov: float):
     """``(law, yaw_deg, backend)`` of a case at a field of view."""
     if case == "avoid":
-        return AVOID_LAW, avoid_yaw(fov), "numpy"
+        return AVOID_LAW, avoid_yaw(fov), "camera"
     if case == "avoid_arc":
-        return AVOID_ARC_LAW, avoid_yaw(fov), "numpy"
+        return AVOID_ARC_LAW, avoid_yaw(fov), "camera"
     law, yaw = law_and_yaw(case)
     return law, yaw, "camera"
 
@@ -101,7 +107,9 @@ def camera_for(fov: float, yaw: float, noise_deg: float = 1.0) -> CameraModel:
     )
 
 
-def run_point(case: str, fov: float, seeds: int, *, noise_deg: float = 1.0) -> dict:
+def run_point(
+    case: str, fov: float, seeds: int, *, noise_deg: float = 1.0, record_every: int = 1
+) -> dict:
     law, yaw, backend = case_setup(case, fov)
     rng = np.random.default_rng(2026)
     x0 = random_initial_states(rng, seeds, N, arena=3.0, min_separation=0.4)
@@ -117,7 +125,7 @@ def run_point(case: str, fov: float, seeds: int, *, noise_deg: float = 1.0) -> d
         control_dt=DT,
         omega_max=1.5,
         sensor=CameraSensor(camera_for(fov, yaw, noise_deg), identity="anonymous"),
-        record_every=10,
+        record_every=record_every,
         rng=np.random.default_rng(7),
         backend=backend,
     )
@@ -127,7 +135,9 @@ def run_point(case: str, fov: float, seeds: int, *, noise_deg: float = 1.0) -> d
     xy = traj.x[..., :2]
     d = np.linalg.norm(xy[:, :, :, None] - xy[:, :, None, :], axis=-1)
     d[..., np.arange(N), np.arange(N)] = np.inf
-    touched = d.min(axis=(1, 2, 3)) < 2 * BODY
+    close = d.min(axis=(2, 3)) < 2 * BODY  # (B, T): some pair touching at that sample
+    touched = close.any(axis=1)
+    first_contact = np.where(touched, traj.t[close.argmax(axis=1)], np.inf)
     k = int(ok.sum())
     lo, hi = wilson_interval(k, seeds)
     return {
@@ -135,12 +145,18 @@ def run_point(case: str, fov: float, seeds: int, *, noise_deg: float = 1.0) -> d
         "fov_deg": fov,
         "yaw_deg": yaw,
         "noise_deg": noise_deg,
+        "record_every": record_every,
+        "backend": backend,
         "seeds": seeds,
         "balanced": k,
         "rate": k / seeds,
         "wilson95": [lo, hi],
         "median_time_s": float(np.median(conv["convergence_time_s"][ok])) if k else None,
         "touched_rate": float(touched.mean()),
+        # when the contacts happen: robots start 0.4 m apart (0.1 m between bodies)
+        "touched_within_10s": int((first_contact <= 10.0).sum()),
+        "touched_after_10s_rate": float(close[:, traj.t > 10.0].any(axis=1).mean()),
+        "touched_after_60s_rate": float(close[:, traj.t > 60.0].any(axis=1).mean()),
         "failed_trials": [int(b) for b in np.flatnonzero(~ok)],
         "touched_trials": [int(b) for b in np.flatnonzero(touched)],
         "wall_s": wall,
@@ -214,6 +230,12 @@ def main() -> None:
     ap.add_argument("--fov", default=",".join(str(f) for f in FOVS))
     ap.add_argument("--cases", default="law17,law21,pursuit,avoid,avoid_arc")
     ap.add_argument("--noise-deg", type=float, default=1.0)
+    ap.add_argument(
+        "--record-every",
+        type=int,
+        default=1,
+        help="steps between recorded samples (contacts and the criterion are judged on them)",
+    )
     ap.add_argument("--out", default="bench/results/camera_fov.json")
     ap.add_argument("--plot", default=None, help="write the figure here (e.g. docs/camera_fov.png)")
     ap.add_argument(
@@ -235,12 +257,17 @@ def main() -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     for case in args.cases.split(","):
         for fov in (float(f) for f in args.fov.split(",")):
-            row = run_point(case, fov, args.seeds, noise_deg=args.noise_deg)
+            row = run_point(
+                case, fov, args.seeds, noise_deg=args.noise_deg, record_every=args.record_every
+            )
             rows.append(row)
             lo, hi = row["wilson95"]
             print(
                 f"{case:8s} fov={fov:5.0f} rate={row['rate']:.3f} [{lo:.3f},{hi:.3f}] "
-                f"median={row['median_time_s']} touched={row['touched_rate']:.2f} "
+                f"median={row['median_time_s']} touched={row['touched_rate']:.3f} "
+                f"(first within 10 s {row['touched_within_10s']}, after 10 s "
+                f"{row['touched_after_10s_rate']:.3f}, "
+                f"after 60 s {row['touched_after_60s_rate']:.3f}) "
                 f"wall={row['wall_s']:.1f}s load={os.getloadavg()[0]:.1f}",
                 flush=True,
             )

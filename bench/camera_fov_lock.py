@@ -5,7 +5,7 @@
 
 The ``avoid`` case of ``bench/camera_fov.py`` (same starts, noise, camera and criterion) with the
 pursuit error wrapped (``error = "wrap"``) and measured on the arc from the cut (``"arc"``). For
-every trial the wrapped law fails to balance, the diagnosis from its recorded samples (1 s) over
+every trial the wrapped law fails to balance, the diagnosis from its recorded samples (0.1 s) over
 the last 100 s: which robot saw nobody in how many samples (``n_visible == 0``), its mean turn
 rate, and the group's order parameter ``|p|`` (1: all headings equal). A robot at the front of a
 group that sees the others only behind-right, at its image's counter-clockwise edge
@@ -16,7 +16,8 @@ straight line, synchronised. With ``"arc"`` the same robot turns left, through t
 
 Then the failing starts run again alone (other noise draws, two noise seeds) with each error,
 and with ``--plot`` one of them at 0.1 s resolution: the paths, ``|p|(t)`` for both errors, and
-the chattering robot's turn rate and number of robots seen over its last 5 s.
+the chattering robot's turn rate and number of robots seen over its last 5 s. Compiled camera
+kernel (``backend="camera"``, equal to the reference to round-off).
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ from circform.sensing.camera import CameraSensor  # noqa: E402
 from circform.sim import random_initial_states, simulate  # noqa: E402
 
 
-def run(x0: np.ndarray, fov: float, error: str, noise_seed: int, record_every: int = 10):
+def run(x0: np.ndarray, fov: float, error: str, noise_seed: int, record_every: int = 1):
     law = replace(cf.AVOID_LAW, error=error)
     yaw = cf.avoid_yaw(fov)
     traj = simulate(
@@ -57,7 +58,7 @@ def run(x0: np.ndarray, fov: float, error: str, noise_seed: int, record_every: i
         sensor=CameraSensor(cf.camera_for(fov, yaw), identity="anonymous"),
         record_every=record_every,
         rng=np.random.default_rng(noise_seed),
-        backend="numpy",
+        backend="camera",
     )
     conv = convergence(traj.t, traj.x, v=cf.V, omega0=cf.OMEGA0, criteria=cf.CRITERIA)
     return traj, conv
@@ -90,41 +91,42 @@ def diagnose(traj, conv, b: int, window_s: float = 100.0) -> dict:
     }
 
 
-def plot(x0: np.ndarray, fov: float, path: Path) -> dict:
+def plot(x0_all: np.ndarray, wrap_traj, wrap_conv, b: int, fov: float, path: Path) -> dict:
+    """Trial ``b`` of the whole batch (the same noise draws as in the study: the camera's draws
+    depend on the trial's index), with ``"wrap"`` (the study's run) and ``"arc"``."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    wrap_traj, wrap_conv = run(x0, fov, "wrap", 7, record_every=1)
-    arc_traj, arc_conv = run(x0, fov, "arc", 7, record_every=1)
+    arc_traj, arc_conv = run(x0_all, fov, "arc", 7)
     t = wrap_traj.t
     last = t >= t[-1] - 100
-    k = int(np.argmax((wrap_traj.n_visible[0, last] == 0).mean(axis=0)))
+    k = int(np.argmax((wrap_traj.n_visible[b, last] == 0).mean(axis=0)))
     fig, axes = plt.subplots(2, 2, figsize=(10, 7.5))
     ax = axes[0, 0]
     for i in range(cf.N):
-        ax.plot(wrap_traj.x[0, :, i, 0], wrap_traj.x[0, :, i, 1], lw=0.6)
-    ax.plot(*wrap_traj.x[0, -1, :, :2].T, "k.", ms=4)
+        ax.plot(wrap_traj.x[b, :, i, 0], wrap_traj.x[b, :, i, 1], lw=0.6)
+    ax.plot(*wrap_traj.x[b, -1, :, :2].T, "k.", ms=4)
     ax.set_aspect("equal")
     ax.set_title(f'error "wrap", {fov:g} deg: 600 s of paths (dots: the end)', fontsize=9)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax = axes[0, 1]
-    ax.plot(t, wrap_conv["order_parameter"][0], label='"wrap"')
-    ax.plot(t, arc_conv["order_parameter"][0], label='"arc"')
+    ax.plot(t, wrap_conv["order_parameter"][b], label='"wrap"')
+    ax.plot(t, arc_conv["order_parameter"][b], label='"arc"')
     ax.set_xlabel("t (s)")
     ax.set_ylabel("|p| (0 balanced, 1 synchronised)")
     ax.legend(fontsize=8)
-    ax.set_title("same start, same noise seed", fontsize=9)
+    ax.set_title(f"trial {b}: same start, same noise draws", fontsize=9)
     zoom = t >= t[-1] - 5
     ax = axes[1, 0]
-    ax.step(t[zoom], wrap_traj.omega[0, zoom, k], where="post")
+    ax.step(t[zoom], wrap_traj.omega[b, zoom, k], where="post")
     ax.set_ylabel(f"robot {k}: turn rate (rad/s)")
     ax.set_xlabel("t (s)")
     ax.set_title(f"robot {k} chatters: search left (+1), pursuit right at the edge", fontsize=9)
     ax = axes[1, 1]
-    ax.step(t[zoom], wrap_traj.n_visible[0, zoom, k], where="post")
+    ax.step(t[zoom], wrap_traj.n_visible[b, zoom, k], where="post")
     ax.set_ylabel(f"robot {k}: robots seen")
     ax.set_xlabel("t (s)")
     edge = cf.avoid_yaw(fov) + fov / 2 - 360
@@ -133,9 +135,9 @@ def plot(x0: np.ndarray, fov: float, path: Path) -> dict:
     fig.savefig(path, dpi=110)
     return {
         "robot": k,
-        "wrap_balanced": bool(wrap_conv["converged"][0]),
-        "arc_balanced": bool(arc_conv["converged"][0]),
-        "arc_time_s": float(arc_conv["convergence_time_s"][0]),
+        "wrap_balanced": bool(wrap_conv["converged"][b]),
+        "arc_balanced": bool(arc_conv["converged"][b]),
+        "arc_time_s": float(arc_conv["convergence_time_s"][b]),
     }
 
 
@@ -187,7 +189,8 @@ def main() -> None:
             "load": os.getloadavg()[0],
         }
         if args.plot and not report and len(bad):
-            entry["plot"] = {"trial": int(bad[0]), **plot(x0_all[bad[:1]], fov, Path(args.plot))}
+            picture = plot(x0_all, traj, conv, int(bad[0]), fov, Path(args.plot))
+            entry["plot"] = {"trial": int(bad[0]), **picture}
             print(f"  figure {args.plot}: {entry['plot']}")
         report.append(entry)
         Path(args.out).write_text(json.dumps({"rows": report}, indent=1))
