@@ -165,6 +165,9 @@ def test_a_stopped_camera_launch_records_the_mislabels_of_circform_run(tmp_path)
     assert summary["ros"]["stopped_because"] == "interrupted", launch_report(ros, stderr, out)
     assert summary["ros"]["lockstep_misses"] == 0 and summary["ros"]["measured_misses"] == 0
     assert summary["ros"]["camera_records_refused"] == []
+    rates = summary["ros"]["message_rates"]  # one image set per step, a message per robot
+    for kind in ("odom", "detections", "identities"):
+        assert rates[kind]["per_robot_sim_hz"] == pytest.approx(10.0, rel=0.05), kind
     got = Trajectory.load(out / "trajectory.npz")
     # the recorder may lag the clock (by at most the fleet simulator's recorder_lag, 2 s)
     assert 4.0 <= got.t[-1] < 30.0

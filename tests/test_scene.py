@@ -24,7 +24,8 @@ from mcap_protobuf.decoder import DecoderFactory  # noqa: E402
 
 from circform.scene import write_mcap  # noqa: E402
 
-PAPER = Path(__file__).resolve().parents[1] / "examples" / "paper"
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "examples" / "paper"
 
 
 @pytest.fixture(scope="module")
@@ -270,3 +271,83 @@ def test_mcap_visible_edges_are_what_the_run_recorded(tmp_path):
             continue
         points = np.array([(p.x, p.y) for p in lines[1].points]).reshape(-1, 2, 2)
         np.testing.assert_allclose(points, x[k][pairs][..., :2], atol=1e-12)
+
+
+def _ring_markers(misid_rate: float, identity: str = "marker"):
+    cfg = RunConfig.from_toml(ROOT / "examples" / "cameras" / "ring_markers.toml")
+    return run_config(
+        cfg.with_overrides(
+            {"sim.t_final": 3.0, "sim.record_every": 1, "sensing.misid_rate": misid_rate,
+             "sensing.identity": identity}
+        )
+    )  # fmt: skip
+
+
+def test_frames_mark_the_seen_slots_that_held_another_robot():
+    """A marker camera: each frame's mislabelled pairs are the recorded ones (every seen slot
+    when every code is misread, none when none is); cameras that cannot get an identity wrong
+    draw none (None)."""
+    for rate, all_wrong in ((1.0 - 1e-12, True), (0.3, None), (0.0, False)):
+        traj = _ring_markers(rate)
+        seen, table = traj.visibility(0)
+        wrong = traj.mislabels(0)
+        total = 0
+        for k, frame in enumerate(trajectory_frames(traj)):
+            rows, cols = np.nonzero(wrong[k] & seen[k])
+            want = np.stack([rows, table[rows, cols]], axis=-1)
+            np.testing.assert_array_equal(frame.mislabeled.reshape(-1, 2), want)
+            if all_wrong:
+                np.testing.assert_array_equal(frame.mislabeled, frame.visible)
+            total += len(frame.mislabeled)
+        assert (total == 0) == (all_wrong is False) and total == wrong.sum()
+    identified = _ring_markers(0.0, "identified")
+    assert all(f.mislabeled is None for f in trajectory_frames(identified))
+
+
+def test_builder_checks_the_mislabel_record():
+    builder = SceneBuilder(make_graph("ring", 5), v=0.2, omega0=0.2, d0=0.5)
+    x = np.column_stack([np.cos(np.arange(5.0)), np.sin(np.arange(5.0)), np.zeros(5)])
+    seen = np.ones((5, 2), bool)
+    wrong = np.zeros((5, 2), bool)
+    wrong[3, 1] = True
+    frame = builder.step(0.0, x, seen=seen & ~wrong | wrong, mislabeled=wrong)
+    assert frame.mislabeled.tolist() == [[3, builder.graph.neighbor_table()[3, 1]]]
+    # a mislabel in a slot that was not seen is not drawn
+    assert builder.step(0.1, x, seen=~wrong, mislabeled=wrong).mislabeled.shape == (0, 2)
+    with pytest.raises(StateError, match="needs seen"):
+        builder.step(0.2, x, mislabeled=wrong)
+    with pytest.raises(StateError, match=r"mislabeled has shape \(5, 3\)"):
+        builder.step(0.3, x, seen=seen, mislabeled=np.zeros((5, 3), bool))
+
+
+def test_encoders_draw_mislabels_in_red_over_the_visible_edges(tmp_path):
+    """Foxglove's SceneUpdate: a red line list of the mislabelled pairs in ``edges``; the ROS
+    MarkerArray: marker ``edges``/2, DELETE in a frame without any, absent for cameras that
+    cannot get an identity wrong."""
+    from circform.scene import palette
+    from circform.scene.ros import DELETE, scene_markers
+
+    traj = _ring_markers(0.3)
+    frames = list(trajectory_frames(traj))
+    assert sum(len(f.mislabeled) for f in frames) == traj.mislabels(0).sum()
+    updates = [u for _, _, u in read_topics(write_mcap(traj, tmp_path / "m.mcap"))["/scene"]]
+    assert len(updates) == len(frames)
+    drawn = 0
+    for frame, update in zip(frames, updates, strict=True):
+        lines = next(e for e in update.entities if e.id == "edges").lines
+        red = [ln for ln in lines if ln.color.r == pytest.approx(palette.MISLABEL[0])]
+        marker = next(m for m in scene_markers(frame) if (m.ns, m.id) == ("edges", 2))
+        if not len(frame.mislabeled):
+            assert not red and len(lines) == 2  # graph edges and visible edges only
+            assert marker.action == DELETE
+            continue
+        want = frame.poses[frame.mislabeled][..., :2]
+        assert len(red) == 1 and red[0].color.g == pytest.approx(palette.MISLABEL[1])
+        points = np.array([(p.x, p.y) for p in red[0].points]).reshape(-1, 2, 2)
+        np.testing.assert_allclose(points, want, atol=1e-12)
+        np.testing.assert_allclose(marker.points[:, :2].reshape(-1, 2, 2), want, atol=1e-12)
+        assert marker.color == palette.MISLABEL
+        drawn += 1
+    assert 0 < drawn < len(frames)  # 30% misreads: frames with and frames without
+    plain = next(trajectory_frames(_ring_markers(0.0, "identified")))
+    assert not [m for m in scene_markers(plain) if (m.ns, m.id) == ("edges", 2)]

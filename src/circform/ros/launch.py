@@ -831,7 +831,14 @@ def rates(record: Any, sim_s: float, wall_s: float) -> dict[str, Any]:
     n = record.n
     out = {}
     for kind, count in sorted(record.counts.items()):
-        per_robot = ("odom", "cmd_vel", "cmd_vel_stamped", "tracked", "controller_stats")
+        per_robot = (
+            "odom",
+            "cmd_vel",
+            "cmd_vel_stamped",
+            "tracked",
+            "detections",
+            "controller_stats",
+        )
         per = count / n if kind in per_robot else count
         out[kind] = {
             "messages": count,

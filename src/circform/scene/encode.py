@@ -3,7 +3,9 @@
 The messages are the SDK's protobuf types; topics:
 
 - ``/scene`` (``foxglove.SceneUpdate``): entity ``robot{i}`` (body, heading arrow, label) per
-  robot, ``trails``, ``edges`` (graph edges; the visible ones when sensing is limited),
+  robot, ``trails``, ``edges`` (graph edges; the visible ones when sensing is limited; in red
+  over them the seen slots that held another robot's detection, for a camera that can get an
+  identity wrong),
   ``design_circle`` (the circle, the robots' circle centres and their mean);
 - ``/tf`` (``foxglove.FrameTransforms``): ``world -> robot{i}`` for every robot;
 - ``/metrics`` (JSON, :data:`METRICS_SCHEMA`): ``t``, ``order_parameter``, ``center_spread_m``,
@@ -160,6 +162,15 @@ def scene_update(frame: SceneFrame) -> Any:
                 thickness=0.2 * r,
                 points=_points(xy[frame.visible.ravel()], 0.04),
                 colors=[_color(palette.robot_rgba(int(i), 0.8)) for i in observers for _ in "ab"],
+            )
+        )
+    if frame.mislabeled is not None and len(frame.mislabeled):  # identity errors, in red
+        edge_lines.append(
+            LinePrimitive(
+                type=LinePrimitiveLineType.LineList,
+                thickness=0.35 * r,
+                points=_points(xy[frame.mislabeled.ravel()], 0.06),
+                color=_color(palette.MISLABEL),
             )
         )
     entities.append(SceneEntity(timestamp=stamp, frame_id=ROOT_FRAME, id="edges", lines=edge_lines))

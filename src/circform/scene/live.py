@@ -279,7 +279,8 @@ class LiveObserver:
 
     def _frame(self, sample: Any) -> SceneFrame:
         seen = sample.visible(self.trial, self.slots)
-        return self.builder.step(sample.t, sample.x[self.trial], seen=seen)
+        wrong = sample.mislabels(self.trial, self.slots)
+        return self.builder.step(sample.t, sample.x[self.trial], seen=seen, mislabeled=wrong)
 
     def run_so_far(self) -> Any:
         """The run up to the last sample shown, as a Trajectory (after Ctrl-C), or None."""

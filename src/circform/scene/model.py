@@ -90,6 +90,10 @@ class SceneFrame:
     """``v/|omega0|``: the radius of the circle of a balanced formation."""
     body_radius: float
     metrics: dict[str, float] = field(default_factory=dict)
+    mislabeled: np.ndarray | None = None
+    """``(M, 2)`` directed pairs ``(i, j)`` of :attr:`visible`: what ``i`` took for ``j`` was
+    another robot's detection (a misread marker, a track that took another robot), as the run
+    recorded it; None for sensing that cannot get an identity wrong."""
 
     @property
     def n(self) -> int:
@@ -187,13 +191,22 @@ class SceneBuilder:
         for trail in self._trails:
             trail.clear()
 
-    def step(self, t: float, x: np.ndarray, *, seen: np.ndarray | None = None) -> SceneFrame:
+    def step(
+        self,
+        t: float,
+        x: np.ndarray,
+        *,
+        seen: np.ndarray | None = None,
+        mislabeled: np.ndarray | None = None,
+    ) -> SceneFrame:
         """The frame at simulated time ``t`` (s) of the state ``x`` ``(N, 3)``; extends trails.
 
         ``seen``: ``(N, K)`` bool over the graph's neighbour slots, what each robot saw at this
         sample as the run recorded it (:meth:`~circform.trajectory.Trajectory.visibility`);
         without it, a limited sensor's visible edges come from the geometry
-        (:meth:`visible_pairs`).
+        (:meth:`visible_pairs`). ``mislabeled``: ``(N, K)`` bool, which of the seen slots held
+        another robot's detection (:meth:`~circform.trajectory.Trajectory.mislabels`; needs
+        ``seen``), drawn as the frame's :attr:`SceneFrame.mislabeled` pairs.
         """
         x = np.asarray(x, dtype=float)
         if x.shape != (self.n, 3):
@@ -220,6 +233,7 @@ class SceneBuilder:
             design_radius=self.radius,
             body_radius=self.body_radius,
             metrics=self.metrics(x),
+            mislabeled=self._mislabeled(seen, mislabeled),
         )
 
     def advance(self, t: float, x: np.ndarray) -> None:
@@ -250,6 +264,17 @@ class SceneBuilder:
             expected = self.graph.neighbor_table().shape
             raise StateError(f"scene: seen has shape {seen.shape}; expected {expected}")
         return self._pairs(seen)
+
+    def _mislabeled(self, seen: np.ndarray | None, wrong: np.ndarray | None) -> np.ndarray | None:
+        if wrong is None:
+            return None
+        if seen is None:
+            raise StateError("scene: mislabeled needs seen (the slots it marks must be seen)")
+        wrong = np.asarray(wrong, dtype=bool)
+        if wrong.shape != self.graph.neighbor_table().shape:
+            expected = self.graph.neighbor_table().shape
+            raise StateError(f"scene: mislabeled has shape {wrong.shape}; expected {expected}")
+        return self._pairs(wrong & np.asarray(seen, dtype=bool))
 
     def _pairs(self, seen: np.ndarray) -> np.ndarray:
         """``(V, 2)`` pairs ``(i, j)`` of the neighbour slots set in ``seen`` ``(N, K)``."""
@@ -291,7 +316,8 @@ def trajectory_frames(
 ) -> Iterator[SceneFrame]:
     """The frames of trial ``trial`` of a recorded run, every ``every``-th sample (and the last).
 
-    Where the run recorded what each robot saw (limited sensing), the visible edges are those.
+    Where the run recorded what each robot saw (limited sensing), the visible edges are those;
+    where it recorded identity errors (``Trajectory.mislabeled``), the frames mark them.
     """
     check_trial(traj, trial)
     if isinstance(every, bool) or not isinstance(every, int) or every < 1:
@@ -299,12 +325,16 @@ def trajectory_frames(
     builder = SceneBuilder.from_description(traj.config, style=style)
     recorded = getattr(traj, "visibility", None)
     seen, _ = recorded(trial) if recorded is not None else (None, None)
+    wrong = traj.mislabels(trial) if getattr(traj, "mislabeled", None) is not None else None
     samples = list(range(0, len(traj.t), every))
     if samples and samples[-1] != len(traj.t) - 1:
         samples.append(len(traj.t) - 1)
     for k in samples:
         yield builder.step(
-            float(traj.t[k]), traj.x[trial, k], seen=None if seen is None else seen[k]
+            float(traj.t[k]),
+            traj.x[trial, k],
+            seen=None if seen is None else seen[k],
+            mislabeled=None if wrong is None else wrong[k],
         )
 
 

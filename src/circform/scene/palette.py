@@ -17,6 +17,8 @@ TAB10 = (
 EDGE = (0.6, 0.6, 0.6, 0.6)
 DESIGN = (0.1, 0.1, 0.1, 0.8)
 TEXT = (1.0, 1.0, 1.0, 1.0)
+MISLABEL = (0.9, 0.0, 0.0, 0.9)
+"""A seen slot that held another robot's detection (drawn over the visible edge)."""
 
 
 def robot_rgba(i: int, alpha: float = 1.0) -> tuple[float, float, float, float]:

@@ -8,7 +8,9 @@ them (so the recording stays a plain ROS 2 bag and Foxglove's 3D and Plot panels
   ``potential_energy``.
 
 Marker namespaces (id = robot index unless said): ``robots`` (cylinder), ``headings`` (arrow),
-``labels`` (text), ``trails`` (line strip), ``edges`` (id 0 graph edges, id 1 visible edges),
+``labels`` (text), ``trails`` (line strip), ``edges`` (id 0 graph edges, id 1 visible edges,
+id 2 the seen slots that held another robot's detection, red, for a camera that can get an
+identity wrong),
 ``design_circle`` (id 0 the circle, id 1 the circle centres and their mean). A marker with nothing
 to draw is sent as DELETE. tf2_msgs has no wheel: its one-line definition is written here. The
 messages are serialized by :mod:`circform.scene.cdr` (the generic Python CDR encoder of
@@ -166,6 +168,13 @@ def scene_markers(frame: SceneFrame) -> list[Marker]:
                 "edges", 1, LINE_LIST, scale=(0.2 * r, 1.0, 1.0),
                 points=_xyz(xy[frame.visible.ravel()], 0.04),
                 colors=np.array([palette.robot_rgba(int(i), 0.8) for i in seers]).reshape(-1, 4),
+            )
+        )  # fmt: skip
+    if frame.mislabeled is not None:  # identity errors, in red (DELETE when there are none)
+        out.append(
+            Marker(
+                "edges", 2, LINE_LIST, scale=(0.35 * r, 1.0, 1.0), color=palette.MISLABEL,
+                points=_xyz(xy[frame.mislabeled.ravel()], 0.06),
             )
         )  # fmt: skip
     circle = frame.circle_points()

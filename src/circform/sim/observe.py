@@ -58,6 +58,13 @@ class Sample:
             return None
         return np.unpackbits(self.seen[trial], axis=-1, count=slots).astype(bool)
 
+    def mislabels(self, trial: int, slots: int) -> np.ndarray | None:
+        """``(N, K)`` bool: the seen slots that held another robot's detection (None: the
+        sensor cannot get an identity wrong)."""
+        if self.mislabeled is None:
+            return None
+        return np.unpackbits(self.mislabeled[trial], axis=-1, count=slots).astype(bool)
+
 
 Observer = Callable[[Sample], Any]
 """What :func:`circform.sim.simulate` calls with each recorded sample."""
