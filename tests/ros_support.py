@@ -365,3 +365,19 @@ def read_mcap(path: Path) -> dict[str, list[tuple[int, object]]]:
         for _schema, channel, message, decoded in reader.iter_decoded_messages():
             out.setdefault(channel.topic, []).append((message.log_time, decoded))
     return out
+
+
+def fast_dds_segments(pid: int) -> set[Path]:
+    """The Fast DDS shared-memory segments (``/dev/shm/fastdds_<16 hex>`` and their ``_el``
+    lock files) that process ``pid`` has open; empty where it has none (or no ``/proc``)."""
+    from circform.ros.shm import SHM_DIR
+
+    found: set[Path] = set()
+    with contextlib.suppress(OSError):
+        for fd in Path(f"/proc/{pid}/fd").iterdir():
+            with contextlib.suppress(OSError):
+                target = Path(os.readlink(fd))
+                if target.parent == SHM_DIR and target.name.endswith("_el"):
+                    if "_port" not in target.name and target.name.startswith("fastdds_"):
+                        found |= {target, target.with_name(target.name[:-3])}
+    return found

@@ -28,6 +28,7 @@ from tests.ros_support import (  # noqa: F401
     ROOT,
     Observer,
     assert_nodes_ended_cleanly,
+    fast_dds_segments,
     is_gone,
     kill_tree,
     launch_processes,
@@ -372,6 +373,7 @@ def test_dead_required_node_still_writes_the_run_and_names_the_node(node, proces
     # the event: the recording on disk holds the run past 4 s of simulated time
     t_fault = 4.0
     assert wait_for(lambda: recorded_clock(out / "recording.mcap") >= t_fault, HANG_S)
+    left = fast_dds_segments(pids[node])  # what SIGKILL keeps it from removing
     os.kill(pids[node], signal.SIGKILL)
     try:
         stdout, stderr = proc.communicate(timeout=HANG_S)
@@ -379,6 +381,16 @@ def test_dead_required_node_still_writes_the_run_and_names_the_node(node, proces
         kill_tree(proc)
     assert proc.returncode == 1, stderr
     assert "Traceback" not in stderr
+    # the launcher removed the dead node's shared memory (or another cleaner did, meanwhile)
+    assert left and not any(path.exists() for path in left), left
+    shm = json.loads((out / "processes.json").read_text())["shared_memory"]
+    assert set(shm) == {
+        "segments_removed",
+        "ports_removed",
+        "segments_in_use",
+        "ports_in_use",
+        "bytes_freed",
+    }
     summary = json.loads((out / "summary.json").read_text())
     ros = summary["ros"]
     assert ros["stopped_because"] == f"{node} killed by SIGKILL"

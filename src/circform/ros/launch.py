@@ -58,6 +58,8 @@ from circform.ros.control import law_node_parameters
 from circform.ros.domain import DomainClaim, check_domain_id, claim_domain
 from circform.ros.lifeline import child_environment, detached, watch_parent
 from circform.ros.recorder import RECORDED_TOPIC
+from circform.ros.shm import ShmReport
+from circform.ros.shm import clean as shm_clean
 from circform.ros.teardown import bounded_teardown, hang_if_asked
 from circform.ros.tracker import neighbor_names
 
@@ -587,7 +589,8 @@ def _launch(
             drain(executor, record)
         stop_children(children)
         if children:  # every node's exit status, and the ends that had to be forced
-            write_processes(out, claim.domain_id, children, final=True)
+            # and the shared memory of nodes that died without removing it (SIGKILL, a crash)
+            write_processes(out, claim.domain_id, children, final=True, shm=shm_clean())
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         try:
@@ -650,11 +653,17 @@ def stop_times(children: list[Child]) -> dict[str, float]:
 
 
 def write_processes(
-    out: Path, domain_id: int, children: list[Child], *, final: bool = False
+    out: Path,
+    domain_id: int,
+    children: list[Child],
+    *,
+    final: bool = False,
+    shm: ShmReport | None = None,
 ) -> None:
     """``processes.json``: the launch's domain, the launcher's pid and every node's pid; once
     every node has been stopped (``final``) also each node's exit status and ``shutdown``, the
-    nodes whose end had to be forced (:func:`shutdown_report`)."""
+    nodes whose end had to be forced (:func:`shutdown_report`), and ``shared_memory``: the Fast
+    DDS files of dead processes removed then (:func:`circform.ros.shm.clean`)."""
     data: dict[str, Any] = {
         "domain_id": domain_id,
         "launcher": os.getpid(),
@@ -664,6 +673,8 @@ def write_processes(
         data["exit_codes"] = {c.name: c.proc.returncode for c in children}
         data["stop_s"] = stop_times(children)
         data["shutdown"] = shutdown_report(children)
+    if shm is not None:
+        data["shared_memory"] = shm.as_dict()
     write_json(out / "processes.json", data)
 
 
