@@ -161,6 +161,12 @@ def _evaluate(
     if markers:
         bases_lanes(keys[MARKER], e, lane_b, bases[MARKER])
     u_img, zp_img, zb_img, zw_img, zs_img = scratch[24:29]
+    w_pair, d_pair = scratch[30], scratch[31]
+    # an omni lens at the body's centre: the marker's width (and its detection factor) depends
+    # on the pair's range alone, and rho_ij == rho_ji to the bit (the camera is the body's
+    # position exactly, and -dx, -dy square as dx, dy): observer i computes it for targets
+    # j > i and stores it at w_pair[j, i], observer j reads it there (same bits, half the work)
+    symmetric = (not pinhole) and fwd == 0.0 and left == 0.0
     _image_draws(bases, detect, centroid or noise, widthn, u_img, zp_img, zb_img, zw_img, zs_img)
     for i in range(n):
         for lane in range(lanes):
@@ -214,7 +220,15 @@ def _evaluate(
                     bases[FALSE], i, j - n, thresholds, width_px, half_px, u_det, z_spare, uu,
                     vis[j], wid[j],
                 )  # fmt: skip
-            if j < n and (detect or ranges or markers or associate):
+            widths = j < n and (detect or ranges or markers or associate)
+            if widths and symmetric and j < i:  # the pair's width as observer j computed it
+                for lane in range(lanes):
+                    wid[j, lane] = w_pair[i, j, lane]
+                if detect:
+                    for lane in range(lanes):
+                        ok = u_img[i, j, lane] * d_pair[i, j, lane] < 1.0
+                        vis[j, lane] = vis[j, lane] & ok
+            elif widths:
                 far = True  # the arcsine's series in every lane (markers beyond 4 diameters)
                 for lane in range(lanes):
                     x = half_sine(rho2[j, lane], marker)
@@ -222,16 +236,21 @@ def _evaluate(
                     far &= x <= ASIN_SERIES_LIMIT
                 if far:
                     for lane in range(lanes):
-                        wid[j, lane] = marker_width(uu[lane], tan_a[j, lane], f, pinhole, False)
+                        w = marker_width(uu[lane], tan_a[j, lane], f, pinhole, False)
+                        wid[j, lane] = w
+                        w_pair[j, i, lane] = w  # for observer j (used where symmetric)
                 else:  # a marker nearer than 4 diameters in some lane
                     for lane in range(lanes):
                         x = uu[lane]
                         general = x > ASIN_SERIES_LIMIT
-                        wid[j, lane] = marker_width(x, tan_a[j, lane], f, pinhole, general)
-            if j < n and detect:
-                for lane in range(lanes):
-                    ok = detected(u_img[i, j, lane], wid[j, lane], half_px, inv_slope)
-                    vis[j, lane] = vis[j, lane] & ok
+                        w = marker_width(x, tan_a[j, lane], f, pinhole, general)
+                        wid[j, lane] = w
+                        w_pair[j, i, lane] = w
+                if detect:
+                    for lane in range(lanes):
+                        fac = detection_factor(wid[j, lane], half_px, inv_slope)
+                        d_pair[j, i, lane] = fac
+                        vis[j, lane] = vis[j, lane] & (u_img[i, j, lane] * fac < 1.0)
             if j < n:  # the marker's pixel with centroid noise, its width with width noise
                 for lane in range(lanes):  # (the image's normals: zeros for a noise that is off)
                     u = c + f * tan_a[j, lane] if pinhole else c + ang[j, lane] * f
@@ -379,12 +398,13 @@ def marker_width(x, tan_a, f, pinhole, general):
 
 
 @njit(inline="always", **_OPTS)
-def detected(u, width, half_px, inv_slope):
-    """Whether a marker of ``width`` px is detected against the image's uniform ``u``, with
-    ``P(w) = 1 / (1 + exp(-z))``, ``z = (w - w_half) / slope`` clipped to ``+-700``:
-    ``u < 1 / (1 + e)`` without the reciprocal's division (both sides positive)."""
+def detection_factor(width, half_px, inv_slope):
+    """``1 + exp(-z)``: a marker of ``width`` px is detected against the image's uniform ``u``
+    where ``u (1 + exp(-z)) < 1``, i.e. with ``P(w) = 1 / (1 + exp(-z))``,
+    ``z = (w - w_half) / slope`` clipped to ``+-700`` (``u < 1 / (1 + e)`` without the
+    reciprocal's division: both sides positive)."""
     zz = min(max((width - half_px) * inv_slope, -700.0), 700.0)
-    return u * (1.0 + exp_fast(-zz)) < 1.0
+    return 1.0 + exp_fast(-zz)
 
 
 @njit(**_OPTS)
@@ -505,6 +525,7 @@ def chunk_steps(
         np.zeros((n, n, lanes), dtype=np.uint8),
         np.zeros((n, d, lanes)), np.zeros((n, d, lanes)), np.zeros((n, d, lanes)),
         np.zeros((n, d, lanes)), np.zeros((n, d, lanes)), np.zeros((n, lanes), dtype=np.int64),
+        np.zeros((n, n, lanes)), np.zeros((n, n, lanes)),
     )  # fmt: skip
     assoc = (associate, pose, trk, cov, ap, perms, associate_work(n, d, lanes))
     real = min(lanes, batch - b0)
