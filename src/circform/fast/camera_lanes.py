@@ -42,7 +42,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit, prange, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from circform.dynamics import ARC_SMALL_TURN
 from circform.fast.camera_associate import associate_observer, associate_work
@@ -564,6 +566,24 @@ def chunk_steps(
                 th[i, lane] = wrap_angle(th[i, lane] + a)
 
 
+@intrinsic
+def taken_next(typingctx, counter):
+    """``counter[0]`` before adding 1 to it, atomically (LLVM ``atomicrmw add``, sequentially
+    consistent): the next chunk for the calling thread, each index handed out once."""
+    if not (isinstance(counter, types.Array) and counter.dtype == types.int64):
+        return None
+
+    def codegen(context, builder, signature, args):
+        aryty = signature.args[0]
+        ary = context.make_array(aryty)(context, builder, args[0])
+        zero = context.get_constant(types.intp, 0)
+        ptr = cgutils.get_item_pointer(context, builder, aryty, ary, [zero])
+        one = context.get_constant(types.int64, 1)
+        return builder.atomic_rmw("add", ptr, one, "seq_cst")
+
+    return types.int64(counter), codegen
+
+
 @njit(parallel=True, **_ENTRY)
 def camera_chunks(
     states, hold, nvis, batch, k0, k1, control_every, cam, flags, law_kind, lawp, adj, v, dt,
@@ -584,12 +604,20 @@ def camera_chunks(
     whether that was another robot's detection (:mod:`~circform.fast.camera_record`); ``keys``: the
     sensor's stream keys (:mod:`~circform.fast.camera_draws`), hashed at evaluation
     ``k // control_every``, the trial's index and the pair's.
+
+    Chunks are handed out one at a time to whichever thread is free (:func:`taken_next`), not
+    split in fixed halves: on a shared machine a thread that loses its core does fewer chunks
+    instead of holding the others at the end. A chunk's result does not depend on its thread.
     """
-    lanes = states.shape[3]
-    for ch in prange(states.shape[0]):
-        wide_vectors()  # the parallel body's own function inlines chunk_steps
-        chunk_steps(
-            states[ch], hold[ch], nvis[ch], ch * lanes, batch, k0, k1, control_every, cam,
-            flags, law_kind, lawp, adj, v, dt, keys, rec_slot, rec_x, rec_om, rec_vis, rec_saw,
-            associate, pose[ch], trk[ch], cov[ch], ap, perms,
-        )  # fmt: skip
+    lanes, chunks = states.shape[3], states.shape[0]
+    taken = np.zeros(1, dtype=np.int64)  # chunks handed out so far (taken_next's counter)
+    for _ in prange(chunks):  # a thread's first iteration takes chunks while any are left,
+        wide_vectors()  # its later ones find none (the parallel body inlines chunk_steps)
+        ch = taken_next(taken)
+        while ch < chunks:
+            chunk_steps(
+                states[ch], hold[ch], nvis[ch], ch * lanes, batch, k0, k1, control_every, cam,
+                flags, law_kind, lawp, adj, v, dt, keys, rec_slot, rec_x, rec_om, rec_vis,
+                rec_saw, associate, pose[ch], trk[ch], cov[ch], ap, perms,
+            )  # fmt: skip
+            ch = taken_next(taken)
