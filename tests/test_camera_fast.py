@@ -578,3 +578,41 @@ def test_chunk_width_does_not_change_a_trial():
     ]
     np.testing.assert_allclose(runs[0].x[:12], runs[1].x, rtol=0, atol=1e-9)
     np.testing.assert_array_equal(runs[0].n_visible[:12], runs[1].n_visible)
+
+
+def test_shared_pair_widths_give_the_unshared_bits(monkeypatch):
+    """An omni lens at the body's centre computes each pair's marker width and detection factor
+    once (observer ``i`` for ``j > i``, observer ``j`` reads it): the same bits as computing every
+    ordered pair, with detection probability, centroid, bearing and width noise, for laws (17)
+    and (21) and marker IDs with misreads."""
+    import circform.fast.camera_loop as camera_loop
+
+    cam = CameraModel(fov_deg=180.0, lens="omni", yaw_deg=90.0, noise_deg=1.0, detect_half_px=3.0)
+    for law_key, identity, misid in (("17", "anonymous", 0.0), ("21", "marker", 0.1)):
+        runs = []
+        for share in (True, False):
+            monkeypatch.setattr(camera_loop, "SHARE_PAIR_WIDTHS", share)
+            runs.append(
+                run(LAWS[law_key], cam, "camera", identity=identity, misid=misid, t_final=20.0)
+            )
+        np.testing.assert_array_equal(runs[0].x, runs[1].x)
+        np.testing.assert_array_equal(runs[0].n_visible, runs[1].n_visible)
+        if identity == "marker":
+            np.testing.assert_array_equal(runs[0].seen, runs[1].seen)
+        assert 0 < runs[0].n_visible.mean() < N - 1  # detections were missed, some were not
+
+
+def test_chunks_taken_by_free_threads_give_the_serial_bits(monkeypatch):
+    """Many chunks handed out to whichever thread is free (an atomic counter) give the bits of the
+    chunks run one after another (a forked worker's path), every chunk once."""
+    import circform.fast.camera_loop as camera_loop
+
+    x0 = random_initial_states(np.random.default_rng(4), 230, N, arena=3.0)  # 8 chunks of 32
+    cam = CAMERAS["omni180"]
+    threaded = run(LAWS["17"], cam, "camera", x0=x0, t_final=5.0)
+    monkeypatch.setattr(camera_loop, "threads_allowed", lambda: False)
+    serial = run(LAWS["17"], cam, "camera", x0=x0, t_final=5.0)
+    np.testing.assert_array_equal(serial.x, threaded.x)
+    np.testing.assert_array_equal(serial.omega, threaded.omega)
+    np.testing.assert_array_equal(serial.n_visible, threaded.n_visible)
+    assert np.all(threaded.x[:, -1] != x0)  # every trial moved: no chunk was skipped

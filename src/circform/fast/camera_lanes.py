@@ -125,8 +125,8 @@ def _evaluate(
     inv_slope, inv_f = 1.0 / slope, 1.0 / f  # divisions once: the results differ by round-off
     cyaw, syaw = math.cos(yaw), math.sin(yaw)
     radius2 = radius * radius
-    occlusion, detect, centroid, widthn, noise, limit = (
-        flags[0], flags[1], flags[2], flags[3], flags[4], flags[5],
+    occlusion, detect, centroid, widthn, noise, limit, share = (
+        flags[0], flags[1], flags[2], flags[3], flags[4], flags[5], flags[6],
     )  # fmt: skip
     ranges = (law_kind == LAW21) | (law_kind == PURSUIT_AVOID)
     pursuit = (law_kind == PURSUIT) | (law_kind == PURSUIT_AVOID)
@@ -168,7 +168,7 @@ def _evaluate(
     # on the pair's range alone, and rho_ij == rho_ji to the bit (the camera is the body's
     # position exactly, and -dx, -dy square as dx, dy): observer i computes it for targets
     # j > i and stores it at w_pair[j, i], observer j reads it there (same bits, half the work)
-    symmetric = (not pinhole) and fwd == 0.0 and left == 0.0
+    symmetric = share and (not pinhole) and fwd == 0.0 and left == 0.0
     _image_draws(bases, detect, centroid or noise, widthn, u_img, zp_img, zb_img, zw_img, zs_img)
     for i in range(n):
         for lane in range(lanes):
@@ -596,7 +596,8 @@ def camera_chunks(
     detect_half, detect_slope, full_circle, pinhole, omax, sigma_centroid, sigma_width,
     sigma_bearing, 1/quantum if a power of two else 0, F, identity code, misid_rate,
     P(X <= 0 .. F-1)]`` (:data:`CAM_FALSE`);
-    ``flags``: ``[occlusion, detect, centroid, width, noise, limit]``;
+    ``flags``: ``[occlusion, detect, centroid, width, noise, limit, share]`` (``share``:
+    :data:`~circform.fast.camera_loop.SHARE_PAIR_WIDTHS`);
     ``lawp``: ``[omega0, kappa, kappa_s, d0, target, cut, search, sgn, 1/d_s, kappa_c, split,
     arc]``
     (:data:`circform.fast.camera_laws.LAW_SLOTS`); ``adj (N, N)`` neighbour-slot counts;

@@ -96,6 +96,11 @@ def supported(problem) -> bool:
     return unsupported(problem) is None
 
 
+SHARE_PAIR_WIDTHS = True
+"""Whether the kernel computes a pair's marker width and detection factor once for both of its
+robots where that gives the same bits (an omni lens at the body's centre:
+:mod:`~circform.fast.camera_lanes`); False computes every ordered pair (for the test that the
+two agree)."""
 CHUNK_LANES = (LANES, 2 * LANES, 4 * LANES)
 """Trials per chunk the camera kernel takes (32, 64, 128): a wider chunk spreads each image's
 fixed work (the draws' per-trial bases, loop set-up, reference counts) over more trials."""
@@ -153,6 +158,7 @@ def run_camera(problem) -> Trajectory | None:
             with_width,
             cam.noise_deg > 0,
             math.isfinite(p.actuator.omega_max),
+            SHARE_PAIR_WIDTHS,
         ],
         dtype=np.bool_,
     )
