@@ -109,7 +109,11 @@ def test_stale_measurements_stop_every_robot_and_fresh_ones_resume(
     cfg = RunConfig.from_toml(FIG8)
     opts = LaunchOptions(stale_timeout=STALE, lockstep_timeout=LOCKSTEP_S, real_time_factor=4.0)
     params = node_parameters(cfg, opts)
-    params["circform_fleet_sim"].update(odom_subscribers=1, recorder_topic="")  # no recorder
+    # no recorder; and the controllers stay "alive" for the lock-step however long (wall) the
+    # tracker's absence lasts, so that the simulator waits for each one's stop at the tick it is
+    # due instead of stepping on after ``alive_timeout`` (2 s) without them (seen under load 7:
+    # a controller that took its 0.6 s tick late stopped at the 0.7 s one)
+    params["circform_fleet_sim"].update(odom_subscribers=1, recorder_topic="", alive_timeout=HANG_S)
     yaml = write_params_yaml(tmp_path / "params.yaml", params)
     logs = tmp_path / "logs"
     logs.mkdir()
