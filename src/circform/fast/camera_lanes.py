@@ -42,7 +42,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit, prange, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from circform.dynamics import ARC_SMALL_TURN
 from circform.fast.camera_associate import associate_observer, associate_work
@@ -123,8 +125,8 @@ def _evaluate(
     inv_slope, inv_f = 1.0 / slope, 1.0 / f  # divisions once: the results differ by round-off
     cyaw, syaw = math.cos(yaw), math.sin(yaw)
     radius2 = radius * radius
-    occlusion, detect, centroid, widthn, noise, limit = (
-        flags[0], flags[1], flags[2], flags[3], flags[4], flags[5],
+    occlusion, detect, centroid, widthn, noise, limit, share = (
+        flags[0], flags[1], flags[2], flags[3], flags[4], flags[5], flags[6],
     )  # fmt: skip
     ranges = (law_kind == LAW21) | (law_kind == PURSUIT_AVOID)
     pursuit = (law_kind == PURSUIT) | (law_kind == PURSUIT_AVOID)
@@ -161,6 +163,12 @@ def _evaluate(
     if markers:
         bases_lanes(keys[MARKER], e, lane_b, bases[MARKER])
     u_img, zp_img, zb_img, zw_img, zs_img = scratch[24:29]
+    w_pair, d_pair = scratch[30], scratch[31]
+    # an omni lens at the body's centre: the marker's width (and its detection factor) depends
+    # on the pair's range alone, and rho_ij == rho_ji to the bit (the camera is the body's
+    # position exactly, and -dx, -dy square as dx, dy): observer i computes it for targets
+    # j > i and stores it at w_pair[j, i], observer j reads it there (same bits, half the work)
+    symmetric = share and (not pinhole) and fwd == 0.0 and left == 0.0
     _image_draws(bases, detect, centroid or noise, widthn, u_img, zp_img, zb_img, zw_img, zs_img)
     for i in range(n):
         for lane in range(lanes):
@@ -214,7 +222,15 @@ def _evaluate(
                     bases[FALSE], i, j - n, thresholds, width_px, half_px, u_det, z_spare, uu,
                     vis[j], wid[j],
                 )  # fmt: skip
-            if j < n and (detect or ranges or markers or associate):
+            widths = j < n and (detect or ranges or markers or associate)
+            if widths and symmetric and j < i:  # the pair's width as observer j computed it
+                for lane in range(lanes):
+                    wid[j, lane] = w_pair[i, j, lane]
+                if detect:
+                    for lane in range(lanes):
+                        ok = u_img[i, j, lane] * d_pair[i, j, lane] < 1.0
+                        vis[j, lane] = vis[j, lane] & ok
+            elif widths:
                 far = True  # the arcsine's series in every lane (markers beyond 4 diameters)
                 for lane in range(lanes):
                     x = half_sine(rho2[j, lane], marker)
@@ -222,16 +238,21 @@ def _evaluate(
                     far &= x <= ASIN_SERIES_LIMIT
                 if far:
                     for lane in range(lanes):
-                        wid[j, lane] = marker_width(uu[lane], tan_a[j, lane], f, pinhole, False)
+                        w = marker_width(uu[lane], tan_a[j, lane], f, pinhole, False)
+                        wid[j, lane] = w
+                        w_pair[j, i, lane] = w  # for observer j (used where symmetric)
                 else:  # a marker nearer than 4 diameters in some lane
                     for lane in range(lanes):
                         x = uu[lane]
                         general = x > ASIN_SERIES_LIMIT
-                        wid[j, lane] = marker_width(x, tan_a[j, lane], f, pinhole, general)
-            if j < n and detect:
-                for lane in range(lanes):
-                    ok = detected(u_img[i, j, lane], wid[j, lane], half_px, inv_slope)
-                    vis[j, lane] = vis[j, lane] & ok
+                        w = marker_width(x, tan_a[j, lane], f, pinhole, general)
+                        wid[j, lane] = w
+                        w_pair[j, i, lane] = w
+                if detect:
+                    for lane in range(lanes):
+                        fac = detection_factor(wid[j, lane], half_px, inv_slope)
+                        d_pair[j, i, lane] = fac
+                        vis[j, lane] = vis[j, lane] & (u_img[i, j, lane] * fac < 1.0)
             if j < n:  # the marker's pixel with centroid noise, its width with width noise
                 for lane in range(lanes):  # (the image's normals: zeros for a noise that is off)
                     u = c + f * tan_a[j, lane] if pinhole else c + ang[j, lane] * f
@@ -379,12 +400,13 @@ def marker_width(x, tan_a, f, pinhole, general):
 
 
 @njit(inline="always", **_OPTS)
-def detected(u, width, half_px, inv_slope):
-    """Whether a marker of ``width`` px is detected against the image's uniform ``u``, with
-    ``P(w) = 1 / (1 + exp(-z))``, ``z = (w - w_half) / slope`` clipped to ``+-700``:
-    ``u < 1 / (1 + e)`` without the reciprocal's division (both sides positive)."""
+def detection_factor(width, half_px, inv_slope):
+    """``1 + exp(-z)``: a marker of ``width`` px is detected against the image's uniform ``u``
+    where ``u (1 + exp(-z)) < 1``, i.e. with ``P(w) = 1 / (1 + exp(-z))``,
+    ``z = (w - w_half) / slope`` clipped to ``+-700`` (``u < 1 / (1 + e)`` without the
+    reciprocal's division: both sides positive)."""
     zz = min(max((width - half_px) * inv_slope, -700.0), 700.0)
-    return u * (1.0 + exp_fast(-zz)) < 1.0
+    return 1.0 + exp_fast(-zz)
 
 
 @njit(**_OPTS)
@@ -505,6 +527,7 @@ def chunk_steps(
         np.zeros((n, n, lanes), dtype=np.uint8),
         np.zeros((n, d, lanes)), np.zeros((n, d, lanes)), np.zeros((n, d, lanes)),
         np.zeros((n, d, lanes)), np.zeros((n, d, lanes)), np.zeros((n, lanes), dtype=np.int64),
+        np.zeros((n, n, lanes)), np.zeros((n, n, lanes)),
     )  # fmt: skip
     assoc = (associate, pose, trk, cov, ap, perms, associate_work(n, d, lanes))
     real = min(lanes, batch - b0)
@@ -543,6 +566,24 @@ def chunk_steps(
                 th[i, lane] = wrap_angle(th[i, lane] + a)
 
 
+@intrinsic
+def taken_next(typingctx, counter):
+    """``counter[0]`` before adding 1 to it, atomically (LLVM ``atomicrmw add``, sequentially
+    consistent): the next chunk for the calling thread, each index handed out once."""
+    if not (isinstance(counter, types.Array) and counter.dtype == types.int64):
+        return None
+
+    def codegen(context, builder, signature, args):
+        aryty = signature.args[0]
+        ary = context.make_array(aryty)(context, builder, args[0])
+        zero = context.get_constant(types.intp, 0)
+        ptr = cgutils.get_item_pointer(context, builder, aryty, ary, [zero])
+        one = context.get_constant(types.int64, 1)
+        return builder.atomic_rmw("add", ptr, one, "seq_cst")
+
+    return types.int64(counter), codegen
+
+
 @njit(parallel=True, **_ENTRY)
 def camera_chunks(
     states, hold, nvis, batch, k0, k1, control_every, cam, flags, law_kind, lawp, adj, v, dt,
@@ -555,7 +596,8 @@ def camera_chunks(
     detect_half, detect_slope, full_circle, pinhole, omax, sigma_centroid, sigma_width,
     sigma_bearing, 1/quantum if a power of two else 0, F, identity code, misid_rate,
     P(X <= 0 .. F-1)]`` (:data:`CAM_FALSE`);
-    ``flags``: ``[occlusion, detect, centroid, width, noise, limit]``;
+    ``flags``: ``[occlusion, detect, centroid, width, noise, limit, share]`` (``share``:
+    :data:`~circform.fast.camera_loop.SHARE_PAIR_WIDTHS`);
     ``lawp``: ``[omega0, kappa, kappa_s, d0, target, cut, search, sgn, 1/d_s, kappa_c, split,
     arc]``
     (:data:`circform.fast.camera_laws.LAW_SLOTS`); ``adj (N, N)`` neighbour-slot counts;
@@ -563,12 +605,20 @@ def camera_chunks(
     whether that was another robot's detection (:mod:`~circform.fast.camera_record`); ``keys``: the
     sensor's stream keys (:mod:`~circform.fast.camera_draws`), hashed at evaluation
     ``k // control_every``, the trial's index and the pair's.
+
+    Chunks are handed out one at a time to whichever thread is free (:func:`taken_next`), not
+    split in fixed halves: on a shared machine a thread that loses its core does fewer chunks
+    instead of holding the others at the end. A chunk's result does not depend on its thread.
     """
-    lanes = states.shape[3]
-    for ch in prange(states.shape[0]):
-        wide_vectors()  # the parallel body's own function inlines chunk_steps
-        chunk_steps(
-            states[ch], hold[ch], nvis[ch], ch * lanes, batch, k0, k1, control_every, cam,
-            flags, law_kind, lawp, adj, v, dt, keys, rec_slot, rec_x, rec_om, rec_vis, rec_saw,
-            associate, pose[ch], trk[ch], cov[ch], ap, perms,
-        )  # fmt: skip
+    lanes, chunks = states.shape[3], states.shape[0]
+    taken = np.zeros(1, dtype=np.int64)  # chunks handed out so far (taken_next's counter)
+    for _ in prange(chunks):  # a thread's first iteration takes chunks while any are left,
+        wide_vectors()  # its later ones find none (the parallel body inlines chunk_steps)
+        ch = taken_next(taken)
+        while ch < chunks:
+            chunk_steps(
+                states[ch], hold[ch], nvis[ch], ch * lanes, batch, k0, k1, control_every, cam,
+                flags, law_kind, lawp, adj, v, dt, keys, rec_slot, rec_x, rec_om, rec_vis,
+                rec_saw, associate, pose[ch], trk[ch], cov[ch], ap, perms,
+            )  # fmt: skip
+            ch = taken_next(taken)
