@@ -15,6 +15,7 @@ import json
 import math
 import os
 import signal
+import time
 
 import numpy as np
 import pytest
@@ -22,6 +23,7 @@ import pytest
 from circform.config import RunConfig
 from circform.ros.launch import LaunchOptions, node_parameters, start_child, write_params_yaml
 from circform.ros.messages import stamp_seconds
+from circform.ros.shm import MIN_AGE_S
 from circform.trajectory import Trajectory
 from tests.ros_support import (  # noqa: F401
     HANG_S,
@@ -378,6 +380,9 @@ def test_dead_required_node_still_writes_the_run_and_names_the_node(node, proces
     t_fault = 4.0
     assert wait_for(lambda: recorded_clock(out / "recording.mcap") >= t_fault, HANG_S)
     left = fast_dds_segments(pids[node])  # what SIGKILL keeps it from removing
+    then = time.time() - 2 * MIN_AGE_S  # old enough to be judged a zombie once free (no waiting)
+    for path in left:
+        os.utime(path, (then, then))
     os.kill(pids[node], signal.SIGKILL)
     try:
         stdout, stderr = proc.communicate(timeout=HANG_S)

@@ -10,19 +10,23 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 
-from circform.ros.shm import SHM_DIR, clean, held
+from circform.ros.shm import MIN_AGE_S, SHM_DIR, clean, held
 from tests.ros_support import HANG_S, fast_dds_segments, processes, ros_env  # noqa: F401
 
 SEGMENT = "fastdds_0123456789abcdef"
 PORT = "fastdds_port7411"
 
 
-def _touch(path: Path, size: int = 0) -> Path:
+def _touch(path: Path, size: int = 0, age_s: float = 3600.0) -> Path:
+    """A file of ``size`` bytes, last modified ``age_s`` ago (older than ``MIN_AGE_S``)."""
     path.write_bytes(b"x" * size)
+    then = time.time() - age_s
+    os.utime(path, (then, then))
     return path
 
 
@@ -74,6 +78,21 @@ def test_free_segments_and_ports_go_and_held_ones_stay(tmp_path: Path) -> None:
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(others)
 
 
+def test_a_free_lock_created_a_moment_ago_is_left_alone(tmp_path: Path) -> None:
+    """A starting participant creates its lock file, then locks it: a young free lock may be
+    wanted, so only locks older than MIN_AGE_S are judged."""
+    _touch(tmp_path / SEGMENT, 10, age_s=0.0)
+    _touch(tmp_path / f"{SEGMENT}_el", age_s=0.0)
+    _touch(tmp_path / PORT, 10, age_s=MIN_AGE_S + 60.0)
+    _touch(tmp_path / f"{PORT}_el", age_s=1.0)  # one young lock keeps its port
+    assert clean(tmp_path).as_dict() == dict.fromkeys(
+        ("segments_removed", "ports_removed", "segments_in_use", "ports_in_use", "bytes_freed"), 0
+    )
+    report = clean(tmp_path, min_age_s=0.0)
+    assert (report.segments_removed, report.ports_removed) == (1, 1)
+    assert not list(tmp_path.iterdir())
+
+
 def test_a_missing_directory_gives_an_empty_report(tmp_path: Path) -> None:
     assert clean(tmp_path / "absent").as_dict() == dict.fromkeys(
         ("segments_removed", "ports_removed", "segments_in_use", "ports_in_use", "bytes_freed"), 0
@@ -116,11 +135,13 @@ def test_a_killed_participant_leaves_files_that_clean_removes(ros_env, processes
         pytest.skip("Fast DDS opened no shared-memory segment here (shared memory transport off)")
     dead.send_signal(signal.SIGKILL)
     dead.wait(timeout=HANG_S)
+    then = time.time() - 2 * MIN_AGE_S  # as old as a zombie must be (no waiting)
+    for path in own:
+        os.utime(path, (then, then))
     # SIGKILL left them; clean() removes them (or another launch's clean did, meanwhile: the
     # counts are not asserted, since test runs of other worktrees may share this /dev/shm)
-    report = clean()
+    clean()
     assert not any(p.exists() for p in own), own
     assert all(p.exists() for p in alive_files)  # a live participant's files stay
-    assert report.segments_in_use >= 1
     alive.stdin.close()
     assert alive.wait(timeout=HANG_S) == 0

@@ -9,8 +9,11 @@ killed (SIGKILL, a crash, the bounded teardown's ``_exit``) cannot, and its file
 ``/dev/shm``, which is memory: about 0.25 MB a node, 15 MB a round of the ROS tests.
 
 A file is a *zombie* when nobody holds its lock: the test Fast DDS's own ``fastdds shm clean``
-makes, taking the lock without blocking. A lock that a live process holds is never taken, so
-this is safe while other launches run on the machine. :func:`clean` removes the zombies;
+makes, taking the lock without blocking. A lock that a live process holds is never taken. One
+race is left, and guarded: a participant that is starting creates its lock file and only then
+locks it, so a lock file that was created a moment ago may be free and still wanted. Only files
+at least :data:`MIN_AGE_S` old (by the lock file's modification time) are judged, so that other
+launches starting on the machine meanwhile are never touched. :func:`clean` removes the zombies;
 ``circform ros launch`` calls it once its nodes have ended.
 """
 
@@ -19,11 +22,16 @@ from __future__ import annotations
 import fcntl
 import os
 import re
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
 SHM_DIR = Path("/dev/shm")
 """Where Fast DDS keeps its shared memory on Linux."""
+
+MIN_AGE_S = 30.0
+"""Wall seconds a free lock file must have existed before its segment or port counts as a
+zombie: far beyond the microseconds between a starting participant's creating and locking it."""
 
 _SEGMENT_LOCK = re.compile(r"^(fastdds|fastrtps)_[0-9a-z]{16}_(el|sl)$")
 _PORT_LOCK = re.compile(r"^(fastdds|fastrtps)_port\d{1,5}_(el|sl)$")
@@ -81,10 +89,18 @@ def _remove(paths: list[Path]) -> int:
     return freed
 
 
-def clean(shm_dir: Path = SHM_DIR) -> ShmReport:
+def _old(lock: Path, before: float) -> bool:
+    try:
+        return lock.lstat().st_mtime <= before
+    except OSError:
+        return False  # gone meanwhile: leave it alone
+
+
+def clean(shm_dir: Path = SHM_DIR, min_age_s: float = MIN_AGE_S) -> ShmReport:
     """Remove the Fast DDS segments and ports in ``shm_dir`` that no live process holds.
 
-    A segment or port goes only when none of its lock files (``_el``, ``_sl``) is held. Never
+    A segment or port goes only when none of its lock files (``_el``, ``_sl``) is held and all
+    are at least ``min_age_s`` wall seconds old (a younger one is skipped, counted nowhere). Never
     raises for a file it cannot read or remove (another user's, or one removed meanwhile): such
     a file is skipped. A missing ``shm_dir`` gives an empty report.
     """
@@ -99,8 +115,11 @@ def clean(shm_dir: Path = SHM_DIR) -> ShmReport:
             locks.setdefault((name[:-3], port), []).append(shm_dir / name)
     counts = {"seg_removed": 0, "port_removed": 0, "seg_used": 0, "port_used": 0}
     freed = 0
+    before = time.time() - min_age_s
     for (base, port), files in locks.items():
         kind = "port" if port else "seg"
+        if not all(_old(lock, before) for lock in files):
+            continue
         if any(held(lock) for lock in files):
             counts[f"{kind}_used"] += 1
             continue
