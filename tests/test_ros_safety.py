@@ -28,6 +28,7 @@ from tests.ros_support import (  # noqa: F401
     ROOT,
     Observer,
     assert_nodes_ended_cleanly,
+    fast_dds_segments,
     is_gone,
     kill_tree,
     launch_processes,
@@ -108,7 +109,11 @@ def test_stale_measurements_stop_every_robot_and_fresh_ones_resume(
     cfg = RunConfig.from_toml(FIG8)
     opts = LaunchOptions(stale_timeout=STALE, lockstep_timeout=LOCKSTEP_S, real_time_factor=4.0)
     params = node_parameters(cfg, opts)
-    params["circform_fleet_sim"].update(odom_subscribers=1, recorder_topic="")  # no recorder
+    # no recorder; and the controllers stay "alive" for the lock-step however long (wall) the
+    # tracker's absence lasts, so that the simulator waits for each one's stop at the tick it is
+    # due instead of stepping on after ``alive_timeout`` (2 s) without them (seen under load 7:
+    # a controller that took its 0.6 s tick late stopped at the 0.7 s one)
+    params["circform_fleet_sim"].update(odom_subscribers=1, recorder_topic="", alive_timeout=HANG_S)
     yaml = write_params_yaml(tmp_path / "params.yaml", params)
     logs = tmp_path / "logs"
     logs.mkdir()
@@ -372,6 +377,7 @@ def test_dead_required_node_still_writes_the_run_and_names_the_node(node, proces
     # the event: the recording on disk holds the run past 4 s of simulated time
     t_fault = 4.0
     assert wait_for(lambda: recorded_clock(out / "recording.mcap") >= t_fault, HANG_S)
+    left = fast_dds_segments(pids[node])  # what SIGKILL keeps it from removing
     os.kill(pids[node], signal.SIGKILL)
     try:
         stdout, stderr = proc.communicate(timeout=HANG_S)
@@ -379,6 +385,16 @@ def test_dead_required_node_still_writes_the_run_and_names_the_node(node, proces
         kill_tree(proc)
     assert proc.returncode == 1, stderr
     assert "Traceback" not in stderr
+    # the launcher removed the dead node's shared memory (or another cleaner did, meanwhile)
+    assert left and not any(path.exists() for path in left), left
+    shm = json.loads((out / "processes.json").read_text())["shared_memory"]
+    assert set(shm) == {
+        "segments_removed",
+        "ports_removed",
+        "segments_in_use",
+        "ports_in_use",
+        "bytes_freed",
+    }
     summary = json.loads((out / "summary.json").read_text())
     ros = summary["ros"]
     assert ros["stopped_because"] == f"{node} killed by SIGKILL"
