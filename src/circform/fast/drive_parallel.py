@@ -23,10 +23,20 @@ from numba import njit, prange
 from circform.fast.kernels_complete import complete_reduce, tiles_parallel
 from circform.fast.kernels_sparse import BLOCK, ring_block, table_block
 from circform.fast.loops import COMPLETE, RING, arc_chord
-from circform.fast.trig import INLINED, KERNEL, sincos_array, wrap_array
+from circform.fast.trig import FASTMATH, sincos_array, wrap_array
+
+BLOCK_KERNEL = {"cache": True, "fastmath": FASTMATH - {"contract"}, "error_model": "numpy"}
+"""``njit`` options of this module's kernels: the kernels' flags without FMA contraction. A robot's
+update is one loop over its block that LLVM vectorises behind run-time checks (alignment, the
+arrays' overlap) whose outcome depends on where the block's scratch arrays were allocated, i.e.
+on the thread; with contraction the vector body and the scalar loop fused different products
+into FMAs, so one robot in 5000 came out one ulp apart between 1 and 2 threads, from the disk
+cache (``tests/test_fast_path.py::test_parallel_table_driver_equals_reference``, ring, sampled;
+a fresh compile happened to agree). Without it both paths round every operation alike."""
+BLOCK_INLINED = {**BLOCK_KERNEL, "forceinline": True}
 
 
-@njit(**INLINED)
+@njit(**BLOCK_INLINED)
 def _law_and_update(
     lo, hi, s, c, sum_c, sum_s, base, nxt, acc, prm, flags, weight, step, final, om
 ):
@@ -74,7 +84,7 @@ def _law_and_update(
         wrap_array(th[lo:hi])
 
 
-@njit(**INLINED)
+@njit(**BLOCK_INLINED)
 def _block_sums(px, py, th, table, ring, avoid, d0, lo, hi, co):
     """Robots ``lo:hi`` of a neighbour table (``ring``: the ring's, by arithmetic): block-local
     ``(s, c, sum_c, sum_s)``, the sine and cosine of their headings and their bearing sums, and
@@ -92,7 +102,7 @@ def _block_sums(px, py, th, table, ring, avoid, d0, lo, hi, co):
     return s, c, sum_c, sum_s
 
 
-@njit(parallel=True, **KERNEL)
+@njit(parallel=True, **BLOCK_KERNEL)
 def _table_stage(state, base, nxt, acc, table, ring, prm, flags, weight, step, final, om, co, hits):
     """A whole stage on a neighbour table (``ring``: the ring's, by arithmetic), robot blocks in
     parallel (block-local scratch)."""
@@ -111,7 +121,7 @@ def _table_stage(state, base, nxt, acc, table, ring, prm, flags, weight, step, f
         hits[b] = count
 
 
-@njit(parallel=True, **KERNEL)
+@njit(parallel=True, **BLOCK_KERNEL)
 def _sampled_step(base, nxt, table, ring, prm, flags, om, co, hits, bad) -> None:
     """A control update and the arc after it in one pass, robot blocks in parallel: ``om`` and
     ``co`` at ``base`` as :func:`_table_stage` with ``step == 0``, then ``nxt`` = the arc of
@@ -155,7 +165,7 @@ def _sampled_step(base, nxt, table, ring, prm, flags, om, co, hits, bad) -> None
         bad[b] = worse
 
 
-@njit(parallel=True, **KERNEL)
+@njit(parallel=True, **BLOCK_KERNEL)
 def _arc(px, py, th, om, v, dt) -> None:
     """:func:`circform.dynamics.arc_step` in place, robot blocks in parallel."""
     n = px.shape[0]
@@ -184,7 +194,7 @@ def _arc(px, py, th, om, v, dt) -> None:
         wrap_array(th[lo:hi])
 
 
-@njit(parallel=True, **KERNEL)
+@njit(parallel=True, **BLOCK_KERNEL)
 def _record(base, om, co, deg, x_out, om_out, vis_out) -> None:
     """One record: ``x_out (N, 3)`` the state, ``om_out`` the turn rates, ``vis_out`` the
     visible neighbours, robots in parallel (a record of a million robots is 40 MB of writes)."""
@@ -197,7 +207,7 @@ def _record(base, om, co, deg, x_out, om_out, vis_out) -> None:
         vis_out[i] = deg[i] - co[i]
 
 
-@njit(parallel=True, **KERNEL)
+@njit(parallel=True, **BLOCK_KERNEL)
 def _finite(px, py, th) -> bool:
     bad = 0
     for i in prange(px.shape[0]):
