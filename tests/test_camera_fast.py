@@ -552,7 +552,7 @@ def test_false_detections_and_misreads_change_what_the_kernel_sees():
 
 def test_chunk_width_does_not_change_a_trial():
     """A batch wide enough for 128-lane chunks gives its first trials' runs as a 32-lane batch of
-    those trials alone (same trial indices, so the same counter-based draws), to round-off, and
+    those trials alone (same trial indices, so the same counter-based draws), to the bit, and
     the chunk width follows the batch."""
     from circform.fast.camera_loop import CHUNK_LANES, chunk_lanes
 
@@ -576,7 +576,8 @@ def test_chunk_width_does_not_change_a_trial():
         )  # fmt: skip
         for x in (x0, x0[:12])
     ]
-    np.testing.assert_allclose(runs[0].x[:12], runs[1].x, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(runs[0].x[:12], runs[1].x)  # to the bit
+    np.testing.assert_array_equal(runs[0].omega[:12], runs[1].omega)
     np.testing.assert_array_equal(runs[0].n_visible[:12], runs[1].n_visible)
 
 

@@ -111,8 +111,9 @@ CHUNKS_PER_THREAD = 4
 def chunk_lanes(batch: int, threads: int = 2) -> int:
     """Trials per chunk for ``batch`` trials: the widest of :data:`CHUNK_LANES` giving at least
     ``CHUNKS_PER_THREAD`` chunks per thread (else the narrowest, least padding). A trial's result
-    does not depend on it (lanes are independent; the marker width's arcsine, series or general
-    by chunk, agree within 2 ulp)."""
+    does not depend on it, to the bit: lanes are independent, and the marker width's arcsine is
+    the series or the general one by the lane's own marker, whatever its chunk mates
+    (``tests/test_camera_fast.py::test_chunk_width_does_not_change_a_trial``)."""
     for lanes in reversed(CHUNK_LANES):
         if batch >= lanes * CHUNKS_PER_THREAD * threads:
             return lanes
