@@ -19,6 +19,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import psutil
@@ -184,6 +185,38 @@ def launch_processes(out: Path, timeout: float = HANG_S) -> dict:
 
     assert wait_for(ready, timeout), f"no fleet simulator in {out / 'processes.json'}"
     return json.loads((out / "processes.json").read_text())
+
+
+@dataclass
+class ObservedLaunch:
+    """What :func:`observed_launch` yields: the launch process, its ``processes.json``, an
+    :class:`Observer` joined to its domain and the environment it runs in."""
+
+    proc: subprocess.Popen
+    processes: dict
+    observer: Observer
+    env: dict[str, str]
+
+
+@contextlib.contextmanager
+def observed_launch(tmp_path: Path, *args: str) -> Iterator[ObservedLaunch]:
+    """``circform ros launch ARGS`` (``--out`` among them) in a freshly claimed domain, once its
+    ``processes.json`` lists the fleet simulator, with an observer on its domain. At the end the
+    launch is killed (:func:`kill_tree`), the observer closed and the domain released."""
+    env, claim = isolated_env(tmp_path / "roslog")
+    observer = proc = None
+    try:
+        proc = start_launch(env, *args)
+        out = Path(args[list(args).index("--out") + 1])
+        procs = launch_processes(out)
+        observer = Observer(procs["domain_id"])
+        yield ObservedLaunch(proc, procs, observer, env)
+    finally:
+        if proc is not None:
+            kill_tree(proc)
+        if observer is not None:
+            observer.close()
+        claim.release()
 
 
 def assert_nodes_ended_cleanly(ros: dict, logs: Path, names=None) -> None:

@@ -21,12 +21,11 @@ from tests.ros_support import (
     HANG_S,
     ROOT,
     WALL_S,
-    Observer,
     circform_cmd,
     isolated_env,
     kill_tree,
-    launch_processes,
     launch_report,
+    observed_launch,
     start_launch,
 )
 
@@ -170,50 +169,40 @@ def test_a_stalled_camera_node_holds_the_clock_and_the_run_is_unchanged(tmp_path
     config = tmp_path / "fov90_short.toml"
     config.write_text(text)
     out = tmp_path / "ros"
-    env, claim = isolated_env(tmp_path / "roslog")
-    observer = None
-    try:
-        ros = start_launch(
-            env,
-            *(str(config), "--out", str(out), "--no-stop-on-convergence"),
-            *("--measurement-timeout", "60", "--wall-timeout", str(WALL_S)),
-        )
+    with observed_launch(
+        tmp_path,
+        *(str(config), "--out", str(out), "--no-stop-on-convergence"),
+        *("--measurement-timeout", "60", "--wall-timeout", str(WALL_S)),
+    ) as launch:
+        ros, observer = launch.proc, launch.observer
+        camera = launch.processes["nodes"]["circform_camera"]
+        sim = launch.processes["nodes"]["circform_fleet_sim"]
+        observer.wait_clock(3.0)
+        os.kill(sim, signal.SIGSTOP)  # the clock stands still while the fault goes in
         try:
-            procs = launch_processes(out)
-            observer = Observer(procs["domain_id"])
-            camera, sim = procs["nodes"]["circform_camera"], procs["nodes"]["circform_fleet_sim"]
-            observer.wait_clock(3.0)
-            os.kill(sim, signal.SIGSTOP)  # the clock stands still while the fault goes in
-            try:
-                os.kill(camera, signal.SIGSTOP)
-            finally:
-                os.kill(sim, signal.SIGCONT)
-            try:
-                # the first half of the stall: the simulator may take the step whose detections
-                # were out before the stop, and this observer takes what was in flight (it may
-                # lag: a clock read after a 0.2 s wall wait was the verdict once, too early)
-                observer.spin_until(lambda: False, STALL_S / 2)
-                before = observer.clock_s
-                observer.spin_until(lambda: False, STALL_S / 2)
-                during = observer.clock_s
-            finally:
-                os.kill(camera, signal.SIGCONT)
-            observer.close()  # before the launch ends (Observer)
-            _, stderr = ros.communicate(timeout=WALL_S + HANG_S)
+            os.kill(camera, signal.SIGSTOP)
         finally:
-            kill_tree(ros)
+            os.kill(sim, signal.SIGCONT)
+        try:
+            # the first half of the stall: the simulator may take the step whose detections
+            # were out before the stop, and this observer takes what was in flight (it may
+            # lag: a clock read after a 0.2 s wall wait was the verdict once, too early)
+            observer.spin_until(lambda: False, STALL_S / 2)
+            before = observer.clock_s
+            observer.spin_until(lambda: False, STALL_S / 2)
+            during = observer.clock_s
+        finally:
+            os.kill(camera, signal.SIGCONT)
+        observer.close()  # before the launch ends (Observer)
+        _, stderr = ros.communicate(timeout=WALL_S + HANG_S)
         assert ros.returncode == 0, launch_report(ros, stderr, out)
         sim_run = subprocess.run(
             circform_cmd("run", str(config), "--out", str(tmp_path / "run"), "--no-plots"),
-            env=env,
+            env=launch.env,
             capture_output=True,
             text=True,
             timeout=HANG_S,
         )
-    finally:
-        if observer is not None:
-            observer.close()
-        claim.release()
     assert sim_run.returncode == 0, sim_run.stderr
     # the clock stood still through the second half of the stall (no step without the camera)
     assert during == before and before >= 3.0, (before, during)

@@ -36,15 +36,11 @@ from tests.ros_support import (  # noqa: F401
     HANG_S,
     ROOT,
     WALL_S,
-    Observer,
-    isolated_env,
-    kill_tree,
     launch_killed_once_recorded,
-    launch_processes,
     launch_report,
+    observed_launch,
     processes,
     read_unfinished,
-    start_launch,
 )
 
 RING = ROOT / "examples" / "cameras" / "ring_markers.toml"
@@ -138,28 +134,17 @@ def test_a_stopped_camera_launch_records_the_mislabels_of_circform_run(tmp_path)
     one camera record per step, agreeing with the detections the robots were sent."""
     config = _config(tmp_path, 30.0)
     out = tmp_path / "ros"
-    env, claim = isolated_env(tmp_path / "roslog")
-    observer = None
-    try:
-        ros = start_launch(
-            env,
-            *(str(config), "--out", str(out), "--no-stop-on-convergence", *MISREADS),
-            *("--lockstep-timeout", "60", "--measurement-timeout", "60"),
-            *("--wall-timeout", str(WALL_S)),
-        )
-        try:
-            procs = launch_processes(out)
-            observer = Observer(procs["domain_id"])
-            observer.wait_clock(6.0)
-            observer.close()  # before the launch ends (Observer)
-            ros.send_signal(signal.SIGINT)  # the event: simulated time passed 6 s
-            stdout, stderr = ros.communicate(timeout=WALL_S + HANG_S)
-        finally:
-            kill_tree(ros)
-    finally:
-        if observer is not None:
-            observer.close()
-        claim.release()
+    with observed_launch(
+        tmp_path,
+        *(str(config), "--out", str(out), "--no-stop-on-convergence", *MISREADS),
+        *("--lockstep-timeout", "60", "--measurement-timeout", "60"),
+        *("--wall-timeout", str(WALL_S)),
+    ) as launch:
+        ros = launch.proc
+        launch.observer.wait_clock(6.0)
+        launch.observer.close()  # before the launch ends (Observer)
+        ros.send_signal(signal.SIGINT)  # the event: simulated time passed 6 s
+        stdout, stderr = ros.communicate(timeout=WALL_S + HANG_S)
     summary = json.loads((out / "summary.json").read_text())
     assert ros.returncode == 1, launch_report(ros, stderr, out)  # stopped early: not complete
     assert summary["ros"]["stopped_because"] == "interrupted", launch_report(ros, stderr, out)

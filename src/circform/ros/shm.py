@@ -23,7 +23,7 @@ import fcntl
 import os
 import re
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 SHM_DIR = Path("/dev/shm")
@@ -48,13 +48,7 @@ class ShmReport:
     bytes_freed: int
 
     def as_dict(self) -> dict[str, int]:
-        return {
-            "segments_removed": self.segments_removed,
-            "ports_removed": self.ports_removed,
-            "segments_in_use": self.segments_in_use,
-            "ports_in_use": self.ports_in_use,
-            "bytes_freed": self.bytes_freed,
-        }
+        return asdict(self)
 
 
 def held(lock: Path) -> bool:

@@ -78,6 +78,19 @@ def _points(xy: Any, z: float = 0.0) -> list:
     return [Point3(x=float(px), y=float(py), z=z) for px, py in xy]
 
 
+def _line_list(xy: Any, pairs: Any, thickness: float, z: float, **color: Any) -> Any:
+    """A line list joining the robots of each pair ``(i, j)`` at height ``z``; ``color`` is
+    ``color=`` (one for all) or ``colors=`` (one per point)."""
+    from foxglove.messages import LinePrimitive, LinePrimitiveLineType
+
+    return LinePrimitive(
+        type=LinePrimitiveLineType.LineList,
+        thickness=thickness,
+        points=_points(xy[pairs.ravel()], z),
+        **color,
+    )
+
+
 def scene_update(frame: SceneFrame) -> Any:
     """The ``foxglove.SceneUpdate`` of a frame: one entity per robot, then the shared ones.
 
@@ -146,33 +159,14 @@ def scene_update(frame: SceneFrame) -> Any:
     xy = frame.poses[:, :2]
     edge_lines = []
     if len(frame.edges):
-        edge_lines.append(
-            LinePrimitive(
-                type=LinePrimitiveLineType.LineList,
-                thickness=0.1 * r,
-                points=_points(xy[frame.edges.ravel()], 0.02),
-                color=_color(palette.EDGE),
-            )
-        )
+        edge_lines.append(_line_list(xy, frame.edges, 0.1 * r, 0.02, color=_color(palette.EDGE)))
     if frame.visible is not None and len(frame.visible):
         observers = frame.visible[:, 0]
-        edge_lines.append(
-            LinePrimitive(
-                type=LinePrimitiveLineType.LineList,
-                thickness=0.2 * r,
-                points=_points(xy[frame.visible.ravel()], 0.04),
-                colors=[_color(palette.robot_rgba(int(i), 0.8)) for i in observers for _ in "ab"],
-            )
-        )
+        colors = [_color(palette.robot_rgba(int(i), 0.8)) for i in observers for _ in "ab"]
+        edge_lines.append(_line_list(xy, frame.visible, 0.2 * r, 0.04, colors=colors))
     if frame.mislabeled is not None and len(frame.mislabeled):  # identity errors, in red
-        edge_lines.append(
-            LinePrimitive(
-                type=LinePrimitiveLineType.LineList,
-                thickness=0.35 * r,
-                points=_points(xy[frame.mislabeled.ravel()], 0.06),
-                color=_color(palette.MISLABEL),
-            )
-        )
+        red = _color(palette.MISLABEL)
+        edge_lines.append(_line_list(xy, frame.mislabeled, 0.35 * r, 0.06, color=red))
     entities.append(SceneEntity(timestamp=stamp, frame_id=ROOT_FRAME, id="edges", lines=edge_lines))
     cx, cy = frame.design_center
     circle = frame.circle_points()
